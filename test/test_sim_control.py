@@ -15,6 +15,20 @@ def test_dls_is_the_inverse_away_from_singularities():
     assert np.allclose(dls_pinv(j, 0.05, 0.05) @ j, np.eye(6), atol=1e-12)
 
 
+def test_dls_shortcut_equals_the_svd_formula():
+    # Square Jacobians take the LU shortcut where the Frobenius bound allows it; the SVD formula
+    # of the docstring must give the same matrix on both sides of the threshold.
+    rng = np.random.default_rng(2)
+    for scale in (1.0, 0.2, 0.06, 0.04, 0.01):
+        u, _ = np.linalg.qr(rng.standard_normal((6, 6)))
+        v, _ = np.linalg.qr(rng.standard_normal((6, 6)))
+        s = np.array([2.0, 1.5, 1.0, 0.7, 0.3, scale])
+        j = u @ np.diag(s) @ v.T
+        lam2 = 0.05**2 * (1 - (scale / 0.05) ** 2) if scale < 0.05 else 0.0
+        expected = v @ np.diag(s / (s * s + lam2)) @ u.T
+        assert np.allclose(dls_pinv(j, 0.05, 0.05), expected, rtol=0, atol=1e-9 * np.abs(expected).max())
+
+
 def test_dls_bounds_the_inverse_near_a_singularity():
     j = np.diag([1.0, 1.0, 1.0, 1.0, 1.0, 1e-9])
     inv = dls_pinv(j, damping=0.05, threshold=0.05)

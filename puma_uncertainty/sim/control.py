@@ -1,9 +1,10 @@
 """Resolved-rate control with damped least squares, and the compliant generalized damper (ROS-free).
 
 * :func:`dls_pinv` — the damped least-squares pseudo-inverse J^T (J J^T + lambda^2 I)^-1 computed
-  through the SVD, the damping switched on smoothly only near a singularity (smallest singular
-  value below ``threshold``; Maciejewski & Klein 1988, Chiaverini 1997), so that away from
-  singularities it is the exact inverse and the tool tracks its set-point exactly.
+  through the SVD (by LU where that provably gives the same), the damping switched on smoothly
+  only near a singularity (smallest singular value below ``threshold``; Maciejewski & Klein 1988,
+  Chiaverini 1997), so that away from singularities it is the exact inverse and the tool tracks
+  its set-point exactly.
 * :class:`ResolvedRateController` — a dead-beat resolved-rate law: the joint velocity that brings
   the tool from its pose now to the set-point of the end of the control period,
   ``qdot = J^+ [dp; dtheta] / T``, scaled to the joint velocity limits and clamped so that no
@@ -33,7 +34,21 @@ def dls_pinv(jacobian: np.ndarray, damping: float = 0.05, threshold: float = 0.0
 
     lambda^2 = damping^2 (1 - (s_min / threshold)^2) when the smallest singular value s_min is
     below ``threshold``, else 0; the inverse is V diag(s / (s^2 + lambda^2)) U^T.
+
+    A square Jacobian is first inverted by LU: s_min = 1 / ||J^-1||_2 >= 1 / ||J^-1||_F, so a
+    Frobenius norm of the inverse below 1 / ``threshold`` proves that no damping applies and the
+    inverse is the answer (a third of the SVD's cost; the SVD decides only near a singularity).
     """
+    if jacobian.shape[0] == jacobian.shape[1]:
+        try:
+            inverse = np.linalg.inv(jacobian)
+        except np.linalg.LinAlgError:
+            pass   # exactly singular: the SVD below damps it
+        else:
+            flat = inverse.ravel()
+            bound = max(threshold, 1e-12)   # (the SVD below also drops s <= 1e-12)
+            if float(flat @ flat) * bound * bound < 1.0:
+                return inverse
     u, s, vt = np.linalg.svd(jacobian, full_matrices=False)
     s_min = float(s[-1])
     lam2 = damping**2 * (1.0 - (s_min / threshold) ** 2) if s_min < threshold else 0.0
