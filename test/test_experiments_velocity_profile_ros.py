@@ -9,8 +9,9 @@ client of :mod:`puma_uncertainty.experiments.velocity_profile_client`.
    the 3-sigma level), with the predicted Psi away from 0 and 1 so that the test can fail.
 
 puma_sim runs as fast as it can (real_time_factor 0): the client queues each profile
-future-stamped while the sim is paused, and puma_sim's guarded move reacts to the contact a fixed
-20 ms of sim time after the wrench sample that shows it, so the trial is the same at any pace.
+future-stamped while the sim is paused (it stays paused between trials), and puma_sim's guarded
+move, biased on the first wrenches after each reset, reacts to the contact a fixed 20 ms of sim
+time after the wrench sample that shows it, so the trial is the same at any pace.
 """
 from __future__ import annotations
 
@@ -65,7 +66,7 @@ def test_calibrated_impact_model_predicts_held_out_speeds(session):
         data = measure_impacts(client, HELD_OUT, HELD_OUT_REPS, DISTANCE)
     finally:
         client.close()
-    assert len(data) == len(HELD_OUT) * HELD_OUT_REPS and client.late_starts == 0
+    assert len(data) == len(HELD_OUT) * HELD_OUT_REPS
     v, peak = data[:, 0], data[:, 1]
     z = (peak - model.peak_force(v)) / model.scatter(v)
     n = z.size
@@ -94,7 +95,6 @@ def test_trials_through_ros_agree_with_predicted_success(session):
     print(f"through ROS: predicted Psi{{S}} {series.predicted:.3f}, measured {s.rate:.3f} "
           f"({s.successes}/{s.trials}), p = {s.p_value:.3g}; contacts {len(hits)}, "
           f"peaks {np.round(sorted(r.peak_force for r in hits), 1).tolist()}")
-    assert series.late_starts == 0
     assert 0.15 < series.predicted < 0.9                   # the test can fail both ways
     assert s.trials == TRIALS and s.agrees, s
     for r in series.records:

@@ -320,6 +320,33 @@ def test_guard_trips_on_the_first_reading_over_the_force_and_reacts_after_its_de
     assert sim.guard_trip is None                                # re-armed by a reset
 
 
+def test_guard_bias_is_the_mean_of_its_first_readings_which_cannot_trip_it(make):
+    sim = make(sigma_force=0.05)
+    sim.configure(guard_enabled=True, guard_force=0.5, guard_bias_samples=5)
+    readings = []
+    for _ in range(5):
+        sim.step(10)
+        assert sim.guard_bias is None and sim.guard_threshold is None      # still taking the bias
+        readings.append(sim.measure().wrench[2])
+    assert sim.guard_bias == sum(readings) / 5                  # the client's arithmetic, to the bit
+    assert sim.guard_threshold == sum(readings) / 5 + 0.5
+    # at rest, 10 sigma below the threshold: no trip; a reading not fed to the guard is not seen
+    sim.configure(guard_force=-1.0)                             # re-armed: a new bias
+    for _ in range(5):
+        sim.measure()
+    assert sim.guard_trip is None
+    sim.measure_lists(guard=False)
+    assert sim.guard_trip is None                               # 1 N above the bias, but not seen
+    sim.measure()
+    assert sim.guard_trip is not None                           # seen: it trips
+    sim.reset(keep_time=True)
+    assert sim.guard_trip is None and sim.guard_bias is None    # a reset arms it again
+    with pytest.raises(ValueError, match="guard_bias_samples"):
+        sim.configure(guard_bias_samples=-1)
+    sim.configure(guard_bias_samples=0)
+    assert sim.guard_bias == 0.0 and sim.guard_threshold == -1.0
+
+
 def test_guard_changes_are_validated_and_re_arm_it(make):
     sim = make(sigma_force=0.0)
     sim.configure(guard_enabled=True, guard_force=-100.0)        # any reading trips it

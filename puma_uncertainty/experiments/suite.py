@@ -655,6 +655,7 @@ class VelocityProfileStep(ClientStep):
                              "binomial_p_value": summary.p_value, "agrees_3_sigma": summary.agrees})
                 series[method] = (profile, records, smap, predicted)
         finally:
+            client.close()   # the guard disarmed, the sim running again
             psi.close()
             maps.close()
         data = context.data_dir(self.name)

@@ -3,26 +3,26 @@
 Per series: ask the planner (``/planner/plan_velocity_profile``, nav_msgs/GetPlan) for the profile
 from the tool's start pose (``tool_pose``) to the nominal contact point; its latched
 ``/planner/success_probability`` (std_msgs/Float64) after that answer is the predicted Psi{S}.
-Per trial:
+Per series (the first trial of a direction): pause the sim (``/puma_sim/set_paused``,
+std_srvs/SetBool) and arm puma_sim's guarded move (``/puma_sim/set_parameters``:
+``guard_enabled``, ``guard_force`` = ``contact_threshold``, ``guard_bias_samples`` =
+``baseline_samples``, ``guard_delay`` = ``reaction_delay``, ``guard_velocity`` = ``admittance *
+target_force`` along the approach).  Between trials the sim stays paused: nothing runs, nothing
+floods the recorder.  Per trial:
 
-1. ``/puma_sim/reset`` (std_srvs/Trigger): back home, the surface re-drawn from its uncertainty;
-2. wait for ``wrist_wrench`` (WrenchStamped, measured, frame ft_sensor) stamped after the reset:
-   its stamps are the sim clock, its mean over ``baseline_samples`` messages at rest the force
-   baseline;
-3. pause the sim (``/puma_sim/set_paused``, std_srvs/SetBool; its answer gives the sim time t_p),
-   arm puma_sim's guarded move (``/puma_sim/set_parameters``: ``guard_enabled``, ``guard_force`` =
-   baseline + ``contact_threshold``, ``guard_delay`` = ``reaction_delay``, ``guard_velocity`` =
-   ``admittance * target_force`` along the approach) and queue the whole profile on ``cmd_vel``
-   (TwistStamped, base frame) at once, future-stamped: node i's command, stamped t0 + t_i with
-   t0 = t_p + ``lead`` [s sim], is the cell's mean speed (s_{i+1} - s_i) / (t_{i+1} - t_i) along
-   the approach, so that the commanded path passes every node at its planned time (the timing
-   contract: a command takes effect at its stamp and holds until the next); resume once every
-   subscriber has acknowledged the burst (plus ``delivery_delay`` [s wall] for puma_sim's
-   callbacks to queue it).  The approach is then independent of the client's, the middleware's
-   and the machine's load: no late start whatever the load (``pause=False``: t0 = ``lead`` after
-   the latest wrench stamp, and ``lead`` must cover the delivery; :attr:`late_starts` counts where
-   it did not);
-4. contact = the first wrench after arming whose measured force along the approach (F_z of the
+1. ``/puma_sim/reset`` (std_srvs/Trigger), paused: back home at sim time t_r (from its answer),
+   the surface re-drawn from its uncertainty, the guard armed again;
+2. queue the whole profile on ``cmd_vel`` (TwistStamped, base frame) at once, future-stamped:
+   node i's command, stamped t0 + t_i with t0 = t_r + ``baseline_samples`` wrench periods +
+   ``lead`` [s sim], is the cell's mean speed (s_{i+1} - s_i) / (t_{i+1} - t_i) along the
+   approach, so that the commanded path passes every node at its planned time (the timing
+   contract: a command takes effect at its stamp and holds until the next); then wait until
+   every subscriber has acknowledged the burst and puma_sim says (its set_paused answer) that
+   it holds all of them, and resume.  No late start whatever the load;
+3. the baseline: the mean of the first ``baseline_samples`` ``wrist_wrench`` messages (measured,
+   frame ft_sensor, at rest) after t_r, the same readings, summed in the same order, as the
+   guard's bias;
+4. contact = the first later wrench whose measured force along the approach (F_z of the
    ft_sensor frame, the tool pointing down the approach) exceeds the baseline by
    ``contact_threshold``: the reading that trips the guard, so puma_sim itself drops the rest of
    the profile and holds the target force (the generalized damper's equilibrium)
@@ -31,8 +31,9 @@ Per trial:
    until then the set-point keeps pushing, at most one wrench period plus the delay after the
    real contact: the impact model calibrated through this same client (:func:`measure_impacts`)
    describes the resulting peak;
-5. watch the force for ``hold_time``: peak = its largest value after contact.
+5. watch the force for ``hold_time``: peak = its largest value after contact; pause.
 
+:meth:`VelocityProfileClient.finish` (and ``close``) disarm the guard and resume the sim.
 A trial succeeds when contact happens within tau_max and the peak stays <= f_max.  puma_sim must
 run in ``compliant`` mode; any ``real_time_factor`` works.
 
@@ -42,6 +43,7 @@ calibrating the impact model through the node).
 """
 from __future__ import annotations
 
+import contextlib
 import math
 import re
 import threading
@@ -54,7 +56,8 @@ from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped, TwistStamp
 from nav_msgs.srv import GetPlan
 from rclpy.node import Node
 from std_msgs.msg import Float64
-from rcl_interfaces.srv import SetParameters
+from rcl_interfaces.msg import ParameterType
+from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.parameter import Parameter
 from std_srvs.srv import SetBool, Trigger
 
@@ -71,20 +74,20 @@ __all__ = ["TrialSeries", "VelocityProfileClient", "measure_impacts", "run_trial
 # command taking effect (the paper's "internal delays"): puma_sim's guard_delay.
 REACTION_DELAY = 0.02
 _RESET_TIME = re.compile(r"t = ([0-9.eE+-]+) s")
+_QUEUED = re.compile(r"(\d+) commands queued")
 
 
 class VelocityProfileClient:
     """Drives trials through ROS on ``node`` (spun by the caller's executor in another thread).
 
-    ``admittance`` [m/(N s)]: puma_sim's; ``lead`` [s sim]: how far ahead of the latest wrench
-    stamp the profile starts (time for the burst of set-points to arrive); ``baseline_samples``:
-    wrench messages averaged at rest; ``timeout`` [s wall]: for every wait.
+    ``admittance`` [m/(N s)]: puma_sim's; ``lead`` [s sim]: rest after the baseline before the
+    profile starts; ``baseline_samples``: wrench messages averaged at rest (the guard's bias);
+    ``timeout`` [s wall]: for every wait.
     """
 
     def __init__(self, node: Node, protocol: TrialProtocol, admittance: float, planner: str = "/planner",
-                 sim: str = "/puma_sim", lead: float = 0.1, baseline_samples: int = 10,
-                 reaction_delay: float = REACTION_DELAY, timeout: float = 60.0, pause: bool = True,
-                 delivery_delay: float = 0.02) -> None:
+                 sim: str = "/puma_sim", lead: float = 0.02, baseline_samples: int = 10,
+                 reaction_delay: float = REACTION_DELAY, timeout: float = 60.0) -> None:
         if not (math.isfinite(lead) and lead > 0):
             raise ValueError(f"lead={lead!r}: must be > 0 [s]")
         if baseline_samples < 1:
@@ -94,13 +97,14 @@ class VelocityProfileClient:
             raise ValueError(f"reaction_delay={reaction_delay!r}: must be >= 0 [s]")
         self.lead, self.baseline_samples, self.timeout = float(lead), int(baseline_samples), float(timeout)
         self.reaction_delay = float(reaction_delay)
-        if not (math.isfinite(delivery_delay) and delivery_delay >= 0):
-            raise ValueError(f"delivery_delay={delivery_delay!r}: must be >= 0 [s]")
-        self.pause, self.delivery_delay = bool(pause), float(delivery_delay)
         self._pause_cli = node.create_client(SetBool, f"{sim}/set_paused")
         self._plan_cli = node.create_client(GetPlan, f"{planner}/plan_velocity_profile")
         self._reset_cli = node.create_client(Trigger, f"{sim}/reset")
         self._param_cli = node.create_client(SetParameters, f"{sim}/set_parameters")
+        self._get_param_cli = node.create_client(GetParameters, f"{sim}/get_parameters")
+        self._wrench_period: float | None = None   # [s sim], 1 / puma_sim's publish_rate
+        self._holding = False                      # the sim is paused by this client between trials
+        self._armed: tuple | None = None           # the guard's settings this client armed
         self._cmd = node.create_publisher(TwistStamped, "cmd_vel", COMMANDS)
         self._matched = False  # cmd_vel waited for its subscribers (the recorder gets every command)
         self._lock = threading.Lock()
@@ -116,10 +120,22 @@ class VelocityProfileClient:
             node.create_subscription(PoseWithCovarianceStamped, "tool_pose", self._on_pose, SENSOR_STREAM),
             node.create_subscription(Float64, f"{planner}/success_probability", self._on_psi, LATCHED),
         ]
-        self.late_starts = 0
+
+    def finish(self) -> None:
+        """Disarm the guard and resume the sim (whatever runs next on puma_sim, another step's
+        contacts say, must not trip it, nor find it paused)."""
+        if self._armed is not None:
+            self._armed = None
+            self._set_sim({"guard_enabled": False})
+        self._release()
 
     def close(self) -> None:
-        """Destroy this client's subscriptions, publisher and service clients on ``node``."""
+        """:meth:`finish` (if puma_sim answers), then destroy this client's subscriptions,
+        publisher and service clients on ``node``."""
+        try:
+            self.finish()
+        except RuntimeError as error:   # closing must not fail because the sim is gone
+            self.node.get_logger().warning(f"velocity-profile client: {error}")
         for sub in self._subs:
             self.node.destroy_subscription(sub)
         self.node.destroy_publisher(self._cmd)
@@ -127,6 +143,7 @@ class VelocityProfileClient:
         self.node.destroy_client(self._reset_cli)
         self.node.destroy_client(self._pause_cli)
         self.node.destroy_client(self._param_cli)
+        self.node.destroy_client(self._get_param_cli)
         self._subs = []
 
     # ---------------------------------------------------------------- callbacks
@@ -184,6 +201,7 @@ class VelocityProfileClient:
 
     def home_pose(self) -> PoseStamped:
         """Reset puma_sim and return the first measured tool pose after it: where every trial starts."""
+        self._release()
         self._reset()
         self._wait(lambda: bool(self._positions), "tool_pose after the reset")
         return self.start_pose()
@@ -227,11 +245,34 @@ class VelocityProfileClient:
         msg.twist.linear = array_to_vector3(velocity)
         self._cmd.publish(msg)
 
-    def _arm_guard(self, force: float, velocity: np.ndarray) -> None:
-        """puma_sim's guarded move: trip on a measured force.z above ``force`` [N], react
-        ``reaction_delay`` later with ``velocity`` [m/s, base frame]."""
-        self._set_sim({"guard_enabled": True, "guard_force": float(force), "guard_delay": self.reaction_delay,
-                       "guard_velocity": [float(x) for x in velocity]})
+    def _prepare(self, direction: np.ndarray) -> None:
+        """Hold the sim paused, and arm puma_sim's guarded move for ``direction``: bias on the first
+        ``baseline_samples`` readings, trip ``contact_threshold`` above it, react ``reaction_delay``
+        later with the target force's admittance velocity along the approach."""
+        if not self._holding:
+            self._set_paused(True)
+            self._holding = True
+        if self._wrench_period is None:
+            self._wrench_period = 1.0 / float(self._get_sim("publish_rate"))
+        p = self.protocol
+        settings = {"guard_enabled": True, "guard_force": float(p.contact_threshold),
+                    "guard_bias_samples": self.baseline_samples, "guard_delay": self.reaction_delay,
+                    "guard_velocity": [float(x) for x in self.admittance * p.target_force * direction]}
+        key = tuple((k, tuple(v) if isinstance(v, list) else v) for k, v in settings.items())
+        if key != self._armed:
+            self._set_sim(settings)
+            self._armed = key
+
+    def _release(self) -> None:
+        if self._holding:
+            self._holding = False
+            self._set_paused(False)
+
+    def _get_sim(self, name: str) -> float:
+        values = self._call(self._get_param_cli, GetParameters.Request(names=[name])).values
+        if len(values) != 1 or values[0].type not in (ParameterType.PARAMETER_DOUBLE, ParameterType.PARAMETER_INTEGER):
+            raise RuntimeError(f"puma_sim has no numeric parameter {name!r}")
+        return values[0].double_value if values[0].type == ParameterType.PARAMETER_DOUBLE else values[0].integer_value
 
     def _set_sim(self, values: dict) -> None:
         req = SetParameters.Request(parameters=[Parameter(k, value=v).to_parameter_msg() for k, v in values.items()])
@@ -239,94 +280,100 @@ class VelocityProfileClient:
         if refused:
             raise RuntimeError(f"puma_sim refused {values}: {refused}")
 
-    def _set_paused(self, paused: bool) -> float | None:
-        """Pause or resume puma_sim; the sim time [s] it happened at (from its answer), if given."""
+    def _set_paused(self, paused: bool) -> int:
+        """Pause or resume puma_sim; how many commands it holds queued (from its answer)."""
         res = self._call(self._pause_cli, SetBool.Request(data=paused))
         if not res.success:
             raise RuntimeError(f"puma_sim set_paused({paused}) failed: {res.message}")
-        match = _RESET_TIME.search(res.message)
-        return float(match.group(1)) if match else None
+        match = _QUEUED.search(res.message)
+        if match is None:
+            raise RuntimeError(f"puma_sim set_paused({paused}): no queue length in its answer {res.message!r}")
+        return int(match.group(1))
 
-    def _delivered(self) -> None:
-        """Until every subscriber acknowledged the commands (bounded), then a moment for puma_sim's
-        callbacks to queue them."""
+    def _delivered(self, count: int) -> None:
+        """Until every subscriber acknowledged the commands and the paused puma_sim holds ``count``
+        of them (its callbacks queue them after the acknowledgement), bounded by the timeout."""
         from rclpy.duration import Duration
         self._cmd.wait_for_all_acked(timeout=Duration(seconds=self.timeout))
-        time.sleep(self.delivery_delay)
+        deadline = time.monotonic() + self.timeout
+        while (queued := self._set_paused(True)) < count:
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"puma_sim queued {queued} of the {count} commands within {self.timeout} s")
+            time.sleep(0.002)
 
-    def _reset(self) -> None:
+    def _reset(self) -> float:
+        """Reset puma_sim; the sim time [s] of the reset (stamps up to it are ignored from now on)."""
         res = self._call(self._reset_cli, Trigger.Request())
         if not res.success:
             raise RuntimeError(f"puma_sim reset failed: {res.message}")
         match = _RESET_TIME.search(res.message)
+        if match is None:
+            raise RuntimeError(f"puma_sim reset: no time in its answer {res.message!r}")
         with self._lock:
             self._wrenches.clear()
             self._positions.clear()
             # messages from before the reset may still be on their way: ignore them
-            self._since = float(match.group(1)) if match else -math.inf
+            self._since = float(match.group(1))
+        return self._since
 
     # ---------------------------------------------------------------- one trial
     def trial(self, profile: VelocityProfile, direction: np.ndarray) -> TrialRecord:
-        """One trial of ``profile`` along the unit ``direction`` (module docstring, steps 1-5)."""
+        """One trial of ``profile`` along the unit ``direction`` (module docstring, steps 1-5);
+        puma_sim is left paused, guard armed, for the next (:meth:`finish` lets it go)."""
         if not self._matched:
             self._matched = True
             wait_for_subscribers(self.node, (self._cmd,))
-        try:
-            return self._trial(profile, direction)
-        finally:  # whatever runs next on puma_sim (another step's contacts) must not trip it
-            self._set_sim({"guard_enabled": False})
-
-    def _trial(self, profile: VelocityProfile, direction: np.ndarray) -> TrialRecord:
-        p = self.protocol
         d = np.asarray(direction, dtype=float) / np.linalg.norm(direction)
-        self._reset()
-        n = self.baseline_samples
-        self._wait(lambda: len(self._wrenches) >= n, "wrist_wrench messages after the reset")
-        # Paused while the future-stamped profile is queued: the sim cannot reach t0 before the
-        # burst is in, whatever the load.
-        t_paused = self._set_paused(True) if self.pause else None
+        self._prepare(d)
         try:
-            with self._lock:
-                baseline = float(np.mean([f for _, f in self._wrenches[-n:]]))
-                latest = self._wrenches[-1][0]
-                armed = latest if t_paused is None else max(t_paused, latest)
-                t0 = armed + self.lead
-                start = self._positions[-1][1] if self._positions else None
-            trip = baseline + p.contact_threshold   # the guard's test, in the same arithmetic
-            self._arm_guard(trip, self.admittance * p.target_force * d)
-            finite = np.isfinite(profile.t)
-            t_nodes, s_nodes = profile.t[finite], profile.s[finite]
-            cell_v = np.diff(s_nodes) / np.diff(t_nodes)
-            for i, speed in enumerate(cell_v):
-                self._send(t0 + t_nodes[i], speed * d)
-            self._send(t0 + t_nodes[-1], np.zeros(3))     # the end of the path: hold still
-            if self.pause:
-                self._delivered()
-        finally:
-            if self.pause:
-                t_resumed = self._set_paused(False)
-        with self._lock:
-            now = self._wrenches[-1][0]
-        if (t_resumed if self.pause and t_resumed is not None else now) >= t0:
-            self.late_starts += 1   # the sim reached t0 before the burst was out: lead too short
-        seen, contact_t, peak = 0, math.nan, 0.0
+            return self._trial(profile, d)
+        except BaseException:
+            with contextlib.suppress(RuntimeError):   # hold it still for whoever looks next
+                self._set_paused(True)
+            raise
+
+    def _trial(self, profile: VelocityProfile, d: np.ndarray) -> TrialRecord:
+        p = self.protocol
+        n = self.baseline_samples
+        t_reset = self._reset()   # paused: the clock stands still until the profile is queued
+        t0 = t_reset + n * self._wrench_period + self.lead
+        finite = np.isfinite(profile.t)
+        t_nodes, s_nodes = profile.t[finite], profile.s[finite]
+        cell_v = np.diff(s_nodes) / np.diff(t_nodes)
+        for i, speed in enumerate(cell_v):
+            self._send(t0 + t_nodes[i], speed * d)
+        self._send(t0 + t_nodes[-1], np.zeros(3))     # the end of the path: hold still
+        self._delivered(len(cell_v) + 1)
+        self._set_paused(False)
+        baseline = trip = math.nan
+        seen, done, contact_t, peak = 0, 0, math.nan, 0.0
         times, forces = [], []
         end = t0 + float(t_nodes[-1])
         deadline = time.monotonic() + self.timeout
         while time.monotonic() < deadline:
             with self._cond:
                 self._cond.wait_for(lambda: len(self._wrenches) > seen, timeout=0.05)
-                new = self._wrenches[seen:]
                 seen = len(self._wrenches)
-                now = self._wrenches[-1][0] if self._wrenches else t0
-            for stamp, fz in new:
+                readings = self._wrenches[done:seen]
+                now = self._wrenches[-1][0] if self._wrenches else t_reset
+            if math.isnan(baseline):
+                if seen < n:
+                    continue
+                # the guard's bias, in its arithmetic: a sum in reading order over n
+                baseline = sum(f for _, f in readings[:n]) / n
+                trip = baseline + p.contact_threshold
+                if readings[n - 1][0] >= t0:
+                    raise RuntimeError(f"the baseline's {n} wrenches ended at t = {readings[n - 1][0]} s, after "
+                                       f"the profile's start {t0} s: puma_sim publishes slower than publish_rate")
+            for k, (stamp, fz) in enumerate(readings, start=done):
                 f = fz - baseline
                 times.append(stamp - t0)
                 forces.append(f)
-                if math.isnan(contact_t) and stamp > armed and fz > trip:  # the reading that trips the guard
+                if math.isnan(contact_t) and k >= n and fz > trip:  # the reading that trips the guard
                     contact_t = stamp - t0
                 if not math.isnan(contact_t):
                     peak = max(peak, f)
+            done = seen
             if not math.isnan(contact_t):
                 if now - t0 - contact_t >= p.hold_time:
                     break
@@ -334,10 +381,11 @@ class VelocityProfileClient:
                 break
         else:
             raise RuntimeError(f"trial: no end within {self.timeout} s (wrist_wrench stopped?)")
+        self._set_paused(True)
         with self._lock:
             pos = list(self._positions)
         pt = np.array([ts - t0 for ts, _ in pos])
-        px = np.array([(x - (start if start is not None else pos[0][1])) @ d for _, x in pos]) if pos else np.zeros(0)
+        px = np.array([(x - pos[0][1]) @ d for _, x in pos]) if pos else np.zeros(0)
         traces = dict(trace_time=np.array(times), trace_force=np.array(forces), trace_position_time=pt,
                       trace_position=px)
         if math.isnan(contact_t):
@@ -372,7 +420,6 @@ class TrialSeries:
     predicted: float
     records: list[TrialRecord]
     summary: TrialSummary
-    late_starts: int = 0
     example: int = 0
     extras: dict = field(default_factory=dict)
 
@@ -392,7 +439,8 @@ def run_trials(node: Node, goal: Sequence[float], protocol: TrialProtocol, admit
     ``progress(i, record)`` is called after each trial; ``keep_traces``: True keeps every
     trial's force and position traces, False none, an int k the first k (the example always).
     ``client``: reuse one (else one is made with ``client_options``, see
-    :class:`VelocityProfileClient`, and closed at the end).  Raises RuntimeError when a service
+    :class:`VelocityProfileClient`, and closed at the end); either way puma_sim is let go
+    (:meth:`~VelocityProfileClient.finish`) at the end.  Raises RuntimeError when a service
     or the wrench stream does not answer, ValueError for bad arguments.
     """
     n = protocol.trials if trials is None else int(trials)
@@ -403,24 +451,24 @@ def run_trials(node: Node, goal: Sequence[float], protocol: TrialProtocol, admit
     try:
         profile, direction = cli.plan(np.asarray(goal, dtype=float), cli.home_pose() if start is None else start)
         predicted = cli.predicted
-        late0 = cli.late_starts
         records = []
         for i in range(n):
             rec = cli.trial(profile, direction)
             records.append(rec)
             if progress is not None:
                 progress(i, rec)
-        late = cli.late_starts - late0
     finally:
         if own:
             cli.close()
+        else:
+            cli.finish()
     example = next((i for i, r in enumerate(records) if r.contact), 0)
     keep = n if keep_traces is True else (0 if keep_traces is False else int(keep_traces))
     for i, r in enumerate(records):
         if i >= keep and i != example:
             r.trace_time = r.trace_force = r.trace_position_time = r.trace_position = np.zeros(0)
     return TrialSeries(profile, direction, float(predicted), records, summarize(records, float(predicted)),
-                       late, example)
+                       example)
 
 
 def measure_impacts(client: VelocityProfileClient, speeds: Sequence[float], repetitions: int, distance: float,

@@ -164,16 +164,17 @@ def calibrate_main(repetitions: int = 8) -> int:
     with ros_session(CALIBRATION_SIM, None) as session:
         client = VelocityProfileClient(session.node, CALIBRATION, 1e-3)
         start = time.monotonic()
-        data = measure_impacts(client, CALIBRATION_SPEEDS, repetitions, DISTANCE)
+        try:
+            data = measure_impacts(client, CALIBRATION_SPEEDS, repetitions, DISTANCE)
+        finally:
+            client.close()
         wall = time.monotonic() - start
     model = calibrate(data[:, 0], data[:, 1], heteroscedastic=True)
     for v in CALIBRATION_SPEEDS:
         peaks = data[data[:, 0] == v, 1]
         print(f"v = {v:.3f} m/s: n = {peaks.size}, mean {peaks.mean():.2f} N, std {peaks.std(ddof=1):.2f} N, "
               f"range {peaks.min():.2f}..{peaks.max():.2f} N")
-    print(f"{len(data)} impacts in {wall:.0f} s wall; late starts {client.late_starts}")
-    if client.late_starts:
-        print("WARNING: late starts (the profile's burst came after its start): the coefficients are not trustworthy")
+    print(f"{len(data)} impacts in {wall:.0f} s wall")
     print(f"    velocity_profile.impact_gain: {model.gain:.1f}")
     print(f"    velocity_profile.impact_offset: {model.offset:.2f}")
     print(f"    velocity_profile.impact_noise: {model.noise:.2f}")

@@ -71,7 +71,8 @@ SIM_FIELDS = (
     "sigma_torque", "sigma_m", "noise_model", "cone_reference_length", "sigma_w0", "sigma_w", "sigma_w_slope",
     "compliant", "admittance", "friction_coefficient", "contact_stiffness", "contact_damping",
     "cmd_vel_timeout", "max_tool_speed", "max_tool_angular_speed", "max_tool_acceleration",
-    "max_tool_angular_acceleration", "guard_enabled", "guard_force", "guard_delay", "guard_velocity",
+    "max_tool_angular_acceleration", "guard_enabled", "guard_force", "guard_bias_samples", "guard_delay",
+    "guard_velocity",
 )
 # Parameters whose change only takes effect at the next ~/reset (the world is rebuilt then).
 AT_RESET = ("home", "sensed_point", "sigma_w0", "sigma_w", "sigma_w_slope", "seed") + tuple(
@@ -202,7 +203,9 @@ def parameter_table(spec: ArmSpec | None = None) -> list[Param]:
         Param("guard_enabled", d.guard_enabled, "guarded move: react to a contact force in the controller, in "
               "simulation time (re-armed by ~/reset and by any guard_* change; trips once)"),
         Param("guard_force", d.guard_force, "the guard trips on the first wrist_wrench whose measured force.z "
-              "(ft_sensor frame) exceeds this [N]", -1e4, 1e4),
+              "(ft_sensor frame) exceeds this plus the bias [N]", -1e4, 1e4),
+        Param("guard_bias_samples", d.guard_bias_samples, "the bias: the mean measured force.z of the first "
+              "this many wrist_wrench messages after arming (0: none; they cannot trip it)", 0, 100000),
         Param("guard_delay", d.guard_delay, "from the tripping wrench to the reaction [s, sim time]", 0.0, 10.0),
         Param("guard_velocity", [float(x) for x in d.guard_velocity], "tool velocity commanded at the reaction, "
               "base frame [m/s] (queued commands after it are dropped; held like a cmd_vel)",
@@ -477,7 +480,9 @@ class PumaSim(Node):
     def _pause(self, paused: bool) -> tuple[bool, str]:
         self._paused = paused
         self._anchor = None
-        return True, ("paused" if paused else "running") + f" at t = {self.sim.time:.6f} s"
+        # the queue's length: a client that queued a plan while paused sees it has all arrived
+        return True, (("paused" if paused else "running") + f" at t = {self.sim.time:.6f} s, "
+                      f"{self.sim.pending_commands} commands queued")
 
     def _apply_param(self, name: str, value: Any) -> None:
         if name in ("publish_rate", "joint_state_rate", "clock_rate"):
@@ -579,11 +584,12 @@ class PumaSim(Node):
             out["pub_clock"](self._raw_clock.pack(sec, nsec, ()))
         if not (pub or js):
             return
-        m, truth = sim.measure_lists()
+        m, truth = sim.measure_lists(guard=pub)
         if sim.guard_trip is not None and sim.guard_trip is not self._logged_trip:
             self._logged_trip = sim.guard_trip
             self.get_logger().info(f"guard tripped at t = {sim.guard_trip[0]:.6f} s: force.z "
-                                   f"{sim.guard_trip[1]:.3f} N > guard_force {sim.config.guard_force:g} N")
+                                   f"{sim.guard_trip[1]:.3f} N > {sim.guard_threshold:.6g} N (bias "
+                                   f"{sim.guard_bias:.6g} + guard_force {sim.config.guard_force:g})")
         if js:
             out["pub_joint_states"](self._raw_js.pack_runs(sec, nsec, m[:3]))
             out["pub_true_joint_states"](self._raw_true_js.pack_runs(sec, nsec, truth[:3]))

@@ -49,11 +49,14 @@ command (:attr:`path_length`, :attr:`commanded_position`).
 
 Guarded move (``guard_*``, like a force-threshold stop in the robot's own controller): when
 enabled, the first wrench reading (:meth:`measure` / :meth:`measure_lists`) whose measured F_z
-exceeds ``guard_force`` trips it; ``guard_delay`` later the queued commands from then on are
+exceeds the threshold trips it; ``guard_delay`` later the queued commands from then on are
 dropped and ``guard_velocity`` is commanded (zero: stop; along the approach under ``compliant``:
-hold the force v / admittance).  The reaction is in simulation time, so it is the same at any
-pace and whatever the latency of whoever watches the force.  The guard trips once; :meth:`reset`
-and a change of a ``guard_*`` field arm it again; :attr:`guard_trip` says when it tripped.
+hold the force v / admittance).  The threshold is ``guard_force``, plus, with
+``guard_bias_samples`` N > 0, the sensor's bias: the mean measured F_z of the first N readings
+after arming (what a wrist sensor is biased with at rest before a guarded move; they cannot trip
+it).  The reaction is in simulation time, so it is the same at any pace and whatever the latency
+of whoever watches the force.  The guard trips once; :meth:`reset` and a change of a ``guard_*``
+field arm it again; :attr:`guard_trip` says when it tripped, :attr:`guard_bias` the bias taken.
 
 Wrench convention: ``wrench()`` is the wrench the arm side of the F/T sensor exerts on everything
 beyond it (the tool), expressed in the ``ft_sensor`` frame, torque about that frame's origin.  At
@@ -149,7 +152,8 @@ class SimConfig:
     # guarded move: the controller's own reaction to a contact (a force-threshold stop), in
     # simulation time whatever the pace and whoever commands (measure_lists)
     guard_enabled: bool = False
-    guard_force: float = 0.0              # [N], a measured F_z (sensor frame) above it trips the guard
+    guard_force: float = 0.0              # [N], a measured F_z (sensor frame) above it (+ bias) trips the guard
+    guard_bias_samples: int = 0           # readings averaged into the bias after arming (0: no bias)
     guard_delay: float = 0.02             # [s], from the tripping reading to the reaction
     guard_velocity: Sequence[float] = (0.0, 0.0, 0.0)  # [m/s], base frame, commanded at the reaction
     dls_damping: float = 0.05
@@ -193,6 +197,9 @@ class SimConfig:
             non_negative(name)
         if not (isinstance(self.guard_force, (int, float)) and math.isfinite(self.guard_force)):
             raise ValueError(f"guard_force={self.guard_force!r}: must be a finite number [N]")
+        n_bias = self.guard_bias_samples
+        if isinstance(n_bias, bool) or not isinstance(n_bias, int) or not 0 <= n_bias <= 100_000:
+            raise ValueError(f"guard_bias_samples={n_bias!r}: must be an integer in 0..100000")
         gv = np.asarray(self.guard_velocity, dtype=float)
         if gv.shape != (3,) or not np.all(np.isfinite(gv)):
             raise ValueError(f"guard_velocity={self.guard_velocity!r}: must be 3 finite numbers [m/s]")
@@ -422,7 +429,7 @@ class PumaSimulation:
         self._joint_cache: tuple[int, Any] | None = None
         self._link_cache: tuple[int, Any] | None = None
         self._last_truth: Measurement | tuple | None = None
-        self._guard_trip: tuple[float, float] | None = None   # re-armed
+        self._arm_guard()
         if seed is not None:
             c.seed = seed
             self._seed_streams(seed)
@@ -575,7 +582,7 @@ class PumaSimulation:
                     raise ValueError("gui: can only be chosen when the simulation starts")
         self.config = candidate
         if any(name.startswith("guard_") for name in changes):
-            self._guard_trip = None  # a changed guard is armed again
+            self._arm_guard()   # a changed guard is armed again
         self._build_models()
         if {"friction_coefficient", "contact_stiffness", "contact_damping"} & changes.keys():
             self._apply_contact_dynamics()
@@ -711,6 +718,32 @@ class PumaSimulation:
         """(time [s], F_z [N]) of the reading that tripped the guard since it was armed (by
         :meth:`reset` or a change of a ``guard_*`` field), None if it has not tripped."""
         return self._guard_trip
+
+    @property
+    def guard_bias(self) -> float | None:
+        """The bias [N] the guard took since it was armed (``guard_bias_samples`` readings), 0
+        without bias samples, None while it is being taken."""
+        n = self.config.guard_bias_samples
+        return self._guard_bias_sum / n if self._guard_bias_n >= n > 0 else (0.0 if n == 0 else None)
+
+    @property
+    def guard_threshold(self) -> float | None:
+        """The F_z [N] above which a reading trips the guard now (None while the bias is taken)."""
+        bias = self.guard_bias
+        return None if bias is None else bias + self.config.guard_force
+
+    def _arm_guard(self) -> None:
+        self._guard_trip: tuple[float, float] | None = None
+        self._guard_bias_sum = 0.0
+        self._guard_bias_n = 0
+
+    def _guard_reading(self, force_z: float) -> None:
+        """One measured F_z for the armed, untripped guard: into the bias, or tested."""
+        if self._guard_bias_n < self.config.guard_bias_samples:
+            self._guard_bias_sum += force_z   # (in reading order: a client's sum gives the same float)
+            self._guard_bias_n += 1
+        elif force_z > self.guard_threshold:
+            self._trip_guard(force_z)
 
     def _trip_guard(self, force_z: float) -> None:
         """The guard's reaction: the queued commands from ``guard_delay`` on are dropped (those
@@ -1075,12 +1108,13 @@ class PumaSimulation:
             truth = self._last_truth = Measurement(t, *(np.array(x) for x in values))
         return truth
 
-    def measure_lists(self) -> tuple[tuple[Sequence[float], ...], tuple[Sequence[float], ...]]:
+    def measure_lists(self, guard: bool = True) -> tuple[tuple[Sequence[float], ...], tuple[Sequence[float], ...]]:
         """:meth:`measure` in plain floats (the node's publishing path: numpy costs more than the
         arithmetic on these few numbers): (measured, true), each (joint positions, velocities,
         efforts, tool position, tool quaternion xyzw, wrench) as lists or tuples of floats.  The
         same numbers as :meth:`measure` (one draw of 12 normals is the same stream as the draws
-        of 3, 3 and 6 it replaces)."""
+        of 3, 3 and 6 it replaces).  ``guard``: whether the guarded move sees this reading (the
+        node feeds it the readings it publishes as the wrench)."""
         c = self.config
         link = self._tool_link()
         q, qd, _, eff = zip(*self._joint_states())   # tuples of the joints' values
@@ -1103,8 +1137,8 @@ class PumaSimulation:
         sf, st = c.sigma_force, c.sigma_torque
         wrench_m = [wrench[0] + xi[6] * sf, wrench[1] + xi[7] * sf, wrench[2] + xi[8] * sf,
                     wrench[3] + xi[9] * st, wrench[4] + xi[10] * st, wrench[5] + xi[11] * st]
-        if c.guard_enabled and self._guard_trip is None and wrench_m[2] > c.guard_force:
-            self._trip_guard(wrench_m[2])
+        if guard and c.guard_enabled and self._guard_trip is None:
+            self._guard_reading(wrench_m[2])
         truth = (q, qd, eff, pos, quat, wrench)
         self._last_truth = (self.time, truth)
         return (q_m, qd, eff, pos_m, quat_m, wrench_m), truth
