@@ -48,7 +48,8 @@ RECORDER_LAG = 1000
 """Poses the recorder may be behind a simulator's estimator when a star starts: the poses it
 missed before it subscribed, plus what a star adds while it falls behind, stay well inside the
 writer's SENSOR_STREAM history."""
-POSE_RATE = 50.0  # [Hz] tool_pose and /clock of the control simulators: every 20 physics steps
+POSE_RATE = 50.0  # [Hz] tool_pose of the control simulators: every 20 physics steps
+CLOCK_RATE = 10.0  # [Hz] /clock: the client paces batches half a second ahead, each wake-up costs
 JOINT_STATE_RATE = 10.0  # [Hz] nobody reads joint_states here: fewer messages, a faster sim
 
 
@@ -99,7 +100,7 @@ class ControlStep(ClientStep):
         protocol = self.protocol(options)
         control_rate = 250.0
         sim = {**sim_parameters(options), "real_time_factor": float(options.get("real_time_factor", 0.0)),
-               "publish_rate": POSE_RATE, "clock_rate": POSE_RATE, "joint_state_rate": JOINT_STATE_RATE,
+               "publish_rate": POSE_RATE, "clock_rate": CLOCK_RATE, "joint_state_rate": JOINT_STATE_RATE,
                # a commanded velocity reached within one control period (module docstring)
                "max_tool_acceleration": float(max(5.0, math.ceil(protocol.speed * control_rate)))}
         out = []

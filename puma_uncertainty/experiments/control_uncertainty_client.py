@@ -173,7 +173,7 @@ class ControlUncertaintyClient:
         """Until the simulation time reaches ``t`` [s]; TimeoutError if it stops advancing."""
         last, last_change = self.sim_time(), time.monotonic()
         while self._sim_time is None or self._sim_time < t:
-            self._spin(0.005)
+            self._spin(0.02)   # (batches are published a whole batch ahead: no hurry)
             if self._sim_time != last:
                 last, last_change = self._sim_time, time.monotonic()
             elif time.monotonic() - last_change > self.wall_timeout:

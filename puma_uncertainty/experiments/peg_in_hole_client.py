@@ -198,6 +198,7 @@ class PegInHoleSimClient:
         from std_srvs.srv import SetBool, Trigger
         from trajectory_msgs.msg import JointTrajectory
 
+        from puma_uncertainty.ros.draining import create_draining_subscription
         from puma_uncertainty.ros.qos import COMMANDS, SENSOR_STREAM
 
         self.node, self.plane = node, plane or PlaneMap()
@@ -209,7 +210,8 @@ class PegInHoleSimClient:
         self._poses: list[tuple[float, float, float, float]] = []
         self._cmd = node.create_publisher(TwistStamped, "cmd_vel", COMMANDS)
         self._traj = node.create_publisher(JointTrajectory, "joint_trajectory", COMMANDS)
-        self._sub = node.create_subscription(PoseStamped, "ground_truth/tool_pose", self._on_pose, SENSOR_STREAM)
+        self._sub = create_draining_subscription(node, PoseStamped, "ground_truth/tool_pose", self._on_pose,
+                                                 SENSOR_STREAM)
         self._reset_cli = node.create_client(Trigger, f"{sim}/reset")
         self._pause_cli = node.create_client(SetBool, f"{sim}/set_paused")
         self._sim_set = node.create_client(SetParameters, f"{sim}/set_parameters")

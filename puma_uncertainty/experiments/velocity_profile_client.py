@@ -64,6 +64,7 @@ from std_srvs.srv import SetBool, Trigger
 from puma_uncertainty.experiments.velocity_profile import (TrialProtocol, TrialRecord, TrialSummary, impact_profile,
                                                            summarize)
 from puma_uncertainty.ros.conversions import array_to_vector3, pose_to_arrays, to_seconds, to_time
+from puma_uncertainty.ros.draining import create_draining_subscription
 from puma_uncertainty.ros.matching import wait_for_subscribers
 from puma_uncertainty.ros.qos import COMMANDS, LATCHED, SENSOR_STREAM
 from puma_uncertainty.velocity_profile.model import VelocityProfile
@@ -116,8 +117,8 @@ class VelocityProfileClient:
         self._psi_count = 0
         self._since = -math.inf          # stamps at or before this (the last reset) are ignored
         self._subs = [
-            node.create_subscription(WrenchStamped, "wrist_wrench", self._on_wrench, SENSOR_STREAM),
-            node.create_subscription(PoseWithCovarianceStamped, "tool_pose", self._on_pose, SENSOR_STREAM),
+            create_draining_subscription(node, WrenchStamped, "wrist_wrench", self._on_wrench, SENSOR_STREAM),
+            create_draining_subscription(node, PoseWithCovarianceStamped, "tool_pose", self._on_pose, SENSOR_STREAM),
             node.create_subscription(Float64, f"{planner}/success_probability", self._on_psi, LATCHED),
         ]
 

@@ -52,6 +52,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from puma_uncertainty.robot.arms import ArmSpec, resolve_arm
 from puma_uncertainty.ros.conversions import to_seconds
+from puma_uncertainty.ros.draining import create_draining_subscription
 from puma_uncertainty.ros.node_main import run_node
 from puma_uncertainty.ros.parameters import Param, ParameterTable
 from puma_uncertainty.ros.qos import COMMANDS, SENSOR_STREAM
@@ -305,8 +306,9 @@ class PumaSim(Node):
         self.pub_true_wrench = self.create_publisher(WrenchStamped, "ground_truth/wrist_wrench", SENSOR_STREAM)
         self.pub_clock = self.create_publisher(Clock, "/clock", QoSProfile(depth=10,
                                                                             reliability=ReliabilityPolicy.RELIABLE))
-        self.create_subscription(TwistStamped, "cmd_vel", self._on_cmd_vel, COMMANDS)
-        self.create_subscription(JointTrajectory, "joint_trajectory", self._on_trajectory, COMMANDS)
+        # a queued plan arrives as a burst: taken in one callback (ros.draining)
+        create_draining_subscription(self, TwistStamped, "cmd_vel", self._on_cmd_vel, COMMANDS)
+        create_draining_subscription(self, JointTrajectory, "joint_trajectory", self._on_trajectory, COMMANDS)
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.create_service(SetBool, "~/set_paused", self._on_set_paused)
         self._build_messages()

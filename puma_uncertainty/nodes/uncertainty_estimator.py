@@ -60,6 +60,7 @@ from std_srvs.srv import Trigger
 
 from puma_uncertainty.estimation.estimator import EstimationError, Estimate, EstimatorConfig, UncertaintyEstimator
 from puma_uncertainty.estimation.offline import command_numbers, pose_numbers
+from puma_uncertainty.ros.draining import create_draining_subscription
 from puma_uncertainty.ros.estimate_message import STATUS_NAME, estimate_key_values
 from puma_uncertainty.ros.node_main import run_node
 from puma_uncertainty.ros.parameters import Param, ParameterTable
@@ -116,8 +117,10 @@ class UncertaintyEstimatorNode(Node):
         self._dirty = False
         self._closed = False
         self.publisher = self.create_publisher(DiagnosticArray, "uncertainty/estimate", LATCHED)
-        self.create_subscription(TwistStamped, self.params["command_topic"], self._on_command, COMMANDS)
-        self.create_subscription(PoseWithCovarianceStamped, self.params["pose_topic"], self._on_pose, POSE_QOS)
+        # fast streams arrive in bursts: taken in one callback each (ros.draining)
+        create_draining_subscription(self, TwistStamped, self.params["command_topic"], self._on_command, COMMANDS)
+        create_draining_subscription(self, PoseWithCovarianceStamped, self.params["pose_topic"], self._on_pose,
+                                     POSE_QOS)
         self.create_service(Trigger, "~/fit", self._on_fit)
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.status = CountsStatus(self, f"{self.get_fully_qualified_name()}: samples")

@@ -1,0 +1,74 @@
+"""ros.draining: one callback takes the burst waiting behind its message, in order, within its limit."""
+from __future__ import annotations
+
+import time
+
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+from rclpy.context import Context  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
+from rclpy.serialization import deserialize_message  # noqa: E402
+from std_msgs.msg import Int64  # noqa: E402
+
+from puma_uncertainty.ros.draining import create_draining_subscription  # noqa: E402
+from puma_uncertainty.ros.matching import wait_for_subscribers  # noqa: E402
+
+BURST = 300
+QOS = QoSProfile(depth=BURST, reliability=ReliabilityPolicy.RELIABLE)
+
+
+@pytest.fixture()
+def ros():
+    context = Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node("draining_test", context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    yield node, executor
+    executor.shutdown()
+    node.destroy_node()
+    rclpy.try_shutdown(context=context)
+
+
+def _burst(node, executor, raw: bool, limit: int) -> tuple[list, list[int]]:
+    got, calls = [], []
+
+    def on_message(message) -> None:
+        got.append(deserialize_message(message, Int64).data if raw else message.data)
+
+    sub = create_draining_subscription(node, Int64, "/draining_burst", on_message, QOS, raw=raw, limit=limit)
+    pub = node.create_publisher(Int64, "/draining_burst", QOS)
+    wait_for_subscribers(node, (pub,))
+    for i in range(BURST):   # all in the reader's queue before the executor looks
+        pub.publish(Int64(data=i))
+    pub.wait_for_all_acked()
+    time.sleep(0.2)
+    deadline = time.monotonic() + 30.0
+    while len(got) < BURST and time.monotonic() < deadline:
+        before = len(got)
+        executor.spin_once(timeout_sec=0.5)
+        if len(got) > before:
+            calls.append(len(got) - before)
+    node.destroy_subscription(sub)
+    node.destroy_publisher(pub)
+    return got, calls
+
+
+@pytest.mark.parametrize("raw", [False, True])
+def test_one_callback_takes_the_waiting_burst_in_order(ros, raw):
+    got, calls = _burst(*ros, raw=raw, limit=1000)
+    assert got == list(range(BURST))        # nothing lost, nothing twice, in order
+    assert calls[0] > BURST // 2            # the first callback took (most of) the burst
+
+
+def test_the_limit_bounds_one_callback(ros):
+    got, calls = _burst(*ros, raw=False, limit=50)
+    assert got == list(range(BURST)) and max(calls) <= 50 and len(calls) >= BURST // 50
+
+
+def test_a_limit_below_one_is_refused(ros):
+    node, _ = ros
+    with pytest.raises(ValueError, match="limit"):
+        create_draining_subscription(node, Int64, "/draining_bad", lambda m: None, QOS, limit=0)
