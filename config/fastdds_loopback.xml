@@ -49,13 +49,9 @@
             </locator>
           </initialPeersList>
         </builtin>
-        <defaultUnicastLocatorList>
-          <locator>
-            <udpv4>
-              <address>127.0.0.1</address>
-            </udpv4>
-          </locator>
-        </defaultUnicastLocatorList>
+        <!-- No defaultUnicastLocatorList: the user-data locators are then both transports'
+             defaults, shared memory first, and UDP on the whitelisted 127.0.0.1. Listing a UDP
+             locator there sent every sample between processes through UDP loopback. -->
       </rtps>
     </participant>
 
