@@ -49,9 +49,13 @@
             </locator>
           </initialPeersList>
         </builtin>
-        <!-- No defaultUnicastLocatorList: the user-data locators are then both transports'
-             defaults, shared memory first, and UDP on the whitelisted 127.0.0.1. Listing a UDP
-             locator there sent every sample between processes through UDP loopback. -->
+        <defaultUnicastLocatorList>
+          <locator>
+            <udpv4>
+              <address>127.0.0.1</address>
+            </udpv4>
+          </locator>
+        </defaultUnicastLocatorList>
       </rtps>
     </participant>
 
