@@ -81,8 +81,10 @@ puma_sim:
     max_tool_angular_acceleration: 20.0
     # guarded move: react to a contact force in the controller, in simulation time (re-armed by ~/reset and by any guard_* change; trips once)
     guard_enabled: false
-    # the guard trips on the first wrist_wrench whose measured force.z (ft_sensor frame) exceeds this [N] [-10000.0 .. 10000.0]
+    # the guard trips on the first wrist_wrench whose measured force.z (ft_sensor frame) exceeds this plus the bias [N] [-10000.0 .. 10000.0]
     guard_force: 0.0
+    # the bias: the mean measured force.z of the first this many wrist_wrench messages after arming (0: none; they cannot trip it) [0 .. 100000]
+    guard_bias_samples: 0
     # from the tripping wrench to the reaction [s, sim time] [0.0 .. 10.0]
     guard_delay: 0.02
     # tool velocity commanded at the reaction, base frame [m/s] (queued commands after it are dropped; held like a cmd_vel)
