@@ -34,6 +34,7 @@ floods the recorder.  Per trial:
 5. watch the force for ``hold_time``: peak = its largest value after contact; pause.
 
 :meth:`VelocityProfileClient.finish` (and ``close``) disarm the guard and resume the sim.
+
 A trial succeeds when contact happens within tau_max and the peak stays <= f_max.  puma_sim must
 run in ``compliant`` mode; any ``real_time_factor`` works.
 
