@@ -15,9 +15,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
@@ -36,44 +37,24 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{text!r} must be at least 1")
-    return value
+def _number(convert: Callable[[str], Any], kind: str, ok: Callable[[Any], bool], requirement: str,
+            prefix: str = "") -> Callable[[str], Any]:
+    """An argparse ``type``: ``convert(text)``, refused unless ``ok(value)``, with one-line reasons."""
+    def parse(text: str) -> Any:
+        try:
+            value = convert(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{prefix}{text!r} is not {kind}") from None
+        if not ok(value):
+            raise argparse.ArgumentTypeError(f"{prefix}{text!r} {requirement}")
+        return value
+    return parse
 
 
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not value > 0 or value == float("inf"):
-        raise argparse.ArgumentTypeError(f"{text!r} must be positive and finite")
-    return value
-
-
-def _non_negative_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not value >= 0 or value == float("inf"):
-        raise argparse.ArgumentTypeError(f"{text!r} must be finite and >= 0")
-    return value
-
-
-def _sims(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--sims {text!r}: the number of simulators must be an integer") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"--sims {text!r}: the number of simulators must be at least 1")
-    return value
+_positive_int = _number(int, "an integer", lambda v: v >= 1, "must be at least 1")
+_positive_float = _number(float, "a number", lambda v: 0 < v < math.inf, "must be positive and finite")
+_non_negative_float = _number(float, "a number", lambda v: 0 <= v < math.inf, "must be finite and >= 0")
+_sims = _number(int, "an integer", lambda v: v >= 1, "must be at least 1", prefix="the number of simulators ")
 
 
 def _node_param(text: str) -> tuple[str, str, Any]:

@@ -21,12 +21,13 @@ from scipy import stats
 
 pytest.importorskip("rclpy")
 pytest.importorskip("pybullet")
-from puma_uncertainty.experiments.suite import read_params_file, set_parameters  # noqa: E402
+from puma_uncertainty.experiments.processes import node_params_file, read_params_file  # noqa: E402
+from puma_uncertainty.experiments.suite import set_parameters  # noqa: E402
 from puma_uncertainty.experiments.velocity_profile import TrialProtocol  # noqa: E402
 from puma_uncertainty.experiments.velocity_profile_client import (VelocityProfileClient, measure_impacts,  # noqa: E402
                                                                   run_trials)
 from puma_uncertainty.experiments.velocity_profile_ros import (CALIBRATION, CALIBRATION_SPEEDS, DISTANCE,  # noqa: E402
-                                                               _params_file, ros_session)
+                                                               ros_session)
 from puma_uncertainty.velocity_profile.impact import ImpactModel  # noqa: E402
 
 VP = "velocity_profile."
@@ -41,7 +42,7 @@ ADMITTANCE = 1e-3                    # puma_sim's default [m/(N s)]
 
 
 def yaml_model() -> ImpactModel:
-    params = read_params_file(_params_file("planner"), "planner")
+    params = read_params_file(node_params_file("planner"), "planner")
     return ImpactModel(params[VP + "impact_gain"], params[VP + "impact_offset"], params[VP + "impact_noise"],
                        params.get(VP + "impact_noise_slope", 0.0))
 

@@ -46,8 +46,6 @@ from pathlib import Path
 
 import numpy as np
 from geometry_msgs.msg import TwistStamped
-from rcl_interfaces.msg import Parameter as ParameterMsg
-from rcl_interfaces.msg import ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -59,6 +57,7 @@ from puma_uncertainty.experiments.control_uncertainty import ControlUncertaintyP
 from puma_uncertainty.robot.puma560 import JOINT_NAMES
 from puma_uncertainty.ros.conversions import array_to_vector3, to_duration, to_time
 from puma_uncertainty.ros.matching import wait_for_subscribers
+from puma_uncertainty.ros.parameter_client import refusals, set_parameters_request
 from puma_uncertainty.ros.qos import COMMANDS
 
 RESET_MODES = ("experiment", "place", "star", "line", "never")
@@ -223,10 +222,8 @@ class ControlUncertaintyClient:
 
     def set_seed(self, seed: int) -> None:
         """puma_sim's ``seed`` parameter (takes effect at the next reset)."""
-        value = ParameterValue(type=ParameterType.PARAMETER_INTEGER, integer_value=int(seed))
-        result = self._call(self.param_client, SetParameters.Request(parameters=[ParameterMsg(name="seed",
-                                                                                                value=value)]))
-        refused = [r.reason for r in result.results if not r.successful]
+        values = {"seed": int(seed)}
+        refused = refusals(values, self._call(self.param_client, set_parameters_request(values)))
         if refused:
             raise RuntimeError(f"puma_sim refused seed={seed}: {refused}")
 

@@ -237,12 +237,9 @@ class PegInHoleSimClient:
         return future.result()
 
     def _set(self, client: Any, values: dict[str, Any]) -> None:
-        from rcl_interfaces.srv import SetParameters
-        from rclpy.parameter import Parameter
+        from puma_uncertainty.ros.parameter_client import refusals, set_parameters_request
 
-        result = self._call(client, SetParameters.Request(
-            parameters=[Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]))
-        refused = [f"{k}: {r.reason}" for k, r in zip(values, result.results) if not r.successful]
+        refused = refusals(values, self._call(client, set_parameters_request(values)))
         if refused:
             raise RuntimeError(f"{client.srv_name} refused {refused}")
 

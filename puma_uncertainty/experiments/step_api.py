@@ -298,21 +298,20 @@ def set_paused(node: Any, sim: str, paused: bool, timeout: float = 30.0) -> None
 def set_parameters(node: Any, target: str, values: Mapping[str, Any], timeout: float = 30.0) -> None:
     """Set parameters of node ``target`` (e.g. ``/planner``) through its set_parameters service."""
     from rcl_interfaces.srv import SetParameters
-    from rclpy.parameter import Parameter
+
+    from puma_uncertainty.ros.parameter_client import refusals, set_parameters_request
 
     client = node.create_client(SetParameters, f"{target}/set_parameters")
     try:
         if not client.wait_for_service(timeout_sec=timeout):
             raise SuiteError(f"service {target}/set_parameters not available")
-        request = SetParameters.Request(parameters=[Parameter(k, value=v).to_parameter_msg()
-                                                    for k, v in values.items()])
-        future = client.call_async(request)
+        future = client.call_async(set_parameters_request(values))
         deadline = time.monotonic() + timeout
         while not future.done():
             if time.monotonic() > deadline:
                 raise SuiteError(f"{target}/set_parameters did not answer")
             time.sleep(0.01)
-        refused = [r.reason for r in future.result().results if not r.successful]
+        refused = refusals(values, future.result())
         if refused:
             raise SuiteError(f"{target} refused parameters {dict(values)}: {refused}")
     finally:

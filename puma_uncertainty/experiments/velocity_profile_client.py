@@ -56,10 +56,9 @@ import numpy as np
 from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped, TwistStamped, WrenchStamped
 from nav_msgs.srv import GetPlan
 from rclpy.node import Node
+from rclpy.parameter import parameter_value_to_python
 from std_msgs.msg import Float64
-from rcl_interfaces.msg import ParameterType
 from rcl_interfaces.srv import GetParameters, SetParameters
-from rclpy.parameter import Parameter
 from std_srvs.srv import SetBool, Trigger
 
 from puma_uncertainty.experiments.velocity_profile import (TrialProtocol, TrialRecord, TrialSummary, impact_profile,
@@ -67,6 +66,7 @@ from puma_uncertainty.experiments.velocity_profile import (TrialProtocol, TrialR
 from puma_uncertainty.ros.conversions import array_to_vector3, pose_to_arrays, to_seconds, to_time
 from puma_uncertainty.ros.draining import create_draining_subscription
 from puma_uncertainty.ros.matching import wait_for_subscribers
+from puma_uncertainty.ros.parameter_client import refusals, set_parameters_request
 from puma_uncertainty.ros.qos import COMMANDS, LATCHED, SENSOR_STREAM
 from puma_uncertainty.velocity_profile.model import VelocityProfile
 
@@ -272,13 +272,13 @@ class VelocityProfileClient:
 
     def _get_sim(self, name: str) -> float:
         values = self._call(self._get_param_cli, GetParameters.Request(names=[name])).values
-        if len(values) != 1 or values[0].type not in (ParameterType.PARAMETER_DOUBLE, ParameterType.PARAMETER_INTEGER):
-            raise RuntimeError(f"puma_sim has no numeric parameter {name!r}")
-        return values[0].double_value if values[0].type == ParameterType.PARAMETER_DOUBLE else values[0].integer_value
+        value = parameter_value_to_python(values[0]) if len(values) == 1 else None
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise RuntimeError(f"puma_sim has no numeric parameter {name!r} (got {value!r})")
+        return float(value)
 
     def _set_sim(self, values: dict) -> None:
-        req = SetParameters.Request(parameters=[Parameter(k, value=v).to_parameter_msg() for k, v in values.items()])
-        refused = [r.reason for r in self._call(self._param_cli, req).results if not r.successful]
+        refused = refusals(values, self._call(self._param_cli, set_parameters_request(values)))
         if refused:
             raise RuntimeError(f"puma_sim refused {values}: {refused}")
 

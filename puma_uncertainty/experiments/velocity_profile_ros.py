@@ -2,10 +2,10 @@
 through ROS (the test, and the impact calibration of config/planner.yaml).
 
 ``with ros_session(sim_params, planner_params) as session:`` starts ``puma_sim`` and ``planner``
-(``sys.executable -m puma_uncertainty.nodes.<name> --ros-args [--params-file config/<name>.yaml]
--p k:=v ...``, each in its own process group, output in a temporary log), an rclpy context with
-a client node spun by an executor thread, waits until the services are up, and on exit shuts
-everything down (SIGINT, then SIGKILL of the process group).  ``session.node`` is the client node.
+as :class:`~.processes.NodeProcess` es (config/<name>.yaml and ``-p k:=v`` overrides, each in its
+own process group, output in a temporary log), an rclpy context with a client node spun by an
+executor thread, waits until the services are up, and on exit stops everything.
+``session.node`` is the client node.
 
 Calibration (``python -m puma_uncertainty.experiments.velocity_profile_ros``): impacts at
 ``CALIBRATION_SPEEDS`` through the node, least squares (``velocity_profile.impact.calibrate``,
@@ -14,12 +14,8 @@ heteroscedastic), printed as the ``velocity_profile.impact_*`` lines of config/p
 from __future__ import annotations
 
 import contextlib
-import os
-import signal
-import subprocess
 import sys
 import tempfile
-import threading
 import time
 import uuid
 from collections.abc import Iterator, Mapping
@@ -27,6 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from puma_uncertainty.experiments.processes import NodeProcess, node_params_file
 from puma_uncertainty.experiments.velocity_profile import TrialProtocol
 
 __all__ = ["CALIBRATION", "CALIBRATION_SPEEDS", "CALIBRATION_SIM", "RosSession", "ros_session"]
@@ -44,49 +41,11 @@ CALIBRATION = TrialProtocol(trials=1, tau_max=10.0, f_max=1e3, target_force=5.0,
 DISTANCE = 0.1   # home tool0 to the nominal table top [m] (config/puma_sim.yaml)
 
 
-def _text(value: Any) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, (list, tuple)):
-        return "[" + ",".join(_text(v) for v in value) + "]"
-    return str(value)
-
-
-def _params_file(name: str) -> Path | None:
-    try:
-        from puma_uncertainty.paths import share_dir
-
-        path = share_dir() / "config" / f"{name}.yaml"
-    except FileNotFoundError:
-        return None
-    return path if path.is_file() else None
-
-
 @dataclass
 class RosSession:
     node: Any
     context: Any
-    processes: dict[str, subprocess.Popen]
-    logs: dict[str, Path]
-
-    def log(self, name: str) -> str:
-        try:
-            return self.logs[name].read_text(errors="replace")
-        except OSError:
-            return ""
-
-
-def _stop(proc: subprocess.Popen) -> None:
-    if proc.poll() is not None:
-        return
-    for signum, grace in ((signal.SIGINT, 5.0), (signal.SIGKILL, 5.0)):
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(proc.pid, signum)
-        try:
-            proc.wait(timeout=grace)
-            return
-        except subprocess.TimeoutExpired:
-            continue
+    processes: dict[str, NodeProcess]
 
 
 @contextlib.contextmanager
@@ -97,53 +56,43 @@ def ros_session(sim: Mapping[str, Any], planner: Mapping[str, Any] | None = None
 
     apply_dds_profile()
     import rclpy
+    from nav_msgs.srv import GetPlan
     from rclpy.executors import SingleThreadedExecutor
+    from std_srvs.srv import Trigger
 
     from puma_uncertainty.ros.spinning import spin_in_thread
 
     logdir = Path(tempfile.mkdtemp(prefix="vp_ros_"))
-    procs: dict[str, subprocess.Popen] = {}
-    logs: dict[str, Path] = {}
+    procs: dict[str, NodeProcess] = {}
     context = rclpy.Context()
     executor = thread = node = None
     try:
         for name, params in (("puma_sim", sim), ("planner", planner)):
             if params is None:
                 continue
-            cmd = [sys.executable, "-m", f"puma_uncertainty.nodes.{name}", "--ros-args"]
-            pfile = _params_file(name) if params_files else None
-            if pfile is not None:
-                cmd += ["--params-file", str(pfile)]
-            for key, value in params.items():
-                cmd += ["-p", f"{key}:={_text(value)}"]
-            logs[name] = logdir / f"{name}.log"
-            with logs[name].open("wb") as out:
-                procs[name] = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                               start_new_session=True)
+            procs[name] = NodeProcess(name, f"puma_uncertainty.nodes.{name}", logdir / f"{name}.log", params,
+                                      node_params_file(name) if params_files else None)
+            procs[name].start()
         rclpy.init(context=context)
         node = rclpy.create_node(f"vp_client_{uuid.uuid4().hex[:8]}", context=context)
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(node)
         thread = spin_in_thread(executor)
-        session = RosSession(node, context, procs, logs)
-        from std_srvs.srv import Trigger
-        from nav_msgs.srv import GetPlan
-
         waits = [node.create_client(Trigger, "/puma_sim/reset")]
         if planner is not None:
             waits.append(node.create_client(GetPlan, "/planner/plan_velocity_profile"))
         deadline = time.monotonic() + timeout
         for cli in waits:
             while not cli.wait_for_service(timeout_sec=0.5):
-                dead = [n for n, p in procs.items() if p.poll() is not None]
+                dead = [n for n, p in procs.items() if not p.alive()]
                 if dead or time.monotonic() > deadline:
-                    why = "; ".join(f"{n}: {session.log(n)[-800:]}" for n in (dead or procs))
+                    why = "; ".join(f"{n}: {procs[n].log_tail()}" for n in (dead or procs))
                     raise RuntimeError(f"nodes not ready ({cli.srv_name}): {why}")
             node.destroy_client(cli)
-        yield session
+        yield RosSession(node, context, procs)
     finally:
         for proc in procs.values():
-            _stop(proc)
+            proc.stop(grace=5.0)
         if executor is not None:
             executor.shutdown(timeout_sec=5.0)
         if thread is not None:
