@@ -59,6 +59,7 @@ from puma_uncertainty.ros.conversions import array_to_vector3, to_duration, to_t
 from puma_uncertainty.ros.matching import wait_for_subscribers
 from puma_uncertainty.ros.parameter_client import refusals, set_parameters_request
 from puma_uncertainty.ros.qos import COMMANDS
+from puma_uncertainty.ros.service_call import call_service
 
 RESET_MODES = ("experiment", "place", "star", "line", "never")
 _TIME = re.compile(r"t = ([0-9.eE+-]+) s")
@@ -178,23 +179,9 @@ class ControlUncertaintyClient:
             elif time.monotonic() - last_change > self.wall_timeout:
                 raise TimeoutError(f"simulation time stuck at {last:.3f} s, waiting for {t:.3f} s")
 
-    def _call(self, client, request, attempt: float = 10.0):
-        """Call and wait; asked again every ``attempt`` s without an answer (a response to a client
-        the server has not matched yet is lost; pause, reset and seed are safe to repeat)."""
-        if not client.wait_for_service(timeout_sec=self.wall_timeout):
-            raise TimeoutError(f"service {client.srv_name} not available")
-        deadline = time.monotonic() + self.wall_timeout
-        while True:
-            future = client.call_async(request)
-            retry = time.monotonic() + attempt
-            while not future.done():
-                if time.monotonic() > deadline:
-                    raise TimeoutError(f"{client.srv_name} did not answer")
-                if time.monotonic() > retry:
-                    break
-                self._spin(0.002)
-            if future.done():
-                return future.result()
+    def _call(self, client, request):
+        """Call and wait, spinning with ``spin`` (ros.service_call: asked again without an answer)."""
+        return call_service(client, request, self.wall_timeout, wait=self._spin)
 
     def _checked(self, client, request):
         result = self._call(client, request)

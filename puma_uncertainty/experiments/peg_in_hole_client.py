@@ -226,15 +226,9 @@ class PegInHoleSimClient:
             self._poses.append((st.sec + 1e-9 * st.nanosec, p.x, p.y, p.z))
 
     def _call(self, client: Any, request: Any) -> Any:
-        if not client.wait_for_service(timeout_sec=self.timeout):
-            raise RuntimeError(f"service {client.srv_name} not available")
-        future = client.call_async(request)
-        deadline = time.monotonic() + self.timeout
-        while not future.done():
-            if time.monotonic() > deadline:
-                raise RuntimeError(f"service {client.srv_name} did not answer within {self.timeout:.0f} s")
-            time.sleep(0.002)
-        return future.result()
+        from puma_uncertainty.ros.service_call import call_service
+
+        return call_service(client, request, self.timeout)
 
     def _set(self, client: Any, values: dict[str, Any]) -> None:
         from puma_uncertainty.ros.parameter_client import refusals, set_parameters_request

@@ -165,24 +165,25 @@ class ClientStep:
         raise NotImplementedError
 
 
+def _call(node: Any, srv_type: Any, service: str, request: Any, timeout: float) -> Any:
+    """One call of ``service`` through a client of its own on ``node`` (spun by another thread)."""
+    from puma_uncertainty.ros.service_call import ServiceCallError, call_service
+
+    client = node.create_client(srv_type, service)
+    try:
+        return call_service(client, request, timeout)
+    except ServiceCallError as error:
+        raise SuiteError(str(error)) from None
+    finally:
+        node.destroy_client(client)
+
+
 def call_trigger(node: Any, service: str, timeout: float = 60.0) -> tuple[bool, str]:
     """Call a std_srvs/Trigger service from ``node`` (spun by another thread): (success, message)."""
     from std_srvs.srv import Trigger
 
-    client = node.create_client(Trigger, service)
-    try:
-        if not client.wait_for_service(timeout_sec=timeout):
-            raise SuiteError(f"service {service} not available")
-        future = client.call_async(Trigger.Request())
-        deadline = time.monotonic() + timeout
-        while not future.done():
-            if time.monotonic() > deadline:
-                raise SuiteError(f"service {service} did not answer within {timeout:.0f} s")
-            time.sleep(0.01)
-        response = future.result()
-        return bool(response.success), str(response.message)
-    finally:
-        node.destroy_client(client)
+    response = _call(node, Trigger, service, Trigger.Request(), timeout)
+    return bool(response.success), str(response.message)
 
 
 class LatestMessage:
@@ -279,20 +280,9 @@ def set_paused(node: Any, sim: str, paused: bool, timeout: float = 30.0) -> None
     """puma_sim's ``~/set_paused`` (std_srvs/SetBool)."""
     from std_srvs.srv import SetBool
 
-    client = node.create_client(SetBool, f"{sim}/set_paused")
-    try:
-        if not client.wait_for_service(timeout_sec=timeout):
-            raise SuiteError(f"service {sim}/set_paused not available")
-        future = client.call_async(SetBool.Request(data=paused))
-        deadline = time.monotonic() + timeout
-        while not future.done():
-            if time.monotonic() > deadline:
-                raise SuiteError(f"{sim}/set_paused did not answer")
-            time.sleep(0.01)
-        if not future.result().success:
-            raise SuiteError(f"{sim}/set_paused({paused}) failed: {future.result().message}")
-    finally:
-        node.destroy_client(client)
+    response = _call(node, SetBool, f"{sim}/set_paused", SetBool.Request(data=paused), timeout)
+    if not response.success:
+        raise SuiteError(f"{sim}/set_paused({paused}) failed: {response.message}")
 
 
 def set_parameters(node: Any, target: str, values: Mapping[str, Any], timeout: float = 30.0) -> None:
@@ -301,21 +291,10 @@ def set_parameters(node: Any, target: str, values: Mapping[str, Any], timeout: f
 
     from puma_uncertainty.ros.parameter_client import refusals, set_parameters_request
 
-    client = node.create_client(SetParameters, f"{target}/set_parameters")
-    try:
-        if not client.wait_for_service(timeout_sec=timeout):
-            raise SuiteError(f"service {target}/set_parameters not available")
-        future = client.call_async(set_parameters_request(values))
-        deadline = time.monotonic() + timeout
-        while not future.done():
-            if time.monotonic() > deadline:
-                raise SuiteError(f"{target}/set_parameters did not answer")
-            time.sleep(0.01)
-        refused = refusals(values, future.result())
-        if refused:
-            raise SuiteError(f"{target} refused parameters {dict(values)}: {refused}")
-    finally:
-        node.destroy_client(client)
+    response = _call(node, SetParameters, f"{target}/set_parameters", set_parameters_request(values), timeout)
+    refused = refusals(values, response)
+    if refused:
+        raise SuiteError(f"{target} refused parameters {dict(values)}: {refused}")
 
 
 @dataclass(frozen=True)

@@ -68,6 +68,7 @@ from puma_uncertainty.ros.draining import create_draining_subscription
 from puma_uncertainty.ros.matching import wait_for_subscribers
 from puma_uncertainty.ros.parameter_client import refusals, set_parameters_request
 from puma_uncertainty.ros.qos import COMMANDS, LATCHED, SENSOR_STREAM
+from puma_uncertainty.ros.service_call import call_service
 from puma_uncertainty.velocity_profile.model import VelocityProfile
 
 __all__ = ["TrialSeries", "VelocityProfileClient", "measure_impacts", "run_trials"]
@@ -173,15 +174,7 @@ class VelocityProfileClient:
 
     # ---------------------------------------------------------------- helpers
     def _call(self, client, request):
-        if not client.wait_for_service(timeout_sec=self.timeout):
-            raise RuntimeError(f"service {client.srv_name} not available")
-        fut = client.call_async(request)
-        deadline = time.monotonic() + self.timeout
-        while not fut.done():
-            if time.monotonic() > deadline:
-                raise RuntimeError(f"service {client.srv_name}: no answer in {self.timeout} s")
-            time.sleep(0.002)
-        return fut.result()
+        return call_service(client, request, self.timeout)
 
     def _wait(self, predicate: Callable[[], bool], what: str) -> None:
         with self._cond:

@@ -37,6 +37,7 @@ from __future__ import annotations
 import array
 import collections
 import math
+import sys
 import threading
 import time
 from typing import Any
@@ -314,12 +315,12 @@ class PumaSim(Node):
         self._build_messages()
         self.steps_done = 0
         self._logged_trip: tuple[float, float] | None = None
-        self._thread = threading.Thread(target=self._run, name="puma_sim", daemon=True)
-        self._thread.start()
         self.get_logger().info(
             f"puma_sim: physics {self.sim.config.physics_rate:g} Hz, control {self.sim.config.control_rate:g} Hz, "
             f"real_time_factor {self.params['real_time_factor']:g}, noise {self.sim.config.noise_model}, "
             f"seed {self.params['seed']}{', paused' if self._paused else ''}")
+        self._thread = threading.Thread(target=self._run, name="puma_sim", daemon=True)
+        self._thread.start()
 
     # ------------------------------------------------------------------ parameters
 
@@ -618,7 +619,14 @@ def _set_pose(pose: Any, values: Any) -> None:
     pp.x, pp.y, pp.z, o.x, o.y, o.z, o.w = values
 
 
+# The simulation thread holds the GIL but for its C calls; every time the executor thread waits
+# (rcl_wait, a syscall) it needs it back and waits up to the switch interval: at CPython's 5 ms a
+# service call took ~80 ms, and the logger's caller lookup (thousands of lstat) 30 s at start-up.
+GIL_SWITCH_INTERVAL = 5e-4   # [s]
+
+
 def main(args: list[str] | None = None) -> int:
+    sys.setswitchinterval(GIL_SWITCH_INTERVAL)
     return run_node(PumaSim, args)
 
 
