@@ -40,6 +40,7 @@ from typing import Any
 
 import numpy as np
 
+from puma_uncertainty.estimation.runs import STAMP_TOLERANCE
 from puma_uncertainty.experiments.step_api import (ClientStep, Context, LatestMessage, OwnNode, StepResult,
                                                    SuiteError, _estimator_config, _places, estimate_results,
                                                    sim_parameters)
@@ -51,6 +52,11 @@ writer's SENSOR_STREAM history."""
 POSE_RATE = 50.0  # [Hz] tool_pose of the control simulators: every 20 physics steps
 CLOCK_RATE = 10.0  # [Hz] /clock: the client paces batches half a second ahead, each wake-up costs
 JOINT_STATE_RATE = 10.0  # [Hz] nobody reads joint_states here: fewer messages, a faster sim
+
+
+def _stationary_window(protocol: Any) -> float:
+    """The estimators' stationary window [s]: the hold before each line, at most 0.5 s."""
+    return min(0.5, protocol.hold)
 
 
 def star_seed(master: int, place_index: int, repetition: int) -> int:
@@ -106,7 +112,7 @@ class ControlStep(ClientStep):
         out = []
         for ns in namespaces(int(options.get("sims", 1))):
             out.append(OwnNode("puma_sim", ns, dict(sim), (f"/{ns}/puma_sim/reset", f"/{ns}/puma_sim/set_paused")))
-            est: dict[str, Any] = {"stationary_window": min(0.5, protocol.hold)}
+            est: dict[str, Any] = {"stationary_window": _stationary_window(protocol)}
             if work is not None:
                 est["state_file"] = str(Path(work) / "data" / self.name / f"{ns}_samples.npz")
             out.append(OwnNode("uncertainty_estimator", ns, est, (f"/{ns}/uncertainty_estimator/fit",)))
@@ -219,7 +225,7 @@ class ControlStep(ClientStep):
         commanded.sort(key=lambda c: c.line.index)
         segments.sort(key=lambda s: s["keys"][0])
         client_module.save_commanded(commanded, context.data_dir(self.name) / "commanded_lines.json")
-        missing = self.missing_poses(samples, segments)
+        missing = self.missing_poses(samples, segments, _stationary_window(protocol))
         config = _estimator_config(context.node_parameters.get(f"{spaces[0]}/uncertainty_estimator", {}))
         estimate, runs, data = self.merged_estimate(samples, segments, config)
         from puma_uncertainty.ros.estimate_message import estimate_key_values
@@ -275,16 +281,19 @@ class ControlStep(ClientStep):
             time.sleep(0.2)
 
     @staticmethod
-    def missing_poses(samples: Mapping[str, tuple], segments: Sequence[Mapping[str, Any]]) -> int:
-        """Poses a star should have (one every 1 / POSE_RATE s from its reset to its end) but that the
-        estimator did not get: 0 unless a stream lost messages (then the numbers may depend on N)."""
+    def missing_poses(samples: Mapping[str, tuple], segments: Sequence[Mapping[str, Any]], window: float) -> int:
+        """Poses of the lines' stationary windows (the ``window`` [s] up to each line's start, both
+        ends in, one every 1 / POSE_RATE s) that the estimator does not hold: 0 unless a stream
+        lost messages (then the numbers may depend on N).  Only these windows are counted: the
+        estimator keeps them whatever it drops (estimation.runs.usable_poses)."""
+        per_window = int(round(window * POSE_RATE)) + 1
         missing = 0
         for seg in segments:
-            pt = np.round(np.asarray(samples[seg["namespace"]][2]) * 1e9).astype(np.int64)
-            base, end = int(round(seg["t_base"] * 1e9)), int(round(seg["t_end"] * 1e9))
-            have = int(((pt > base) & (pt <= end)).sum())
-            expected = int(round((seg["t_end"] - seg["t_base"]) * POSE_RATE))
-            missing += max(0, expected - have)
+            pt = np.sort(np.asarray(samples[seg["namespace"]][2], dtype=float))
+            for t0 in seg["starts"]:
+                have = int(np.searchsorted(pt, t0 + STAMP_TOLERANCE, side="right")
+                           - np.searchsorted(pt, t0 - window - STAMP_TOLERANCE, side="left"))
+                missing += max(0, per_window - have)
         return missing
 
     @staticmethod
