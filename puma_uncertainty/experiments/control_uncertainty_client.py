@@ -12,7 +12,8 @@ Synchronised to SIMULATION time only, so the sim may run as fast as it can (``re
 the control period, so a line starts exactly at its stamp).  At the start of a *segment* (the
 lines between two resets) the client pauses the sim with ``<sim>/set_paused`` (std_srvs/SetBool;
 its answer says the exact time it stopped at), publishes the first ``batches_ahead`` batches of
-``batch_lines`` lines, waits until the subscribers have them, and resumes it.  From then on it
+``batch_lines`` lines, waits until the subscribers have them and puma_sim's answer says it
+holds them all (``N commands queued``), and resumes it.  From then on it
 never pauses: whenever the clock (``/clock``, rosgraph_msgs/Clock) passes the start of a batch it
 publishes the batch ``batches_ahead`` further on, a whole batch ahead of the simulation; only if
 the simulation ever came within ``margin`` s of a stamp not yet published (a stalled client) does
@@ -63,6 +64,7 @@ from puma_uncertainty.ros.service_call import call_service
 
 RESET_MODES = ("experiment", "place", "star", "line", "never")
 _TIME = re.compile(r"t = ([0-9.eE+-]+) s")
+_QUEUED = re.compile(r"(\d+) commands queued")
 
 
 @dataclass(frozen=True)
@@ -107,7 +109,7 @@ class ControlUncertaintyClient:
     def __init__(self, node: Node, sim_name: str = "puma_sim", cmd_vel_topic: str = "cmd_vel",
                  trajectory_topic: str = "joint_trajectory", clock_topic: str = "/clock",
                  spin: Callable[[float], None] | None = None, lead: float = 0.2, setpoint_period: float = 0.4,
-                 wall_timeout: float = 60.0, pause: bool = True, delivery_delay: float = 0.05,
+                 wall_timeout: float = 60.0, pause: bool = True,
                  batch_lines: int = 16, batches_ahead: int = 2, grid: float = 0.02, first_move_time: float = 1.0,
                  margin: float = 0.5) -> None:
         for name, value in (("lead", lead), ("margin", margin)):
@@ -138,7 +140,8 @@ class ControlUncertaintyClient:
         sim = "/" + sim_name.strip("/")
         self.reset_client = node.create_client(Trigger, f"{sim}/reset")
         self.pause = pause
-        self.delivery_delay = delivery_delay
+        self.queued: int | None = None
+        """how many commands puma_sim held queued at the last pause or resume (from its answer)"""
         self.pause_client = node.create_client(SetBool, f"{sim}/set_paused")
         self.param_client = node.create_client(SetParameters, f"{sim}/set_parameters")
         self.pauses = 0
@@ -201,10 +204,13 @@ class ControlUncertaintyClient:
         return result.message
 
     def set_paused(self, paused: bool) -> float | None:
-        """Pause or resume; the simulation time it happened at (from the answer), if given."""
+        """Pause or resume; the simulation time it happened at (from the answer), if given
+        (:attr:`queued` is updated from it too)."""
         result = self._checked(self.pause_client, SetBool.Request(data=paused))
         if paused:
             self.pauses += 1
+        match = _QUEUED.search(result.message)
+        self.queued = int(match.group(1)) if match else None
         return self._time_of(result.message)
 
     def set_seed(self, seed: int) -> None:
@@ -214,12 +220,23 @@ class ControlUncertaintyClient:
         if refused:
             raise RuntimeError(f"puma_sim refused seed={seed}: {refused}")
 
-    def _delivered(self) -> None:
-        """Until every subscriber has acknowledged what was published (bounded), then a moment for
-        puma_sim's callbacks to queue it."""
+    def _delivered(self, expected: int) -> None:
+        """Until every subscriber has acknowledged what was published and the paused puma_sim says
+        it holds ``expected`` commands (its callbacks queue them after the acknowledgement), bounded."""
         for pub in (self.cmd_vel, self.trajectory):
             pub.wait_for_all_acked(timeout=__import__("rclpy").duration.Duration(seconds=self.wall_timeout))
-        time.sleep(self.delivery_delay)
+        deadline = time.monotonic() + self.wall_timeout
+        while True:
+            result = self._checked(self.pause_client, SetBool.Request(data=True))   # (paused already)
+            match = _QUEUED.search(result.message)
+            if match is None:
+                raise RuntimeError(f"{self.pause_client.srv_name}: no queue length in {result.message!r}")
+            if int(match.group(1)) >= expected:
+                return
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"puma_sim queued {match.group(1)} of {expected} commands within "
+                                   f"{self.wall_timeout} s")
+            self._spin(0.002)
 
     # ------------------------------------------------------------------ commanding
     def _publish_trajectory(self, q: np.ndarray, stamp: float, move_time: float,
@@ -254,12 +271,14 @@ class ControlUncertaintyClient:
             t = t1 + self.grid  # the stop takes effect, then the next move
         return out
 
-    def _publish_plan(self, planned: Sequence[_Planned], protocol: ControlUncertaintyProtocol) -> None:
+    def _publish_plan(self, planned: Sequence[_Planned], protocol: ControlUncertaintyProtocol) -> int:
+        """Publish the lines' commands; how many (each a queued command in puma_sim)."""
         for p in planned:
             self._publish_trajectory(p.line.q_start, p.t_traj, p.move_time, protocol.joint_names)
             for stamp in p.setpoints:
                 self._publish_twist(p.line.velocity, stamp)
             self._publish_twist(np.zeros(3), p.t1)
+        return sum(len(p.setpoints) + 2 for p in planned)
 
     def run_segment(self, lines: Sequence[Line], protocol: ControlUncertaintyProtocol, reset: bool = True,
                     seed: int | None = None,
@@ -274,9 +293,11 @@ class ControlUncertaintyClient:
             paused = True
         if seed is not None:
             self.set_seed(seed)
+        queued = self.queued or 0   # (what the pause found queued; a reset clears it)
         if reset:
             message = self.reset_sim()
             t_base = self._time_of(message)
+            queued = 0
         if t_base is None:
             t_base = self.sim_time()
         self.last_segment_base = t_base
@@ -285,10 +306,10 @@ class ControlUncertaintyClient:
         batches = [planned[i:i + self.batch_lines] for i in range(0, len(planned), self.batch_lines)]
         published = 0
         while published < min(self.batches_ahead, len(batches)):
-            self._publish_plan(batches[published], protocol)
+            queued += self._publish_plan(batches[published], protocol)
             published += 1
         if paused:
-            self._delivered()
+            self._delivered(queued)
             self.set_paused(False)
         for k, batch in enumerate(batches):
             if k > 0:  # batch k begins: queue the one batches_ahead - 1 further on, a batch ahead of the sim
@@ -298,9 +319,9 @@ class ControlUncertaintyClient:
                 late = self.pause and self.sim_time() > upcoming[0].t_traj - self.margin
                 if late:  # the client fell behind: hold the simulation while it catches up
                     self.set_paused(True)
-                self._publish_plan(upcoming, protocol)
+                sent = self._publish_plan(upcoming, protocol)
                 if late:
-                    self._delivered()
+                    self._delivered((self.queued or 0) + sent)
                     self.set_paused(False)
                 published += 1
             for p in batch:
