@@ -39,7 +39,6 @@ from __future__ import annotations
 
 import json
 import math
-import re
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -61,10 +60,9 @@ from puma_uncertainty.ros.matching import wait_for_subscribers
 from puma_uncertainty.ros.parameter_client import refusals, set_parameters_request
 from puma_uncertainty.ros.qos import COMMANDS
 from puma_uncertainty.ros.service_call import call_service
+from puma_uncertainty.ros.sim_answers import answer_queued, answer_time, wait_queued
 
 RESET_MODES = ("experiment", "place", "star", "line", "never")
-_TIME = re.compile(r"t = ([0-9.eE+-]+) s")
-_QUEUED = re.compile(r"(\d+) commands queued")
 
 
 @dataclass(frozen=True)
@@ -192,14 +190,9 @@ class ControlUncertaintyClient:
             raise RuntimeError(f"{client.srv_name} failed: {result.message}")
         return result
 
-    @staticmethod
-    def _time_of(message: str) -> float | None:
-        match = _TIME.search(message)
-        return float(match.group(1)) if match else None
-
     def reset_sim(self) -> str:
         result = self._checked(self.reset_client, Trigger.Request())
-        t = self._time_of(result.message)
+        t = answer_time(result.message)
         self._sim_time = t  # the reset's own time (the clock is kept); None: the next /clock tells
         return result.message
 
@@ -209,9 +202,8 @@ class ControlUncertaintyClient:
         result = self._checked(self.pause_client, SetBool.Request(data=paused))
         if paused:
             self.pauses += 1
-        match = _QUEUED.search(result.message)
-        self.queued = int(match.group(1)) if match else None
-        return self._time_of(result.message)
+        self.queued = answer_queued(result.message)
+        return answer_time(result.message)
 
     def set_seed(self, seed: int) -> None:
         """puma_sim's ``seed`` parameter (takes effect at the next reset)."""
@@ -225,18 +217,8 @@ class ControlUncertaintyClient:
         it holds ``expected`` commands (its callbacks queue them after the acknowledgement), bounded."""
         for pub in (self.cmd_vel, self.trajectory):
             pub.wait_for_all_acked(timeout=__import__("rclpy").duration.Duration(seconds=self.wall_timeout))
-        deadline = time.monotonic() + self.wall_timeout
-        while True:
-            result = self._checked(self.pause_client, SetBool.Request(data=True))   # (paused already)
-            match = _QUEUED.search(result.message)
-            if match is None:
-                raise RuntimeError(f"{self.pause_client.srv_name}: no queue length in {result.message!r}")
-            if int(match.group(1)) >= expected:
-                return
-            if time.monotonic() > deadline:
-                raise TimeoutError(f"puma_sim queued {match.group(1)} of {expected} commands within "
-                                   f"{self.wall_timeout} s")
-            self._spin(0.002)
+        wait_queued(lambda: self._checked(self.pause_client, SetBool.Request(data=True)).message, expected,
+                    self.wall_timeout, self._spin)
 
     # ------------------------------------------------------------------ commanding
     def _publish_trajectory(self, q: np.ndarray, stamp: float, move_time: float,
@@ -296,7 +278,7 @@ class ControlUncertaintyClient:
         queued = self.queued or 0   # (what the pause found queued; a reset clears it)
         if reset:
             message = self.reset_sim()
-            t_base = self._time_of(message)
+            t_base = answer_time(message)
             queued = 0
         if t_base is None:
             t_base = self.sim_time()

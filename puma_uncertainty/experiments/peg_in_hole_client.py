@@ -43,7 +43,6 @@ from __future__ import annotations
 
 import json
 import math
-import re
 import threading
 import time
 from dataclasses import asdict, dataclass, field
@@ -54,6 +53,7 @@ import numpy as np
 from puma_uncertainty.peg_in_hole.geometry import Scene
 from puma_uncertainty.peg_in_hole.trials import PegModel
 from puma_uncertainty.robot import puma560
+from puma_uncertainty.ros.sim_answers import answer_time
 
 __all__ = ["PlaneMap", "SimTrials", "TrialRecord", "PegInHoleSimClient", "run_sim_trials", "run_trials",
            "binomial_agreement"]
@@ -347,10 +347,9 @@ class PegInHoleSimClient:
             raise RuntimeError(f"start {p_start.round(4).tolist()} m not reachable with the tool pointing down")
         self._pause(True)
         result = self._call(self._reset_cli, Trigger.Request())
-        found = re.search(r"t = ([0-9.eE+-]+)", result.message)
-        if not result.success or found is None:
+        t_r = answer_time(result.message)
+        if not result.success or t_r is None:
             raise RuntimeError(f"{self._sim}/reset failed: {result.message}")
-        t_r = float(found.group(1))
         with self._lock:
             self._poses = []
         traj = JointTrajectory(joint_names=list(JOINT_NAMES))

@@ -581,11 +581,10 @@ class VelocityProfileStep(ClientStep):
         """The tool's home pose, from ground truth: the first ``/ground_truth/tool_pose`` stamped at
         or after a ``/puma_sim/reset``.  Not the measured ``tool_pose``: its noise, read at a
         wall-clock-dependent moment, made the goal (and Psi{S}) differ between runs of one seed."""
-        import re
-
         from geometry_msgs.msg import PoseStamped
 
         from puma_uncertainty.ros.qos import SENSOR_STREAM
+        from puma_uncertainty.ros.sim_answers import answer_time
 
         truth = LatestMessage(context.node, PoseStamped, "/ground_truth/tool_pose", SENSOR_STREAM)
         try:
@@ -593,8 +592,7 @@ class VelocityProfileStep(ClientStep):
             ok, message = call_trigger(context.node, "/puma_sim/reset")
             if not ok:
                 raise SuiteError(f"/puma_sim/reset failed: {message}")
-            found = re.search(r"t = ([0-9.eE+-]+) s", message)
-            t_reset = float(found.group(1)) if found else None
+            t_reset = answer_time(message)
             deadline = time.monotonic() + timeout
             seen = truth.count
             while True:

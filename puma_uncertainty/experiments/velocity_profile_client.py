@@ -46,7 +46,6 @@ from __future__ import annotations
 
 import contextlib
 import math
-import re
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -69,6 +68,7 @@ from puma_uncertainty.ros.matching import wait_for_subscribers
 from puma_uncertainty.ros.parameter_client import refusals, set_parameters_request
 from puma_uncertainty.ros.qos import COMMANDS, LATCHED, SENSOR_STREAM
 from puma_uncertainty.ros.service_call import call_service
+from puma_uncertainty.ros.sim_answers import answer_time, wait_queued
 from puma_uncertainty.velocity_profile.model import VelocityProfile
 
 __all__ = ["TrialSeries", "VelocityProfileClient", "measure_impacts", "run_trials"]
@@ -76,8 +76,6 @@ __all__ = ["TrialSeries", "VelocityProfileClient", "measure_impacts", "run_trial
 # The robot's reaction delay [s sim] from the wrench sample that shows the contact to the hold
 # command taking effect (the paper's "internal delays"): puma_sim's guard_delay.
 REACTION_DELAY = 0.02
-_RESET_TIME = re.compile(r"t = ([0-9.eE+-]+) s")
-_QUEUED = re.compile(r"(\d+) commands queued")
 
 
 class VelocityProfileClient:
@@ -275,40 +273,33 @@ class VelocityProfileClient:
         if refused:
             raise RuntimeError(f"puma_sim refused {values}: {refused}")
 
-    def _set_paused(self, paused: bool) -> int:
-        """Pause or resume puma_sim; how many commands it holds queued (from its answer)."""
+    def _set_paused(self, paused: bool) -> str:
+        """Pause or resume puma_sim; its answer (ros.sim_answers reads it)."""
         res = self._call(self._pause_cli, SetBool.Request(data=paused))
         if not res.success:
             raise RuntimeError(f"puma_sim set_paused({paused}) failed: {res.message}")
-        match = _QUEUED.search(res.message)
-        if match is None:
-            raise RuntimeError(f"puma_sim set_paused({paused}): no queue length in its answer {res.message!r}")
-        return int(match.group(1))
+        return res.message
 
     def _delivered(self, count: int) -> None:
         """Until every subscriber acknowledged the commands and the paused puma_sim holds ``count``
         of them (its callbacks queue them after the acknowledgement), bounded by the timeout."""
         from rclpy.duration import Duration
         self._cmd.wait_for_all_acked(timeout=Duration(seconds=self.timeout))
-        deadline = time.monotonic() + self.timeout
-        while (queued := self._set_paused(True)) < count:
-            if time.monotonic() > deadline:
-                raise RuntimeError(f"puma_sim queued {queued} of the {count} commands within {self.timeout} s")
-            time.sleep(0.002)
+        wait_queued(lambda: self._set_paused(True), count, self.timeout)
 
     def _reset(self) -> float:
         """Reset puma_sim; the sim time [s] of the reset (stamps up to it are ignored from now on)."""
         res = self._call(self._reset_cli, Trigger.Request())
         if not res.success:
             raise RuntimeError(f"puma_sim reset failed: {res.message}")
-        match = _RESET_TIME.search(res.message)
-        if match is None:
+        t_reset = answer_time(res.message)
+        if t_reset is None:
             raise RuntimeError(f"puma_sim reset: no time in its answer {res.message!r}")
         with self._lock:
             self._wrenches.clear()
             self._positions.clear()
             # messages from before the reset may still be on their way: ignore them
-            self._since = float(match.group(1))
+            self._since = t_reset
         return self._since
 
     # ---------------------------------------------------------------- one trial
