@@ -17,7 +17,9 @@ import math
 import signal
 import threading
 import time
+from typing import Any
 
+import numpy as np
 import pytest
 
 pytest.importorskip("rclpy")
@@ -237,6 +239,8 @@ def test_planner_restart_rereads_the_latest_estimate(harness, tmp_path):
 
 
 def test_puma_sim_restart_is_picked_up_by_recorder_and_estimator(harness, tmp_path):
+    """A puma_sim killed and started again (at another home, so that its poses are told apart by
+    position: the recorder may need seconds to match a new publisher, and both clocks start at 0)."""
     from std_srvs.srv import Trigger
 
     from puma_uncertainty.bag.reader import read_messages
@@ -257,19 +261,26 @@ def test_puma_sim_restart_is_picked_up_by_recorder_and_estimator(harness, tmp_pa
         status = rt.Collector(h, {"/recorder/status": "diagnostic_msgs/msg/DiagnosticArray"})
         try:
             deadline = time.monotonic() + 30
-            while poses.count("/tool_pose") < 50 or not _recorded(status, "/tool_pose"):
+            while poses.count("/tool_pose") < 50 or _recorded(status, "/tool_pose") == 0:
                 assert time.monotonic() < deadline, "no tool_pose from puma_sim in the recorder (its ~/status)"
                 time.sleep(0.05)
+            first_home = _position(poses.since("/tool_pose")[-1])
             code = sim.stop(signal.SIGTERM)
             assert not clean_exit(sim, code), clean_exit(sim, code)
-            restart = time.monotonic()
+            sim.parameters["home"] = RESTART_HOME
             sim.start()
             h.wait_for_node("puma_sim", 90.0, sim, READY["puma_sim"])
+            # the restart took seconds: the recorder has long taken what the first puma_sim sent
+            recorded_before = _recorded(status, "/tool_pose")
             deadline = time.monotonic() + 30
-            while len(poses.since("/tool_pose", restart)) < 50:
-                assert time.monotonic() < deadline, "no tool_pose after the restart"
+            while (_recorded(status, "/tool_pose") < recorded_before + 50
+                   or sum(_moved(m, first_home) for m in poses.since("/tool_pose")) < 50):
+                assert time.monotonic() < deadline, (
+                    f"the recorder counts {_recorded(status, '/tool_pose') - recorded_before} tool_pose "
+                    f"since puma_sim's restart, this test received "
+                    f"{sum(_moved(m, first_home) for m in poses.since('/tool_pose'))}; the recorder's log:\n"
+                    f"{rec.stderr()[-3000:]}")
                 time.sleep(0.05)
-            time.sleep(1.0)
         finally:
             poses.close()
             status.close()
@@ -278,21 +289,32 @@ def test_puma_sim_restart_is_picked_up_by_recorder_and_estimator(harness, tmp_pa
         assert res is not None, "the estimator stopped answering after puma_sim's restart"
         code = rec.stop(signal.SIGINT)
         assert not clean_exit(rec, code), clean_exit(rec, code)
-    # the restarted puma_sim's clock starts again from zero: its first pose is the first stamp that
-    # goes back (receive times would not do: a recorder behind its queue stamps old poses late)
-    stamps = [m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for _, _, _, m in read_messages(bag, ["/tool_pose"])]
-    before = next((i + 1 for i in range(len(stamps) - 1) if stamps[i + 1] < stamps[i]), len(stamps))
-    after = len(stamps) - before
-    assert before >= 1, "no tool_pose recorded before the restart"
-    assert after >= 20, f"the recorder holds {after} tool_pose of the restarted puma_sim"
+    moved = [_moved(m, first_home) for _, _, _, m in read_messages(bag, ["/tool_pose"])]
+    assert moved.count(False) >= 1, "no tool_pose recorded before the restart"
+    assert moved.count(True) >= 50, f"the recorder holds {moved.count(True)} tool_pose of the restarted puma_sim"
+    assert moved == sorted(moved), "poses of the two puma_sim runs are interleaved in the bag"
 
 
-def _recorded(status: "rt.Collector", topic: str) -> bool:
-    """Whether the recorder's latest ~/status counts messages of ``topic``."""
+# The PUMA's home with the waist turned by 0.3 rad: the tool tip ~0.1 m away from the default's.
+RESTART_HOME = [0.3, 0.7853981633974483, -3.141592653589793, 0.0, -0.7853981633974483, 0.0]
+
+
+def _position(pose: Any) -> np.ndarray:
+    p = pose.pose.pose.position
+    return np.array([p.x, p.y, p.z])
+
+
+def _moved(pose: Any, first_home: np.ndarray) -> bool:
+    """Whether ``pose`` is 5 cm or more from the first home's tool tip (the sensor noise: 0.2 mm)."""
+    return bool(np.linalg.norm(_position(pose) - first_home) > 0.05)
+
+
+def _recorded(status: "rt.Collector", topic: str) -> int:
+    """The messages of ``topic`` the recorder's latest ~/status counts."""
     from puma_uncertainty.ros.status import status_counts
 
     latest = status.since("/recorder/status")
-    return status_counts(latest[-1] if latest else None).get(topic, 0) > 0
+    return status_counts(latest[-1] if latest else None).get(topic, 0)
 
 
 def test_puma_sim_physics_that_would_blow_up(harness, tmp_path):
