@@ -33,5 +33,8 @@ def test_plane_map_of_the_sim_client():
     assert m["sigma_m"] ** 2 * 0.05 == pytest.approx(0.05 ** 2 * 0.03)
     poly = np.array(pm.fixture_polygon(ps.scene("notch"))).reshape(-1, 2)
     assert len(poly) == 8 and math.isclose(poly[:, 1].max(), 0.05 * 0.0 - 0.005, abs_tol=1e-9)
+    # the 2-D model's world is exact: whatever environment noise puma_sim had is switched off
+    params = pm.sim_parameters(ps.scene("notch"), ps.PAPER_MODEL)
+    assert params["sigma_w0"] == params["sigma_w"] == params["sigma_w_slope"] == 0.0
     with pytest.raises(ValueError):
         PlaneMap(scale=0.0)

@@ -26,8 +26,10 @@ from puma_uncertainty.peg_in_hole import paper_setting as ps
 from puma_uncertainty.ros.spinning import spin_in_thread
 
 N_TRIALS = 30
+# sigma_w0: the suite's velocity-profile world (its fixtures scattered by 1 cm at each reset), which
+# the peg client must switch off: the 2-D model plans for fixtures where they are drawn
 SIM_ARGS = {"real_time_factor": "0.0", "publish_rate": "50.0", "joint_state_rate": "10.0", "clock_rate": "10.0",
-            "seed": "5"}
+            "seed": "5", "sigma_w0": "0.01"}
 
 
 @pytest.fixture

@@ -338,3 +338,19 @@ def test_step_registry_and_helpers() -> None:
 
     assert _jsonable({"a": np.float64(1.5), "b": np.arange(2), "c": (Path("x"),)}) == {"a": 1.5, "b": [0, 1],
                                                                                        "c": ["x"]}
+
+
+def test_the_peg_in_hole_step_plans_as_the_planner_node() -> None:
+    """The 2-D plan of the report uses the planner node's settings, and at the suite's default
+    seed it beats heading straight (with the paper's N = 200 the same seed planned Psi 0.38)."""
+    from puma_uncertainty.experiments import peg_in_hole as protocol
+    from puma_uncertainty.experiments.suite import DEFAULT_OPTIONS, peg_planning_settings
+    from puma_uncertainty.peg_in_hole import paper_setting as ps
+
+    defaults = peg_planning_settings({})
+    assert defaults == {"estimator": "ring", "n_samples": 10_000, "n_grid": 72, "max_steps": 6}
+    assert peg_planning_settings({"peg_in_hole.n_samples": 500, "velocity_profile.v_max": 1.0})["n_samples"] == 500
+    result = protocol.run(ps.scene("notch"), ps.PAPER_MODEL, n_trials=1000, n_predict=20_000,
+                          seed=DEFAULT_OPTIONS["seed"], **defaults)
+    assert abs(result.agreement_z) <= 3.0
+    assert result.improvement_z > 5.0, result.as_dict()

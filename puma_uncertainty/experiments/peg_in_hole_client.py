@@ -26,15 +26,18 @@ would tie the simulation clock to the client's wall clock instead of the timing 
 **A trial.**  Pause the sim, ``~/reset`` (its answer gives the sim time t_r), draw the start
 offset from N(0, sigma_0^2 I) with the client's seeded RNG (the paper's start drawn from
 N(q_t, sigma_t^2)), queue a ``joint_trajectory`` (IK, tool pointing down) through a point
-12 cm above the start to the start, then the moves' ``cmd_vel`` (each re-sent every
+12 cm above the start to the start, ``settle`` s to come to rest there (the arm lags the
+linear joint-space path by up to ~0.1 s: 0.1 s left 2 of 300 starts more than 1 mm off, 0.2 s
+none more than 1 um), then the moves' ``cmd_vel`` (each re-sent every
 ``resend`` s of sim time, shorter than ``cmd_vel_timeout``), all stamped after t_r; resume.  The
 trial ends at the first *stick*, the guarded move's termination predicate of the 2-D model:
 the ground-truth tool axis stays within ``stuck_eps`` plan units for ``stuck_window`` s of sim
 time; or after the last move.  It **succeeds when it ended stuck on the goal edge** (within
 ``goal_tol`` plan units of it, judged from ``ground_truth/tool_pose`` mapped back to the plan).
 What follows the first stick is dropped (``cmd_vel`` stamped zero clears the queue).  The
-client sets puma_sim's parameters (compliant, the plan's mu, sigma_m, the fixture) and the
-planner's (geometry, mu, v, dt, sigma_c = sigma_0, sigma_m), and restores puma_sim's at the end.
+client sets puma_sim's parameters (compliant, the plan's mu, sigma_m, the fixture, no
+environment noise) and the planner's (geometry, mu, v, dt, sigma_c = sigma_0, sigma_m), and
+restores puma_sim's at the end.
 Any real_time_factor works (0 = as fast as possible): nothing depends on the client's timing, and
 puma_sim's ``seed`` is set per trial (from the client's seed and the trial's index; restored at
 the end), so a run is reproducible whatever the latencies.
@@ -113,9 +116,15 @@ class PlaneMap:
         return [float(c) for c in (self.scale * v).ravel()]
 
     def sim_parameters(self, scene: Scene, model: PegModel) -> dict[str, Any]:
-        """puma_sim parameters of the task (the fixture at the next ~/reset, the rest at once)."""
+        """puma_sim parameters of the task (the fixture at the next ~/reset, the rest at once).
+
+        The fixtures stay where they are put (no environment noise): the 2-D model's uncertainty
+        is the start's and the control's only, and a fixture scattered by another step's sigma_w0
+        (1 cm in the suite's velocity-profile world, 0.2 plan units) is a task it does not plan for.
+        """
         return {"compliant": True, "friction_coefficient": float(model.mu),
                 "sigma_m": float(self.sim_model(model)["sigma_m"]), "table_height": float(self.table_height),
+                "sigma_w0": 0.0, "sigma_w": 0.0, "sigma_w_slope": 0.0,
                 "hole_enabled": True, "hole_polygon": self.fixture_polygon(scene),
                 "hole_position": [float(c) for c in self.origin], "hole_height": float(self.hole_height),
                 "hole_yaw": 0.0}
@@ -190,7 +199,7 @@ class PegInHoleSimClient:
 
     def __init__(self, node: Any, plane: PlaneMap | None = None, sim: str = "/puma_sim", planner: str = "/planner",
                  hold_moves: int = 10, stuck_window: float = 0.2, stuck_eps: float = 0.01, goal_tol: float = 0.05,
-                 lead: float = 0.2, approach_time: float = 1.0, settle: float = 0.1, resend: float = 0.25,
+                 lead: float = 0.2, approach_time: float = 1.0, settle: float = 0.25, resend: float = 0.25,
                  timeout: float = 60.0) -> None:
         from geometry_msgs.msg import PoseStamped, TwistStamped
         from nav_msgs.srv import GetPlan
@@ -370,23 +379,23 @@ class PegInHoleSimClient:
         stuck, end = self._watch(t0, t_end)
         self._send((0.0, 0.0), 0.0)  # now: drop what is still queued
         t_s, x, y, z = end
-        first = self._first_at(t0)
+        first = self._last_until(t0)
         if first is None or np.hypot(first[1] - p_start[0], first[2] - p_start[1]) > 1e-3:
             raise RuntimeError(f"trial {index}: the tool was not at the start {p_start.round(4).tolist()} m when the "
                                f"moves began (got {None if first is None else np.round(first[1:], 4).tolist()}): "
-                               "commands arrived late?")
+                               "commands arrived late, or the approach had not settled?")
         q_end = plane.to_plan(np.array([x, y]))
         success = stuck and bool(scene.on_goal(q_end[None], self.goal_tol)[0])
         moves = min(len(schedule), int((t_s - t0) // dt) + 1)
         return TrialRecord(index, q0.tolist(), list(first[1:]), q_end.tolist(), [x, y, z], stuck, success,
                            t_s - t0, moves)
 
-    def _first_at(self, t0: float) -> tuple[float, float, float, float] | None:
+    def _last_until(self, t0: float) -> tuple[float, float, float, float] | None:
+        """The last pose stamped at or before ``t0``: where the tool was when the moves began (the
+        next one may lie up to a publishing period into the first move)."""
         with self._lock:
-            for pose in self._poses:
-                if pose[0] >= t0 - 1e-9:
-                    return pose
-        return None
+            before = [pose for pose in self._poses if pose[0] <= t0 + 1e-9]
+        return before[-1] if before else None
 
     def _watch(self, t0: float, t_end: float) -> tuple[bool, tuple[float, float, float, float]]:
         """Wait for the first stick after t0 (or t_end + window): (stuck, the pose that ended it)."""

@@ -743,10 +743,11 @@ class PegInHoleStep(ClientStep):
         trials, samples = int(options["peg_in_hole_trials"]), int(options["peg_in_hole_samples"])
         sim_trials = int(options.get("peg_in_hole_sim_trials", trials))
         scene, model = paper_setting.scene(self.geometry), paper_setting.PAPER_MODEL
+        planning = peg_planning_settings(_planner_file_parameters())
         context.progress.total(2 + sim_trials)
-        context.log(f"planning on {self.geometry}: {samples} samples, {trials} 2-D trials")
+        context.log(f"planning on {self.geometry} as the planner node does ({planning}), {trials} 2-D trials")
         comparison = protocol.run(scene, model, n_trials=trials, n_predict=max(20 * trials, 2000),
-                                  n_samples=samples, seed=context.seed)
+                                  seed=context.seed, **planning)
         context.progress.advance(2)
         context.progress.note(predicted=comparison.predicted, measured_2d=comparison.measured)
         # the client spins its own node on rclpy's default context: one without signal handlers
@@ -768,12 +769,15 @@ class PegInHoleStep(ClientStep):
              "successes": int(round(comparison.straight * trials)), "measured": comparison.straight},
         ]
         if sim is not None:
-            rows.append({"name": "success-probability plan, puma_sim", "predicted": comparison.predicted,
+            # the plan puma_sim ran is the planner node's, predicted by the client for that plan
+            rows.append({"name": "success-probability plan, puma_sim", "predicted": sim.predicted,
                          "trials": sim.trials, "successes": sim.successes, "measured": sim.rate})
         data = context.data_dir(self.name)
         (data / "comparison.json").write_text(json.dumps(
             {**comparison.as_dict(), "sim": None if sim is None else
-             {"successes": sim.successes, "trials": sim.trials, "finals": sim.finals}}, indent=1, default=float))
+             {"successes": sim.successes, "trials": sim.trials, "finals": sim.finals, "predicted": sim.predicted,
+              "predicted_se": sim.predicted_se, "directions": sim.directions, "waypoints": sim.waypoints}},
+            indent=1, default=float))
         figures = {}
         try:
             from puma_uncertainty.figures import peg_in_hole as peg_figures
@@ -784,15 +788,37 @@ class PegInHoleStep(ClientStep):
         except Exception as failure:  # a figure must not lose the numbers
             context.log(f"peg-in-hole figure failed: {failure}")
         results = {"planners": rows, "details": {
-            "geometry": self.geometry, "Monte-Carlo samples (eq. 13)": samples,
+            "geometry": self.geometry, "planning estimator (as the planner node)": planning["estimator"],
+            "planning samples per decision": planning["n_samples"], "Monte-Carlo points of eq. 13 (figure)": samples,
             "predicted standard error": comparison.predicted_se, "agreement z": comparison.agreement_z,
             "improvement over straight z": comparison.improvement_z,
-            "waypoints A, B, C, ...": [[round(float(c), 4) for c in w] for w in comparison.plan.waypoints],
+            "waypoints A, B, C, ...": _rounded(comparison.plan.waypoints),
+            **({} if sim is None else {"puma_sim: the planner node's waypoints": _rounded(sim.waypoints),
+                                       "puma_sim: binomial p of the prediction": sim.p_value}),
             "sigma_0": model.sigma_0, "sigma_m": model.sigma_m, "v": model.v, "dt": model.dt, "mu": model.mu}}
         headline = (f"Psi predicted {comparison.predicted:.2f}, 2-D {comparison.measured:.2f} "
                     f"(straight {comparison.straight:.2f})"
                     + ("" if sim is None else f", puma_sim {sim.successes}/{sim.trials}"))
         return StepResult(results=results, figures=figures, headline=headline)
+
+
+def peg_planning_settings(planner: Mapping[str, Any]) -> dict[str, Any]:
+    """How the planner node plans peg-in-hole (its declared defaults under its parameters file
+    ``planner``): ``estimator``, ``n_samples``, ``n_grid``, ``max_steps``, as
+    :func:`~puma_uncertainty.experiments.peg_in_hole.run` takes them.  The suite's 2-D plan uses
+    them too, so that the plan it reports is the kind puma_sim runs (with the paper's N = 200
+    points the decision is a coin toss on some seeds: the suite's 1992 planned Psi 0.38, worse than
+    heading straight, where 10^4 samples plan 0.74)."""
+    from puma_uncertainty.ros.peg_in_hole_server import PARAMS, PREFIX
+
+    values = {row.name: row.default for row in PARAMS}
+    values.update({name: value for name, value in planner.items() if name in values})
+    return {"estimator": str(values[PREFIX + "estimator"]), "n_samples": int(values[PREFIX + "n_samples"]),
+            "n_grid": int(values[PREFIX + "n_grid"]), "max_steps": int(values[PREFIX + "max_steps"])}
+
+
+def _rounded(points: Any) -> list[list[float]]:
+    return [[round(float(c), 4) for c in point] for point in points]
 
 
 STEP_FACTORIES: dict[str, Callable[[], Step]] = {

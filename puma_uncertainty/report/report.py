@@ -193,7 +193,11 @@ def _beside_the_paper(name: str, results: dict[str, Any]) -> list[list[Any]]:
                                                           "not tested") + " by the chi-square test"],
         ]
     if name == "peg-in-hole":
-        return [["Monte-Carlo points of eq. 13", "200", fmt(details.get("Monte-Carlo samples (eq. 13)"))],
+        return [["direction decisions", "eq. 13 on N = 200 points, Newton",
+                 f"{fmt(details.get('planning estimator (as the planner node)'))} estimator on "
+                 f"{fmt(details.get('planning samples per decision'))} samples, global grid + Newton"],
+                ["Monte-Carlo points of eq. 13 (the Psi(phi) figure)", "200",
+                 fmt(details.get("Monte-Carlo points of eq. 13 (figure)"))],
                 ["sigma (initial std), sigma^m (our sigma_m^2), v, dt", "0.1, 0.03, 1, 1",
                  f"{fmt(details.get('sigma_0'))}, {fmt((details.get('sigma_m') or 0.0) ** 2)}, "
                  f"{fmt(details.get('v'))}, {fmt(details.get('dt'))}"],
