@@ -743,7 +743,7 @@ class PegInHoleStep(ClientStep):
         trials, samples = int(options["peg_in_hole_trials"]), int(options["peg_in_hole_samples"])
         sim_trials = int(options.get("peg_in_hole_sim_trials", trials))
         scene, model = paper_setting.scene(self.geometry), paper_setting.PAPER_MODEL
-        planning = peg_planning_settings(_planner_file_parameters())
+        planning = peg_planning_settings(context.node_parameters.get("planner", {}))
         context.progress.total(2 + sim_trials)
         context.log(f"planning on {self.geometry} as the planner node does ({planning}), {trials} 2-D trials")
         comparison = protocol.run(scene, model, n_trials=trials, n_predict=max(20 * trials, 2000),
@@ -803,8 +803,8 @@ class PegInHoleStep(ClientStep):
 
 
 def peg_planning_settings(planner: Mapping[str, Any]) -> dict[str, Any]:
-    """How the planner node plans peg-in-hole (its declared defaults under its parameters file
-    ``planner``): ``estimator``, ``n_samples``, ``n_grid``, ``max_steps``, as
+    """How the planner node plans peg-in-hole (its declared defaults under ``planner``, the
+    parameters it was started with): ``estimator``, ``n_samples``, ``n_grid``, ``max_steps``, as
     :func:`~puma_uncertainty.experiments.peg_in_hole.run` takes them.  The suite's 2-D plan uses
     them too, so that the plan it reports is the kind puma_sim runs (with the paper's N = 200
     points the decision is a coin toss on some seeds: the suite's 1992 planned Psi 0.38, worse than
