@@ -17,3 +17,14 @@ def test_fig8_png(tmp_path):
     assert len(curves) == len(plan.directions)
     for c in curves:
         assert np.all(c["sampling"] >= 0) and np.all(c["paper"] >= 0) and c["sampling"].max() > 0
+        low, high = fig.probability_limits(c)
+        assert low == 0.0 and high <= 1.0
+        assert high == 1.0 or max(c["sampling"].max(), c["paper"].max()) < high
+
+
+def test_probability_limits_clip_to_a_probability():
+    flat = {"sampling": np.zeros(3), "sampling_se": np.zeros(3), "paper": np.zeros(3)}
+    assert fig.probability_limits(flat) == (0.0, 1.0)
+    wide = {"sampling": np.array([0.05]), "sampling_se": np.array([0.005]), "paper": np.array([0.5])}
+    assert fig.probability_limits(wide) == (0.0, 1.15 * 0.5)
+    assert fig.probability_limits({**wide, "paper": np.array([0.99])}) == (0.0, 1.0)

@@ -55,6 +55,14 @@ def psi_curves(scene: Scene, model: PegModel, plan: op.Plan, n_grid: int = 120, 
     return out
 
 
+def probability_limits(curve: dict[str, np.ndarray]) -> tuple[float, float]:
+    """y limits of a Psi(phi) panel: [0, a little over the curves], at most 1.  eq. 13's 2-SE bars
+    at N = 200 reach far outside [0, 1] (-0.5 .. 1.5 at step AB of the notch) and would squash
+    the curves they are compared with; they are clipped, not the estimates."""
+    top = max(float(np.max(curve["sampling"] + 2 * curve["sampling_se"])), float(np.max(curve["paper"])))
+    return 0.0, min(1.0, 1.15 * top) if top > 0 else 1.0
+
+
 def figure(scene: Scene, model: PegModel, plan: op.Plan, path: str | Path, paper_n: int = 200,
            sampling_n: int = 10_000, n_grid: int = 120, seed: int = 0) -> Path:
     """Write the PNG; returns its path."""
@@ -79,6 +87,7 @@ def figure(scene: Scene, model: PegModel, plan: op.Plan, path: str | Path, paper
         a.set_title(f"step {chr(ord('A') + k)}{chr(ord('B') + k)}: Psi(phi){hz}", fontsize=9)
         a.set_xlabel("phi [deg]")
         a.set_xlim(-180, 180)
+        a.set_ylim(*probability_limits(c))
         if k == 0:
             a.set_ylabel("Psi (eq. 8)")
             a.legend(fontsize=6, loc="upper left")
