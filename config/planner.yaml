@@ -17,17 +17,17 @@ planner:
     velocity_profile.sigma_m: 0.0          # [m^(1/2)] until uncertainty/estimate arrives
     # Impact model F_peak = gain v + offset + (noise + noise_slope v) N(0, 1) [N], v [m/s]: calibrated
     # through the node: 56 impacts (8 at each of 0.02, 0.035, 0.05, 0.065, 0.08, 0.1, 0.12 m/s) of
-    # puma_sim (config/puma_sim.yaml, compliant, real_time_factor 1, table height scattered by 1 mm,
-    # sigma_m 0) driven by experiments/velocity_profile_client.py (contact threshold 2 N, hold
-    # 5 N, reaction 20 ms of sim time after the detecting wrench sample; sim paused while the
-    # profile and the reaction are queued, late reactions retried), heteroscedastic least
-    # squares (velocity_profile.impact.calibrate).  Reproduce:
+    # puma_sim (config/puma_sim.yaml, compliant, as fast as possible, table height scattered by
+    # 1 mm, sigma_m 0; its wrist sensor sampled at the control ticks) driven by
+    # experiments/velocity_profile_client.py (contact threshold 2 N, hold 5 N, puma_sim's guard
+    # reacting 20 ms of sim time after the tripping sample), heteroscedastic least squares
+    # (velocity_profile.impact.calibrate).  Reproduce:
     #   ./dev exec python -m puma_uncertainty.experiments.velocity_profile_ros 8
     # Held-out speeds: test/test_experiments_velocity_profile_ros.py.
-    velocity_profile.impact_gain: 742.4       # [N s/m]
-    velocity_profile.impact_offset: 0.40      # [N]
-    velocity_profile.impact_noise: 0.22       # [N]
-    velocity_profile.impact_noise_slope: 29.7 # [N s/m]
+    velocity_profile.impact_gain: 758.9       # [N s/m]
+    velocity_profile.impact_offset: -0.23     # [N]
+    velocity_profile.impact_noise: 0.00       # [N]
+    velocity_profile.impact_noise_slope: 40.5 # [N s/m]
     velocity_profile.method: dp            # dp | step_by_step
     velocity_profile.frame_id: base_link
     velocity_profile.map_columns: 200

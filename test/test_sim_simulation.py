@@ -123,7 +123,8 @@ def test_pressing_on_the_table_wrench_matches_contact_force(make, compliant):
     table = BoxFixture("table", (0.7, 1.2, 0.05), (0.65, 0, TABLE_TOP))
     sim = make(sigma_m=0.0, compliant=compliant, fixtures=(table,))
     _descend_and_press(sim, 0.004 if not compliant else 0.01, 0.5)
-    contact = sim.contact()
+    sim.step(-sim.step_count % round(sim.config.physics_rate / sim.config.control_rate))
+    contact = sim.contact()   # at a control tick, where the wrist sensor samples (the force grows)
     assert contact.in_contact and contact.fixtures == ("table",)
     w = sim.wrench()
     weight = sim.tool_mass_beyond_sensor * G
@@ -359,3 +360,29 @@ def test_guard_changes_are_validated_and_re_arm_it(make):
         with pytest.raises(ValueError, match="guard_"):
             sim.configure(**bad)
     assert sim.config.guard_force == -50.0
+
+
+def test_the_wrist_sensor_is_sampled_at_the_control_ticks_not_in_the_motors_transient():
+    """Moving at 0.2 m/s with the control noise on and nothing in reach: read after every physics
+    step, the sampled wrench stays at its value at rest (within 0.1 N; the instantaneous reaction
+    one or two steps after a tick carried up to 13 N of the tool's inertia), and a reading between
+    two ticks is the sample of the latest one."""
+    sim = PumaSimulation(SimConfig(compliant=True, sigma_m=0.003, seed=3))
+    try:
+        sim.step(100)
+        rest = sim.wrench()
+        sim.set_tool_velocity([0.0, 0.0, -0.2], timeout=1.0)
+        dec = round(sim.config.physics_rate / sim.config.control_rate)
+        assert sim.step_count % dec == 0
+        at_tick, deviation = rest, 0.0
+        for _ in range(240):   # 4.8 cm down; the table is 10 cm below the home tool tip
+            sim.step(1)
+            if sim.step_count % dec == 0:
+                at_tick = sim.wrench()
+            else:
+                assert np.array_equal(sim.wrench(), at_tick)
+            deviation = max(deviation, abs(sim.wrench()[2] - rest[2]))
+        assert not sim.contact().in_contact
+        assert deviation < 0.1, deviation
+    finally:
+        sim.close()

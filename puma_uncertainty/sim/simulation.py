@@ -65,6 +65,13 @@ contact it equals the force the tool exerts on the environment minus the tool's 
 pressing on the table with a normal force N reads F_z = N - m_tool g along the sensor's z (tool
 pointing down: z into the table).  pybullet reports the joint reaction about the child's centre
 of mass; it is moved to the sensor origin here.
+
+The sensor is sampled at the control-period boundaries, as a controller reads its wrist sensor
+at its servo tick before computing the command: a reading between two ticks is the sample of
+the latest one (at most one control period old).  Bullet's velocity motors reach each tick's new
+joint velocities within one physics step, and in that step and the next the sensor carries the
+tool's inertial force: up to 13 N with the control noise at 0.2 m/s (0.01 N three and four steps
+after the tick).  A reading there tripped the velocity-profile guard far from any contact.
 """
 from __future__ import annotations
 
@@ -428,6 +435,7 @@ class PumaSimulation:
         c.validate()
         self._joint_cache: tuple[int, Any] | None = None
         self._link_cache: tuple[int, Any] | None = None
+        self._ft_sample: tuple[int, Any] | None = None
         self._last_truth: Measurement | tuple | None = None
         self._arm_guard()
         if seed is not None:
@@ -828,6 +836,7 @@ class PumaSimulation:
     def _control(self) -> None:
         # The hot path (250 Hz): plain floats, numpy only for the 6 x n products (whose BLAS
         # rounding the results keep).
+        self._sensor_sample()   # the wrist sensor's sample of this tick, before the new command
         if self._queue and self._queue[0].step <= self._step:
             self._activate()
         period = self._period
@@ -983,11 +992,25 @@ class PumaSimulation:
         return np.array(link[4]), np.array(link[5])
 
     def wrench(self) -> np.ndarray:
-        """True wrench (Fx, Fy, Fz [N], Mx, My, Mz [N m]) in the ft_sensor frame (module docstring)."""
+        """True wrench (Fx, Fy, Fz [N], Mx, My, Mz [N m]) in the ft_sensor frame, as the sensor
+        sampled it at the latest control-period boundary (module docstring)."""
         return np.array(self._wrench_list())
 
+    def _sensor_sample(self) -> Any:
+        """The F/T sensor's raw reaction at the latest control-period boundary (module docstring),
+        read when the simulation stands on that boundary and kept until the next one."""
+        boundary = self._step - self._step % self._decimation
+        sample = self._ft_sample
+        if sample is not None and sample[0] == boundary:
+            return sample[1]
+        if self._step == boundary or sample is None:
+            raw = p.getJointState(self._robot, self._ft_joint, physicsClientId=self._cid)[2]
+            self._ft_sample = (self._step, raw)
+            return raw
+        return sample[1]   # (stepped past a boundary without a control step: stepping resumed mid-period)
+
     def _wrench_list(self) -> list[float]:
-        raw = p.getJointState(self._robot, self._ft_joint, physicsClientId=self._cid)[2]
+        raw = self._sensor_sample()
         if self._ft_com_rot_identity:
             fx, fy, fz, mx, my, mz = raw
         else:
