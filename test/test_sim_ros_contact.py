@@ -39,10 +39,11 @@ def test_pressing_on_the_table(harness, compliant):  # noqa: F811
     assert force(truth[round(t, 6)]) == pytest.approx([0, 0, -WEIGHT], abs=1e-3)
     # pressing: the normal force pybullet reports, minus that weight, along the sensor's z
     assert contact.in_contact and contact.normal_force > 5.0
-    # the sensor's sample is of the latest control tick, up to one control period (4 ms) before
-    # the paused state: allow the force's growth over that period (0.4 N pressing rigidly)
+    # the sensor's sample is of the latest control tick, up to one control period before the
+    # paused state: allow the force's growth over that period (0.4 N pressing rigidly)
     stamps = sorted(truth)
-    growth = abs(force(last)[2] - force(truth[stamps[-2]])[2]) / (stamps[-1] - stamps[-2]) * 0.004
+    growth = (abs(force(last)[2] - force(truth[stamps[-2]])[2]) / (stamps[-1] - stamps[-2])
+              * h.node.sim.control_period)
     assert force(last)[2] == pytest.approx(contact.normal_force - WEIGHT, rel=1e-3, abs=0.05 + growth)
     if compliant:
         assert contact.normal_force == pytest.approx(press / 1e-3, rel=0.02)

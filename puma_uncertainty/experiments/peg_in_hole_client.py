@@ -394,8 +394,7 @@ class PegInHoleSimClient:
         """The last pose stamped at or before ``t0``: where the tool was when the moves began (the
         next one may lie up to a publishing period into the first move)."""
         with self._lock:
-            before = [pose for pose in self._poses if pose[0] <= t0 + 1e-9]
-        return before[-1] if before else None
+            return next((pose for pose in reversed(self._poses) if pose[0] <= t0 + 1e-9), None)
 
     def _watch(self, t0: float, t_end: float) -> tuple[bool, tuple[float, float, float, float]]:
         """Wait for the first stick after t0 (or t_end + window): (stuck, the pose that ended it)."""

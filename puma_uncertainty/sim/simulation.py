@@ -997,17 +997,14 @@ class PumaSimulation:
         return np.array(self._wrench_list())
 
     def _sensor_sample(self) -> Any:
-        """The F/T sensor's raw reaction at the latest control-period boundary (module docstring),
-        read when the simulation stands on that boundary and kept until the next one."""
-        boundary = self._step - self._step % self._decimation
+        """The F/T sensor's raw reaction at the latest control-period boundary (module docstring):
+        read when the simulation stands on a boundary it has no sample of, kept until the next one
+        (after a rebuild, the first reading stands in until then)."""
         sample = self._ft_sample
-        if sample is not None and sample[0] == boundary:
-            return sample[1]
-        if self._step == boundary or sample is None:
+        if sample is None or (self._step % self._decimation == 0 and sample[0] != self._step):
             raw = p.getJointState(self._robot, self._ft_joint, physicsClientId=self._cid)[2]
-            self._ft_sample = (self._step, raw)
-            return raw
-        return sample[1]   # (stepped past a boundary without a control step: stepping resumed mid-period)
+            sample = self._ft_sample = (self._step, raw)
+        return sample[1]
 
     def _wrench_list(self) -> list[float]:
         raw = self._sensor_sample()
