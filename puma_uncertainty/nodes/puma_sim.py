@@ -47,17 +47,20 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Header
+from std_msgs.msg import Header, String
 from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory
+from visualization_msgs.msg import MarkerArray
 
 from puma_uncertainty.robot.arms import ArmSpec, resolve_arm
-from puma_uncertainty.ros.conversions import to_seconds
+from puma_uncertainty.ros.conversions import to_seconds, to_time
 from puma_uncertainty.ros.draining import create_draining_subscription
 from puma_uncertainty.ros.node_main import run_node
 from puma_uncertainty.ros.parameters import Param, ParameterTable
-from puma_uncertainty.ros.qos import COMMANDS, SENSOR_STREAM
+from puma_uncertainty.ros.markers import fixture_markers
+from puma_uncertainty.ros.qos import COMMANDS, LATCHED, SENSOR_STREAM
 from puma_uncertainty.ros.raw_messages import RawMessage, stamp_parts
+from puma_uncertainty.ros.robot_description import robot_description
 from puma_uncertainty.sim.fixtures import BoxFixture, PrismFixture, notch_polygon, world_layout
 from puma_uncertainty.sim.simulation import (NOISE_MODELS, PumaSimulation, SimConfig, home_problem,
                                              home_tool_position, puma_arm)
@@ -307,6 +310,10 @@ class PumaSim(Node):
         self.pub_true_wrench = self.create_publisher(WrenchStamped, "ground_truth/wrist_wrench", SENSOR_STREAM)
         self.pub_clock = self.create_publisher(Clock, "/clock", QoSProfile(depth=10,
                                                                             reliability=ReliabilityPolicy.RELIABLE))
+        # what RViz / Foxglove draw: the arm's URDF and the fixtures as drawn at the last reset (latched)
+        self.create_publisher(String, "robot_description", LATCHED).publish(String(data=robot_description(self.spec)))
+        self.pub_fixture_markers = self.create_publisher(MarkerArray, "fixture_markers", LATCHED)
+        self._publish_fixture_markers()
         # a queued plan arrives as a burst: taken in one callback (ros.draining)
         create_draining_subscription(self, TwistStamped, "cmd_vel", self._on_cmd_vel, COMMANDS)
         create_draining_subscription(self, JointTrajectory, "joint_trajectory", self._on_trajectory, COMMANDS)
@@ -473,12 +480,18 @@ class PumaSim(Node):
             fixture, link = overlaps[0]
             sim.config = previous
             sim.reset(seed=previous.seed if seed_changed else None, keep_time=True)
+            self._publish_fixture_markers()
             text = (f"reset refused: fixture {fixture!r} would intersect link {link!r} of the arm at home; "
                     f"the previous world is kept: move it ({fixture}_position, table_height) or disable it "
                     f"({fixture}_enabled:=false)")
             self.get_logger().error(text)
             return False, text
+        self._publish_fixture_markers()
         return True, f"reset at t = {sim.time:.6f} s"
+
+    def _publish_fixture_markers(self) -> None:
+        header = Header(frame_id=self._base_frame, stamp=to_time(self.sim.time))
+        self.pub_fixture_markers.publish(fixture_markers(self.sim.fixtures(), header))
 
     def _pause(self, paused: bool) -> tuple[bool, str]:
         self._paused = paused

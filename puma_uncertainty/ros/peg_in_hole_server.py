@@ -35,6 +35,7 @@ from nav_msgs.msg import Path as PathMsg
 from nav_msgs.srv import GetPlan
 from rclpy.node import Node
 from std_msgs.msg import Float64
+from visualization_msgs.msg import MarkerArray
 
 from puma_uncertainty.peg_in_hole import optimiser as op
 from puma_uncertainty.peg_in_hole import paper_setting as ps
@@ -42,6 +43,7 @@ from puma_uncertainty.peg_in_hole.geometry import Scene
 from puma_uncertainty.peg_in_hole.success import ESTIMATORS
 from puma_uncertainty.peg_in_hole.trials import PegModel
 from puma_uncertainty.ros.conversions import all_finite, array_to_quaternion, yaw_quaternion
+from puma_uncertainty.ros.markers import peg_in_hole_markers
 from puma_uncertainty.ros.parameters import Param, ParameterTable
 from puma_uncertainty.ros.qos import COMMANDS, LATCHED
 
@@ -94,6 +96,7 @@ class PegInHoleServer:
         self.cmd_pub = node.create_publisher(TwistStamped, "peg_in_hole/cmd_vel", COMMANDS)
         self.psi_pub = node.create_publisher(Float64, "peg_in_hole/success_probability", LATCHED)
         self.path_pub = node.create_publisher(PathMsg, "peg_in_hole/plan", LATCHED)
+        self.marker_pub = node.create_publisher(MarkerArray, "peg_in_hole/markers", LATCHED)
         self.belief_sub = node.create_subscription(PoseWithCovarianceStamped, "peg_in_hole/belief",
                                                    self._belief, 10)
         self.last_decision: op.Decision | None = None
@@ -171,6 +174,7 @@ class PegInHoleServer:
             pose.pose.orientation = array_to_quaternion(yaw_quaternion(float(yaw)))
             response.plan.poses.append(pose)
         self.path_pub.publish(response.plan)
+        self.marker_pub.publish(peg_in_hole_markers(plan.waypoints, plan.sigmas, self._scene.goal, response.plan.header))
         return response
 
     # ---------------------------------------------------------------- closed loop

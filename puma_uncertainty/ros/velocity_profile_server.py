@@ -46,9 +46,11 @@ from rclpy.node import Node
 from sensor_msgs.msg import Image
 from std_msgs.msg import Float64
 from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
+from visualization_msgs.msg import MarkerArray
 
 from puma_uncertainty.ros.conversions import (all_finite, array_to_vector3, array_to_quaternion, arrays_to_pose,
                                               pose_to_arrays, to_duration, to_time)
+from puma_uncertainty.ros.markers import velocity_profile_markers
 from puma_uncertainty.ros.parameters import Param, ParameterTable
 from puma_uncertainty.ros.qos import LATCHED
 from puma_uncertainty.velocity_profile.impact import ImpactModel
@@ -106,6 +108,7 @@ class VelocityProfileServer:
         self.trajectory_pub = node.create_publisher(MultiDOFJointTrajectory, "velocity_profile", LATCHED)
         self.psi_pub = node.create_publisher(Float64, "~/success_probability", LATCHED)
         self.map_pub = node.create_publisher(Image, "~/success_map", LATCHED)
+        self.marker_pub = node.create_publisher(MarkerArray, "velocity_profile/markers", LATCHED)
         self.last_plan: Plan | None = None
         self.last_map: SuccessMap | None = None
         self.last_reason = ""
@@ -209,6 +212,9 @@ class VelocityProfileServer:
             pt.time_from_start = to_duration(float(t))
             traj.points.append(pt)
         self.trajectory_pub.publish(traj)
+        contact = plan.extras["problem"].model.contact()
+        self.marker_pub.publish(velocity_profile_markers(p0, direction, prof.s, prof.v, contact.mean, contact.std,
+                                                         float(self._table[PREFIX + "v_max"]), traj.header))
         self.psi_pub.publish(Float64(data=float(plan.success)))
         smap = success_map(plan.extras["problem"], plan, columns=int(self._table[PREFIX + "map_columns"]),
                            rows=int(self._table[PREFIX + "map_rows"]))

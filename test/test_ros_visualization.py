@@ -1,0 +1,230 @@
+"""What RViz / Foxglove see: puma_sim's robot_description and fixture markers, the planner's plan markers.
+
+References are independent of ros.markers: pybullet's own bodies (getBasePositionAndOrientation,
+getCollisionShapeData), the URDF parsed by yourdfpy, the plans as the services serve them, and
+the std of the plan and contact models from their closed forms.
+"""
+from __future__ import annotations
+
+import io
+import math
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pybullet as p
+import pytest
+import yourdfpy
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.srv import GetPlan
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+from visualization_msgs.msg import Marker, MarkerArray
+
+from test_sim_ros_harness import harness  # noqa: F401  (fixture)
+
+from puma_uncertainty.peg_in_hole import paper_setting as ps
+from puma_uncertainty.ros.markers import BAND_SIGMAS, FIXTURES_NS, NOMINAL_NS
+from puma_uncertainty.ros.qos import LATCHED, SENSOR_STREAM
+from puma_uncertainty.ros.spinning import spin_in_thread
+
+
+class Inbox:
+    """The messages of some topics, by topic, in arrival order."""
+
+    def __init__(self, node, topics: dict) -> None:
+        self.lock = threading.Lock()
+        self.messages: dict[str, list] = {t: [] for t in topics}
+        for topic, (kind, qos) in topics.items():
+            node.create_subscription(kind, topic, lambda m, t=topic: self._add(t, m), qos)
+
+    def _add(self, topic, msg) -> None:
+        with self.lock:
+            self.messages[topic].append(msg)
+
+    def wait(self, topic: str, count: int = 1, timeout: float = 20.0):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            with self.lock:
+                if len(self.messages[topic]) >= count:
+                    return self.messages[topic][-1]
+            time.sleep(0.01)
+        raise TimeoutError(f"{topic}: fewer than {count} messages in {timeout} s")
+
+
+def xyz(point) -> np.ndarray:
+    return np.array([point.x, point.y, point.z])
+
+
+def quat(q) -> np.ndarray:
+    return np.array([q.x, q.y, q.z, q.w])
+
+
+@pytest.mark.parametrize("robot", ["puma560", "ur5"])
+def test_robot_description_is_the_urdf_and_names_every_published_joint(harness, robot):  # noqa: F811
+    h = harness(topics=(), robot=robot, start_paused=True)
+    inbox = Inbox(h.client, {"robot_description": (String, LATCHED), "joint_states": (JointState, SENSOR_STREAM)})
+    text = inbox.wait("robot_description").data
+    h.pause(False)
+    names = list(inbox.wait("joint_states").name)
+    urdf = yourdfpy.URDF.load(io.StringIO(text), build_scene_graph=False, load_meshes=False)
+    assert urdf.validate(), urdf.errors
+    movable = {j.name for j in urdf.robot.joints if j.type != "fixed"}
+    assert names and set(names) <= movable and len(names) == len(movable)
+    links = {link.name for link in urdf.robot.links}
+    spec = h.node.spec
+    assert {spec.base_link, spec.flange_link, spec.sensor_link, spec.tool_link} <= links
+    assert links == set(spec.links)
+    meshes = [m.filename for link in urdf.robot.links for v in link.visuals + link.collisions
+              if v.geometry.mesh is not None for m in [v.geometry.mesh]]
+    assert (len(meshes) > 0) == (robot != "puma560")  # the PUMA is primitives, the UR5 meshes
+    for uri in meshes:
+        assert uri.startswith("file:///") and Path(uri[len("file://"):]).is_file(), uri
+
+
+def _bodies(sim):
+    """(position, quaternion, collision dims or None) of every fixture body, in creation order, from pybullet."""
+    out = []
+    for body in sorted(sim._fixture_bodies):
+        pos, orn = p.getBasePositionAndOrientation(body, physicsClientId=sim._cid)
+        shape = p.getCollisionShapeData(body, -1, physicsClientId=sim._cid)[0]
+        dims = np.array(shape[3]) if shape[2] == p.GEOM_BOX else None
+        out.append((np.array(pos), np.array(orn), dims))
+    return out
+
+
+def _check_against_pybullet(h, array: MarkerArray) -> None:
+    assert array.markers[0].action == Marker.DELETEALL
+    true = [m for m in array.markers if m.ns == FIXTURES_NS]
+    nominal = [m for m in array.markers if m.ns == NOMINAL_NS]
+    bodies = _bodies(h.node.sim)
+    assert len(true) == len(nominal) == len(bodies) > 3  # table, block, and the hole's prisms
+    offsets = {s.name: s.offset for s in h.node.sim.fixtures()}
+    for m, n, (pos, orn, dims) in zip(true, nominal, bodies):
+        assert m.header.frame_id == "base_link"
+        assert np.max(np.abs(xyz(m.pose.position) - pos)) < 1e-9
+        assert np.max(np.abs(quat(m.pose.orientation) - orn)) < 1e-9
+        if dims is not None:
+            assert m.type == Marker.CUBE and np.max(np.abs(xyz(m.scale) - dims)) < 1e-9
+        else:
+            assert m.type == Marker.TRIANGLE_LIST and len(m.points) == 8 * 3
+        assert m.text == n.text
+        assert np.max(np.abs(xyz(m.pose.position) - offsets[m.text] - xyz(n.pose.position))) < 1e-12
+        assert np.linalg.norm(offsets[m.text]) > 1e-4  # sigma_w0 = 1 cm: the world moved
+
+
+def test_fixture_markers_are_where_pybullet_has_the_bodies_after_each_reset(harness):  # noqa: F811
+    h = harness(topics=(), start_paused=True, sigma_w0=0.01, seed=5)
+    inbox = Inbox(h.client, {"fixture_markers": (MarkerArray, LATCHED)})
+    start = inbox.wait("fixture_markers")  # latched: the world drawn at start-up
+    _check_against_pybullet(h, start)
+    h.reset()
+    first = inbox.wait("fixture_markers", 2)
+    _check_against_pybullet(h, first)
+    h.reset()
+    second = inbox.wait("fixture_markers", 3)
+    _check_against_pybullet(h, second)
+    assert xyz(first.markers[1].pose.position).tolist() != xyz(second.markers[1].pose.position).tolist()
+
+
+@pytest.fixture
+def planner():
+    import rclpy
+
+    from puma_uncertainty.nodes.planner import Planner
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = Planner(context=context, parameter_overrides=[Parameter("peg_in_hole.n_samples", value=400),
+                                                         Parameter("peg_in_hole.n_grid", value=24)])
+    client = rclpy.create_node("visualization_test_peer", context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    executor.add_node(client)
+    thread = spin_in_thread(executor)
+    try:
+        yield node, client
+    finally:
+        executor.shutdown(timeout_sec=5.0)
+        thread.join(timeout=10.0)
+        client.destroy_node()
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+
+
+def _call(client, service: str, request):
+    cli = client.create_client(GetPlan, service)
+    assert cli.wait_for_service(timeout_sec=10.0)
+    future = cli.call_async(request)
+    end = time.monotonic() + 60.0
+    while not future.done():
+        assert time.monotonic() < end, f"{service}: no answer"
+        time.sleep(0.01)
+    return future.result()
+
+
+def test_peg_in_hole_markers_are_the_served_plan(planner):
+    node, client = planner
+    inbox = Inbox(client, {"peg_in_hole/markers": (MarkerArray, LATCHED)})
+    scene = ps.scene("notch")
+    req = GetPlan.Request()
+    req.start.pose.position.x, req.start.pose.position.y = (float(c) for c in scene.start)
+    req.goal.pose.position.x, req.goal.pose.position.y = (float(c) for c in scene.goal_midpoint)
+    poses = _call(client, "/planner/plan_peg_in_hole", req).plan.poses
+    assert len(poses) >= 2
+    array = inbox.wait("peg_in_hole/markers")
+    served = np.array([[q.pose.position.x, q.pose.position.y, 0.0] for q in poses])
+    by_ns: dict[str, list[Marker]] = {}
+    for m in array.markers[1:]:
+        by_ns.setdefault(m.ns, []).append(m)
+    for ns in ("peg_in_hole/path", "peg_in_hole/waypoints"):
+        (m,) = by_ns[ns]
+        assert np.array_equal(np.array([xyz(q) for q in m.points]), served)
+        assert m.header.frame_id == poses[0].header.frame_id
+    # circle k: radius sqrt(sigma_c^2 + k sigma_m^2 v dt), the plan's open-loop std at waypoint k
+    model = node.peg_in_hole.model()
+    circles = sorted(by_ns["peg_in_hole/uncertainty"], key=lambda m: m.id)
+    assert len(circles) == len(served)
+    for k, (circle, centre) in enumerate(zip(circles, served)):
+        expected = math.sqrt(model.sigma_0 ** 2 + k * model.sigma_m ** 2 * model.v * model.dt)
+        radii = np.linalg.norm(np.array([xyz(q) for q in circle.points]) - centre, axis=1)
+        assert np.max(np.abs(radii - expected)) < 1e-12 * max(1.0, expected)
+    (edge,) = by_ns["peg_in_hole/goal_edge"]
+    assert np.array_equal(np.array([xyz(q)[:2] for q in edge.points]), scene.goal)
+
+
+def test_velocity_profile_markers_are_the_served_profile(planner):
+    node, client = planner
+    inbox = Inbox(client, {"velocity_profile/markers": (MarkerArray, LATCHED),
+                           "velocity_profile": (MultiDOFJointTrajectory, LATCHED)})
+    start, goal = np.array([0.6, -0.1, 0.55]), np.array([0.6, -0.1, 0.45])
+    req = GetPlan.Request()
+    for pose, x in ((req.start, start), (req.goal, goal)):
+        pose.header.frame_id = "base_link"
+        pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = (float(c) for c in x)
+        pose.pose.orientation.w = 1.0
+    poses = _call(client, "/planner/plan_velocity_profile", req).plan.poses
+    assert len(poses) > 10
+    array = inbox.wait("velocity_profile/markers")
+    traj = inbox.wait("velocity_profile")
+    (line,) = [m for m in array.markers if m.ns == "velocity_profile/approach"]
+    (band,) = [m for m in array.markers if m.ns == "velocity_profile/contact_band"]
+    assert line.header.frame_id == band.header.frame_id == "base_link"
+    served = np.array([xyz(q.pose.position) for q in poses])
+    assert np.max(np.abs(np.array([xyz(q) for q in line.points]) - served)) < 1e-12
+    speeds = np.array([np.linalg.norm(xyz(pt.velocities[0].linear)) for pt in traj.points])
+    v_max = node.get_parameter("velocity_profile.v_max").value
+    assert speeds.max() > 0.1 * v_max  # the colours span something
+    assert np.max(np.abs(np.array([c.r for c in line.colors]) - speeds / v_max)) < 1e-6  # float32 colours
+    # the band: centred on the nominal contact, +-3 std of N(d, sigma_w0^2) (no estimate yet: robot sigmas 0)
+    sigma_w0 = node.get_parameter("velocity_profile.sigma_w0").value
+    assert np.max(np.abs(xyz(band.pose.position) - goal)) < 1e-12
+    assert abs(band.scale.x - 2 * BAND_SIGMAS * sigma_w0) < 1e-12
+    down = np.array([0.0, 0.0, -1.0])  # the band's x axis along the approach
+    q = quat(band.pose.orientation)
+    x_axis = np.array([1 - 2 * (q[1] ** 2 + q[2] ** 2), 2 * (q[0] * q[1] + q[2] * q[3]), 2 * (q[0] * q[2] - q[1] * q[3])])
+    assert np.max(np.abs(x_axis - down)) < 1e-12
