@@ -1,0 +1,164 @@
+"""The Foxglove layout config/foxglove_layout.json: Foxglove's layout format, and only topics that the
+bag of `./dev run` holds.
+
+Which topics that bag holds is derived from what records it: the suite's recorder takes every
+topic it discovers (no topic list), and the topics come from the nodes the suite starts at the
+root (puma_sim, planner, uncertainty_estimator) once they have published.  The test starts those
+three nodes in-process, makes them publish what the suite's steps make them publish (a velocity
+profile, a peg-in-hole plan) and requires every layout topic to have delivered a message, but
+``/uncertainty/estimate``, which needs a control experiment: its publisher must exist.  With ``PUMA_UNCERTAINTY_RESULTS`` set to a results directory (e.g. of ``./dev run
+--small``), its bag is checked directly too.
+"""
+from __future__ import annotations
+
+import copy
+import json
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.parameter import Parameter
+
+from test_ros_visualization import _call
+
+from puma_uncertainty.bag.reader import message_class
+from puma_uncertainty.bag.foxglove_layout import check_layout, layout_topics, load_layout, missing_topics
+from puma_uncertainty.paths import config_file
+from puma_uncertainty.peg_in_hole import paper_setting as ps
+from puma_uncertainty.ros.qos import LATCHED
+from puma_uncertainty.ros.spinning import spin_in_thread
+
+
+def test_the_layout_is_a_foxglove_layout_and_reads_the_project_topics():
+    layout = load_layout()
+    assert layout_topics(layout) == {
+        "/robot_description", "/fixture_markers", "/velocity_profile/markers", "/peg_in_hole/markers",
+        "/tool_pose", "/ground_truth/tool_pose", "/wrist_wrench", "/ground_truth/wrist_wrench",
+        "/uncertainty/estimate", "/planner/success_probability"}
+    # f_max in the force panels is the planner's (config/planner.yaml): one number, stated twice
+    f_max = yaml.safe_load(config_file("planner.yaml").read_text())["planner"]["ros__parameters"][
+        "velocity_profile.f_max"]
+    (rule,) = layout["configById"]["Indicator!f_max"]["rules"]
+    assert float(rule["rawValue"]) == f_max and rule["operator"] == ">"
+    assert f"f_max = {f_max:g} N" in layout["configById"]["Plot!wrist_force"]["foxglovePanelTitle"]
+
+
+@pytest.mark.parametrize("damage", ["unplaced", "twice", "unknown", "type", "split", "path"])
+def test_a_broken_layout_is_refused_with_the_reason(damage):
+    layout = copy.deepcopy(load_layout())
+    panels, mosaic = layout["configById"], layout["layout"]
+    if damage == "unplaced":
+        panels["Plot!extra"] = {"paths": []}
+        expected = "configured but not placed: Plot!extra"
+    elif damage == "twice":
+        mosaic["first"]["second"] = "3D!puma_world"
+        expected = "placed twice: 3D!puma_world"
+    elif damage == "unknown":
+        mosaic["first"]["second"] = "Plot!nowhere"
+        expected = "placed but not configured"
+    elif damage == "type":
+        panels["Map!x"] = panels.pop("Table!estimate")
+        mosaic["second"]["second"]["second"]["first"] = "Map!x"
+        expected = "panel id 'Map!x'"
+    elif damage == "split":
+        mosaic["splitPercentage"] = 130
+        expected = "splitPercentage=130"
+    else:
+        panels["Indicator!f_max"]["path"] = "wrist_wrench.wrench.force.z"
+        expected = "expected '/topic.field...'"
+    with pytest.raises(ValueError, match=expected.replace("(", r"\(").replace(")", r"\)")):
+        check_layout(layout)
+        layout_topics(layout)
+
+
+ESTIMATE = "/uncertainty/estimate"
+
+
+@pytest.fixture
+def suite_nodes():
+    """puma_sim, planner and uncertainty_estimator at the root, as the suite starts them, and a peer."""
+    import rclpy
+
+    from puma_uncertainty.nodes.planner import Planner
+    from puma_uncertainty.nodes.puma_sim import PumaSim
+    from puma_uncertainty.nodes.uncertainty_estimator import UncertaintyEstimatorNode
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    nodes = [PumaSim(context=context, parameter_overrides=[Parameter("real_time_factor", value=0.0)]),
+             Planner(context=context, parameter_overrides=[Parameter("peg_in_hole.n_samples", value=400),
+                                                           Parameter("peg_in_hole.n_grid", value=24)]),
+             UncertaintyEstimatorNode(context=context)]
+    peer = rclpy.create_node("layout_test_peer", context=context)
+    executor = MultiThreadedExecutor(num_threads=2, context=context)
+    for node in nodes + [peer]:
+        executor.add_node(node)
+    thread = spin_in_thread(executor)
+    try:
+        yield peer
+    finally:
+        nodes[0].close()
+        executor.shutdown(timeout_sec=5.0)
+        thread.join(timeout=10.0)
+        for node in nodes + [peer]:
+            node.destroy_node()
+        rclpy.shutdown(context=context)
+
+
+def test_every_layout_topic_is_published_by_the_suites_nodes(suite_nodes):
+    from nav_msgs.srv import GetPlan
+
+    peer = suite_nodes
+    wanted = layout_topics(load_layout())
+    deadline = time.monotonic() + 30.0
+    while True:  # discovery: every topic announced, with its type
+        graph = dict(peer.get_topic_names_and_types())
+        if wanted <= set(graph) or time.monotonic() > deadline:
+            break
+        time.sleep(0.1)
+    assert wanted <= set(graph), sorted(wanted - set(graph))
+    received: dict[str, int] = {t: 0 for t in wanted}
+    for topic in wanted:
+        (kind,) = graph[topic]
+        qos = LATCHED if all(i.qos_profile.durability == LATCHED.durability
+                             for i in peer.get_publishers_info_by_topic(topic)) else 10
+        peer.create_subscription(message_class(kind), topic,
+                                 lambda m, t=topic: received.__setitem__(t, received[t] + 1), qos)
+    # what the suite's steps make the planner do: plan a profile and a peg-in-hole path
+    req = GetPlan.Request()
+    for pose, z in ((req.start, 0.55), (req.goal, 0.45)):
+        pose.header.frame_id = "base_link"
+        pose.pose.position.x, pose.pose.position.z = 0.6, z
+        pose.pose.orientation.w = 1.0
+    assert _call(peer, "/planner/plan_velocity_profile", req).plan.poses
+    scene = ps.scene("notch")
+    req = GetPlan.Request()
+    req.start.pose.position.x, req.start.pose.position.y = (float(c) for c in scene.start)
+    req.goal.pose.position.x, req.goal.pose.position.y = (float(c) for c in np.asarray(scene.goal_midpoint))
+    assert _call(peer, "/planner/plan_peg_in_hole", req).plan.poses
+    # the estimate needs an experiment's lines: in the suite the control step publishes the merged one
+    # there (control_step.py) as the estimator does after a fit; here its publisher and type must exist
+    assert graph[ESTIMATE] == ["diagnostic_msgs/msg/DiagnosticArray"]
+    assert peer.get_publishers_info_by_topic(ESTIMATE)
+    deadline = time.monotonic() + 30.0
+    silent = wanted - {ESTIMATE}
+    while any(received[t] == 0 for t in silent) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert all(received[t] for t in silent), sorted(t for t in silent if received[t] == 0)
+
+
+RESULTS = os.environ.get("PUMA_UNCERTAINTY_RESULTS")
+
+
+@pytest.mark.skipif(not RESULTS, reason="set PUMA_UNCERTAINTY_RESULTS to a results directory (./dev run) "
+                                        "to check the layout against its bag")
+def test_every_layout_topic_is_in_the_bag_of_a_run():
+    from puma_uncertainty.bag.reader import topics
+
+    bag = Path(RESULTS) / "bag"
+    assert not missing_topics(load_layout(), topics(bag)), json.dumps(sorted(missing_topics(load_layout(),
+                                                                                           topics(bag))))
