@@ -36,7 +36,7 @@ from puma_uncertainty.ros.spinning import spin_in_thread
 def test_the_layout_is_a_foxglove_layout_and_reads_the_project_topics():
     layout = load_layout()
     assert layout_topics(layout) == {
-        "/robot_description", "/fixture_markers", "/velocity_profile/markers", "/peg_in_hole/markers",
+        "/robot_description", "/joint_states", "/fixture_markers", "/velocity_profile/markers", "/peg_in_hole/markers",
         "/tool_pose", "/ground_truth/tool_pose", "/wrist_wrench", "/ground_truth/wrist_wrench",
         "/uncertainty/estimate", "/planner/success_probability"}
     # f_max in the force panels is the planner's (config/planner.yaml): one number, stated twice

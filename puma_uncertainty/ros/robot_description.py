@@ -5,13 +5,17 @@ It is ``ArmSpec.urdf`` as pybullet reads it (the sensor and tool links appended,
 ``robot.arms``), with one change: a mesh given as an absolute file path becomes a ``file://`` URI,
 the form RViz's resource retriever and Foxglove fetch (a bare path is neither a URI nor, for
 them, a package path).
+
+``python -m puma_uncertainty.ros.robot_description [ROBOT]`` prints it for the ``robot`` parameter
+``ROBOT`` (default ``puma560``), e.g. for robot_state_publisher's ``robot_description`` parameter.
 """
 from __future__ import annotations
 
 import os
+import sys
 import xml.etree.ElementTree as ET
 
-from puma_uncertainty.robot.arms import ArmSpec
+from puma_uncertainty.robot.arms import ArmSpec, resolve_arm
 
 __all__ = ["robot_description"]
 
@@ -24,3 +28,20 @@ def robot_description(spec: ArmSpec) -> str:
         if os.path.isabs(name):
             mesh.set("filename", "file://" + name)
     return ET.tostring(root, encoding="unicode")
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = sys.argv[1:] if argv is None else argv
+    if len(args) > 1:
+        print("usage: python -m puma_uncertainty.ros.robot_description [ROBOT]", file=sys.stderr)
+        return 2
+    try:
+        print(robot_description(resolve_arm(args[0] if args else "puma560")))
+    except (ValueError, FileNotFoundError) as error:
+        print(error, file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
