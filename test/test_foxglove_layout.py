@@ -6,8 +6,9 @@ topic it discovers (no topic list), and the topics come from the nodes the suite
 root (puma_sim, planner, uncertainty_estimator) once they have published.  The test starts those
 three nodes in-process, makes them publish what the suite's steps make them publish (a velocity
 profile, a peg-in-hole plan) and requires every layout topic to have delivered a message, but
-``/uncertainty/estimate``, which needs a control experiment: its publisher must exist.  With ``PUMA_UNCERTAINTY_RESULTS`` set to a results directory (e.g. of ``./dev run
---small``), its bag is checked directly too.
+``/uncertainty/estimate``, which needs a control experiment: its publisher must exist (in the
+suite the control step publishes the merged estimate there).  With ``PUMA_UNCERTAINTY_RESULTS``
+set to a results directory (e.g. of ``./dev run --small``), its bag is checked directly too.
 """
 from __future__ import annotations
 

@@ -226,5 +226,6 @@ def test_velocity_profile_markers_are_the_served_profile(planner):
     assert abs(band.scale.x - 2 * BAND_SIGMAS * sigma_w0) < 1e-12
     down = np.array([0.0, 0.0, -1.0])  # the band's x axis along the approach
     q = quat(band.pose.orientation)
-    x_axis = np.array([1 - 2 * (q[1] ** 2 + q[2] ** 2), 2 * (q[0] * q[1] + q[2] * q[3]), 2 * (q[0] * q[2] - q[1] * q[3])])
+    x_axis = np.array([1 - 2 * (q[1] ** 2 + q[2] ** 2), 2 * (q[0] * q[1] + q[2] * q[3]),
+                       2 * (q[0] * q[2] - q[1] * q[3])])
     assert np.max(np.abs(x_axis - down)) < 1e-12

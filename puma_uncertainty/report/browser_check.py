@@ -49,7 +49,8 @@ CHECK_JS = r"""
   const cut = [];
   for (const el of document.body.querySelectorAll('*')) {
     const r = el.getBoundingClientRect();
-    const what = el.tagName.toLowerCase() + ' "' + (el.textContent || el.getAttribute('src') || '').trim().slice(0, 50) + '"';
+    const what = el.tagName.toLowerCase() + ' "' +
+                 (el.textContent || el.getAttribute('src') || '').trim().slice(0, 50) + '"';
     if (r.width > 0 && (r.left < -0.5 || r.right > width + 0.5))
       cut.push(what + ' spans x = ' + r.left.toFixed(1) + ' ... ' + r.right.toFixed(1) + ' px of ' + width);
     const style = getComputedStyle(el);

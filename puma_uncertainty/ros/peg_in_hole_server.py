@@ -174,7 +174,8 @@ class PegInHoleServer:
             pose.pose.orientation = array_to_quaternion(yaw_quaternion(float(yaw)))
             response.plan.poses.append(pose)
         self.path_pub.publish(response.plan)
-        self.marker_pub.publish(peg_in_hole_markers(plan.waypoints, plan.sigmas, self._scene.goal, response.plan.header))
+        self.marker_pub.publish(peg_in_hole_markers(plan.waypoints, plan.sigmas, self._scene.goal,
+                                                    response.plan.header))
         return response
 
     # ---------------------------------------------------------------- closed loop
