@@ -86,6 +86,21 @@ def test_robot_description_is_the_urdf_and_names_every_published_joint(harness, 
         assert uri.startswith("file:///") and Path(uri[len("file://"):]).is_file(), uri
 
 
+def test_an_arm_rooted_elsewhere_gets_the_base_frame_above_its_root():
+    from puma_uncertainty.robot.arms import resolve_arm
+    from puma_uncertainty.ros.robot_description import robot_description
+
+    spec = resolve_arm("panda")
+    assert spec.base_link == "panda_link0"
+    urdf = yourdfpy.URDF.load(io.StringIO(robot_description(spec)), build_scene_graph=False, load_meshes=False)
+    assert urdf.validate(), urdf.errors
+    children = {j.child for j in urdf.robot.joints}
+    assert [link.name for link in urdf.robot.links if link.name not in children] == ["base_link"]  # the root
+    (joint,) = [j for j in urdf.robot.joints if j.parent == "base_link"]
+    assert joint.type == "fixed" and joint.child == "panda_link0" and np.array_equal(joint.origin, np.eye(4))
+    assert [j.name for j in urdf.robot.joints if j.type != "fixed"] == list(spec.joint_names)
+
+
 def _bodies(sim):
     """(position, quaternion, collision dims or None) of every fixture body, in creation order, from pybullet."""
     out = []

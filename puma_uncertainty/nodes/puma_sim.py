@@ -311,7 +311,8 @@ class PumaSim(Node):
         self.pub_clock = self.create_publisher(Clock, "/clock", QoSProfile(depth=10,
                                                                             reliability=ReliabilityPolicy.RELIABLE))
         # what RViz / Foxglove draw: the arm's URDF and the fixtures as drawn at the last reset (latched)
-        self.create_publisher(String, "robot_description", LATCHED).publish(String(data=robot_description(self.spec)))
+        self.pub_robot_description = self.create_publisher(String, "robot_description", LATCHED)
+        self.pub_robot_description.publish(String(data=robot_description(self.spec, self._base_frame)))
         self.pub_fixture_markers = self.create_publisher(MarkerArray, "fixture_markers", LATCHED)
         self._publish_fixture_markers()
         # a queued plan arrives as a burst: taken in one callback (ros.draining)

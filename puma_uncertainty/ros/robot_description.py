@@ -20,13 +20,21 @@ from puma_uncertainty.robot.arms import ArmSpec, resolve_arm
 __all__ = ["robot_description"]
 
 
-def robot_description(spec: ArmSpec) -> str:
-    """The URDF text of ``spec`` (module docstring)."""
+def robot_description(spec: ArmSpec, base_frame: str = "base_link") -> str:
+    """The URDF text of ``spec`` (module docstring).  When the arm's root link is not ``base_frame``
+    (the panda's is ``panda_link0``), a link ``base_frame`` is put above it by a fixed identity
+    joint: the frame of ``tool_pose`` and of the markers is then in the arm's transform tree."""
     root = ET.fromstring(spec.urdf.read_text())
     for mesh in root.iter("mesh"):
         name = mesh.get("filename", "")
         if os.path.isabs(name):
             mesh.set("filename", "file://" + name)
+    if base_frame and base_frame not in spec.links:
+        joint = ET.Element("joint", name=f"{base_frame}_joint", type="fixed")
+        ET.SubElement(joint, "parent", link=base_frame)
+        ET.SubElement(joint, "child", link=spec.base_link)
+        ET.SubElement(joint, "origin", xyz="0 0 0", rpy="0 0 0")
+        root[0:0] = [ET.Element("link", name=base_frame), joint]
     return ET.tostring(root, encoding="unicode")
 
 
