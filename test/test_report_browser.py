@@ -82,9 +82,12 @@ def test_report_html_loads_every_image_and_nothing_is_cut_off(tmp_path):
 def test_a_missing_image_and_a_wide_table_are_reported(tmp_path):
     folder = results_dir(tmp_path, missing="figures/peg_in_hole_plan.png")
     html = (folder / "report.html").read_text()
-    wide = "<pre style=\"overflow:hidden;width:20em\">" + "x" * 400 + "</pre>"
+    wide = ("<pre style=\"overflow:hidden;width:20em\">" + "x" * 400 + "</pre>"
+            "<table><tr><td>" + "y" * 400 + "</td></tr></table>")
     (folder / "report.html").write_text(html.replace("</body>", wide + "</body>"))
     result = check_report(folder / "report.html", None, timeout=120.0)
     assert not result.ok
     assert "image 'figures/peg_in_hole_plan.png' did not load" in result.problems
     assert any("clips its content" in p for p in result.problems), result.problems
+    assert any(p.startswith('table "yyy') and "spans x =" in p for p in result.problems), result.problems
+    assert any(p.startswith("the page is ") for p in result.problems), result.problems
