@@ -1,6 +1,6 @@
-"""Kinematics of any :class:`~puma_uncertainty.robot.arms.ArmSpec` from its URDF (ROS-free).
+"""Kinematics of any :class:`~puma_uncertainty.robot.arm_spec.ArmSpec` from its URDF (ROS-free).
 
-:class:`ArmKinematics` loads the arm into a private pybullet ``DIRECT`` client (its own
+:func:`kinematics_for` picks the back end of an arm.  :class:`ArmKinematics` loads the arm into a private pybullet ``DIRECT`` client (its own
 ``physicsClientId``, never the simulation's) and gives forward kinematics, the geometric Jacobian
 and a damped-least-squares IK with joint limits, so the experiment protocols can compute start
 configurations for any arm.  :func:`find_start_positions` and :func:`check_lines` compute and
@@ -22,8 +22,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from puma_uncertainty.robot import kinematics as K
-from puma_uncertainty.robot.arms import ArmSpec
-from puma_uncertainty.robot.kinematics import IKResult
+from puma_uncertainty.robot import puma560 as P
+from puma_uncertainty.robot.arm_spec import ArmSpec
+from puma_uncertainty.robot.ik import ChainKinematics, IKResult, solve_ik
 
 Array = NDArray[np.float64]
 
@@ -67,7 +68,7 @@ def _axis_error(z_target: Array, z_current: Array) -> Array:
     return cross / s * angle
 
 
-class ArmKinematics:
+class ArmKinematics(ChainKinematics):
     """FK, Jacobian and IK of ``spec``'s base -> tool chain in a private pybullet DIRECT client.
 
     Use as a context manager or call :meth:`close` (the client is freed either way at exit).
@@ -86,6 +87,7 @@ class ArmKinematics:
         except Exception:
             self.close()
             raise
+        self.joint_names = spec.joint_names
         self.lower = spec.lower_array
         self.upper = spec.upper_array
         # Restarts sample finite ranges: a continuous joint's [-pi, pi] covers every angle.
@@ -130,18 +132,8 @@ class ArmKinematics:
                 pass
             self._cid = None
 
-    def __enter__(self) -> "ArmKinematics":
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
     def __del__(self) -> None:
         self.close()
-
-    @property
-    def n(self) -> int:
-        return len(self.joint_index)
 
     def _as_q(self, q: ArrayLike, name: str = "q") -> Array:
         try:
@@ -202,10 +194,6 @@ class ArmKinematics:
         jac = np.vstack([np.array(lin), np.array(ang)])
         return jac[:, self._column]
 
-    def within_limits(self, q: ArrayLike, tol: float = 1e-9) -> bool:
-        qa = self._as_q(q)
-        return bool(np.all(qa >= self.lower - tol) and np.all(qa <= self.upper + tol))
-
     def tool_down_rotation(self) -> Array:
         """Tool orientation at the spec's home: :attr:`ArmSpec.tool_down` if set (checked against
         the forward kinematics), else the forward kinematics'; its z axis must point down."""
@@ -239,8 +227,8 @@ class ArmKinematics:
         """Damped-least-squares IK of the tool link with joint limits.
 
         Targets: ``position`` [m] and either a full ``rotation`` (3x3) or just the tool's
-        ``z_axis`` direction (yaw free).  Steps as :func:`kinematics.dls_step`, each limited to
-        ``max_step`` rad and clipped to the limits; a stalled start restarts from seeded random
+        ``z_axis`` direction (yaw free).  :func:`~puma_uncertainty.robot.ik.solve_ik` with steps
+        as :func:`kinematics.dls_step`; a stalled start restarts from seeded random
         configurations.  ``q0`` defaults to the spec's home.
         """
         p_t = None if position is None else K._as_vector(position, 3, "position")
@@ -255,72 +243,27 @@ class ArmKinematics:
             z_t = z_t / np.linalg.norm(z_t)
         if p_t is None and r_t is None and z_t is None:
             raise ValueError("ik needs a position, a rotation or a z_axis target")
-        for nm, v in (("tol", tol), ("rot_tol", rot_tol), ("max_step", max_step)):
-            if not (v > 0 and np.isfinite(v)):
-                raise ValueError(f"{nm} must be positive and finite, got {v!r}")
-        if max_iterations < 1 or restarts < 0:
-            raise ValueError(f"max_iterations must be >= 1 and restarts >= 0, got {max_iterations}, {restarts}")
         start = self.spec.home_array if q0 is None else self._as_q(q0, "q0")
-
         rows = ([0, 1, 2] if p_t is not None else []) + ([3, 4, 5] if r_t is not None or z_t is not None else [])
-        rng = np.random.default_rng(seed)
-        best: tuple[float, Array, float, float] | None = None
-        total = 0
-        q = np.clip(start, self.lower, self.upper)
-        for attempt in range(restarts + 1):
-            if attempt > 0:
-                q = rng.uniform(self._sample_lo, self._sample_hi)
-            for _ in range(max_iterations):
-                total += 1
-                self._set(q)
-                pose = self._pose(self.tool_index)
-                parts = []
-                pos_err = rot_err = 0.0
-                if p_t is not None:
-                    e_p = p_t - pose[:3, 3]
-                    pos_err = float(np.linalg.norm(e_p))
-                    parts.append(e_p)
-                if r_t is not None:
-                    e_r = _rotation_error(r_t, pose[:3, :3])
-                    rot_err = float(np.linalg.norm(e_r))
-                    parts.append(e_r)
-                elif z_t is not None:
-                    e_r = _axis_error(z_t, pose[:3, 2])
-                    rot_err = float(np.linalg.norm(e_r))
-                    parts.append(e_r)
-                score = pos_err + rot_err
-                if best is None or score < best[0]:
-                    best = (score, q.copy(), pos_err, rot_err)
-                if pos_err <= tol and rot_err <= rot_tol:
-                    return IKResult(q.copy(), True, pos_err, rot_err, total)
-                jac = self._jacobian(q, self.tool_index)[rows]
-                e = np.concatenate(parts)
-                dq = _dls(jac, e)
-                norm = float(np.linalg.norm(dq))
-                if norm > max_step:
-                    dq *= max_step / norm
-                q_next = np.clip(q + dq, self.lower, self.upper)
-                if np.max(np.abs(q_next - q)) < 1e-14:
-                    break
-                q = q_next
-        assert best is not None
-        _, q_best, pos_err, rot_err = best
-        return IKResult(q_best, bool(pos_err <= tol and rot_err <= rot_tol), pos_err, rot_err, total)
 
-    def ik_path(self, positions: ArrayLike, rotation: ArrayLike, q0: ArrayLike, **kw) -> list[IKResult]:
-        """IK along a sequence of positions, each warm-started from the last (no restarts: the
-        solution follows the arm's continuous motion and keeps its branch)."""
-        pts = np.asarray(positions, dtype=float).reshape(-1, 3)
-        kw.setdefault("restarts", 0)
-        out: list[IKResult] = []
-        q = self._as_q(q0, "q0")
-        for p in pts:
-            res = self.ik(p, rotation, q, **kw)
-            out.append(res)
-            if not res.success:
-                break
-            q = res.q
-        return out
+        def residual(q: Array) -> tuple[Array, float, float]:
+            self._set(q)
+            pose = self._pose(self.tool_index)
+            parts = []
+            pos_err = rot_err = 0.0
+            if p_t is not None:
+                e_p = p_t - pose[:3, 3]
+                pos_err = float(np.linalg.norm(e_p))
+                parts.append(e_p)
+            if r_t is not None or z_t is not None:
+                e_r = _rotation_error(r_t, pose[:3, :3]) if r_t is not None else _axis_error(z_t, pose[:3, 2])
+                rot_err = float(np.linalg.norm(e_r))
+                parts.append(e_r)
+            return np.concatenate(parts), pos_err, rot_err
+
+        return solve_ik(residual, lambda q: self._jacobian(q, self.tool_index)[rows], _dls, start, self.lower,
+                        self.upper, (self._sample_lo, self._sample_hi), tol=tol, rot_tol=rot_tol,
+                        max_iterations=max_iterations, restarts=restarts, seed=seed, max_step=max_step)
 
     def start_configuration(self, position: ArrayLike, rotation: ArrayLike | None = None,
                             step: float = 0.02) -> IKResult:
@@ -336,10 +279,6 @@ class ArmKinematics:
         return self.ik_path(path, r, home)[-1]
 
     # --- conditioning and self-collision ----------------------------------------------------------
-    def sigma_min(self, q: ArrayLike) -> float:
-        """Smallest singular value of the 6 x n tool Jacobian (0 at a singularity; n >= 6)."""
-        return float(np.linalg.svd(self.jacobian(q), compute_uv=False)[-1])
-
     def collisions(self, q: ArrayLike, clearance: float = CLEARANCE) -> list[tuple[str, str]]:
         """Pairs of links closer than ``clearance`` [m], ignoring parent/child pairs and pairs
         that are that close at home already (mesh neighbours: they touch by design)."""
@@ -360,6 +299,15 @@ class ArmKinematics:
         pb.performCollisionDetection(physicsClientId=cid)
         return [(names[a], names[b]) for a, b in self._pairs
                 if pb.getClosestPoints(body, body, clearance, a, b, physicsClientId=cid)]
+
+
+def kinematics_for(arm: ArmSpec | None) -> ChainKinematics:
+    """The kinematics of ``arm``: the PUMA-560's DH model (:class:`kinematics.PumaKinematics`) for
+    None or the catalogued PUMA at its own home, else :class:`ArmKinematics` of its URDF.  Callers
+    use the :class:`~puma_uncertainty.robot.ik.ChainKinematics` interface either way."""
+    if arm is None or (arm.catalogued and arm.name == "puma560" and arm.home == P.HOME):
+        return K.PumaKinematics()
+    return ArmKinematics(arm)
 
 
 def _dls(jac: Array, e: Array) -> Array:

@@ -49,13 +49,15 @@ import math
 import os
 import tempfile
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable, Sequence
 
 import numpy as np
 
 from puma_uncertainty.paths import urdf_file
+from puma_uncertainty.robot.arm_kinematics import complete_spec
+from puma_uncertainty.robot.arm_spec import START_LABELS, ArmSpec  # noqa: F401 (START_LABELS: importers of robot.arms until they import robot.arm_spec)
 from puma_uncertainty.robot import puma560 as P
 
 SENSOR_JOINT = "ft_sensor_joint"
@@ -64,91 +66,9 @@ TOOL_LINK = "tool0"
 SENSOR_BODY_LINK = "ft_sensor_body"
 SENSOR_MOUNT_JOINT = "ft_sensor_mount_joint"
 TOOL_JOINT = "tool0_joint"
-START_LABELS: tuple[str, str, str] = ("inner", "middle", "outer")
 
 MOVABLE = ("revolute", "continuous")
 ERD_PACKAGE = "example-robot-data"
-
-
-@dataclass(frozen=True)
-class ArmSpec:
-    """One arm, as the simulation and the experiments see it (SI units, radians, base frame).
-
-    Joint arrays are in chain order (base to tool) and match :attr:`joint_names`.
-    """
-
-    name: str
-    urdf: Path
-    """the URDF to load (pybullet: ``useFixedBase=True``; its root is :attr:`base_link`)"""
-    base_link: str
-    flange_link: str
-    sensor_link: str
-    """child link of :attr:`sensor_joint`: the F/T sensor's measuring frame (``wrist_wrench``'s frame_id)"""
-    tool_link: str
-    sensor_joint: str
-    """fixed joint between flange and tool on which the F/T sensor is enabled"""
-    joint_names: tuple[str, ...]
-    lower: tuple[float, ...]
-    """lower joint limits [rad] (-inf for a continuous joint)"""
-    upper: tuple[float, ...]
-    """upper joint limits [rad] (+inf for a continuous joint)"""
-    velocity_limit: tuple[float, ...]
-    """[rad/s], from the URDF"""
-    effort_limit: tuple[float, ...]
-    """[N m], from the URDF"""
-    home: tuple[float, ...]
-    """home configuration [rad]: the tool points straight down (tool z = -base z)"""
-    start_positions: tuple[tuple[float, float, float], ...]
-    """tool0 positions [m] for the control-uncertainty experiment, :data:`START_LABELS` order:
-    near the inner boundary, in the middle and near the outer boundary of the workspace, on the
-    horizontal plane of the home tool tip, each reachable with the home tool orientation (tool
-    down) and with 0.14 m straight lines in 16 directions from it staying reachable"""
-    tool_mass: float
-    """mass beyond :attr:`sensor_joint` [kg]: what the F/T sensor weighs statically"""
-    tool_down: tuple[tuple[float, float, float], ...] = ()
-    """tool0 orientation (3x3 rotation, rows) at :attr:`home`, tool z = -base z: the orientation
-    the control-uncertainty experiment holds (the PUMA's is Ry(pi) = diag(-1, 1, -1))"""
-    source: str = ""
-    """where the arm came from (package URDF or user path), for logs"""
-    links: tuple[str, ...] = field(default=(), repr=False)
-    """all link names of :attr:`urdf`"""
-    catalogued: bool = False
-    """a named arm of :func:`known_robots` (its frames, home and start positions are the table's)"""
-
-    @property
-    def n_joints(self) -> int:
-        return len(self.joint_names)
-
-    @property
-    def lower_array(self) -> np.ndarray:
-        return np.array(self.lower, dtype=float)
-
-    @property
-    def upper_array(self) -> np.ndarray:
-        return np.array(self.upper, dtype=float)
-
-    @property
-    def velocity_array(self) -> np.ndarray:
-        return np.array(self.velocity_limit, dtype=float)
-
-    @property
-    def home_array(self) -> np.ndarray:
-        return np.array(self.home, dtype=float)
-
-    @property
-    def tool_down_rotation(self) -> np.ndarray:
-        """:attr:`tool_down` as a 3x3 array."""
-        return np.array(self.tool_down, dtype=float)
-
-    def start_position(self, label: str) -> np.ndarray:
-        """The start position [m] named ``inner``, ``middle`` or ``outer``."""
-        if label not in START_LABELS:
-            raise ValueError(f"start position label must be one of {START_LABELS}, got {label!r}")
-        return np.array(self.start_positions[START_LABELS.index(label)], dtype=float)
-
-    def within_limits(self, q: Sequence[float], tol: float = 1e-9) -> bool:
-        qa = np.asarray(q, dtype=float)
-        return bool(np.all(qa >= self.lower_array - tol) and np.all(qa <= self.upper_array + tol))
 
 
 # --- The catalogue of named arms -----------------------------------------------------------------
@@ -168,7 +88,6 @@ _H = math.pi / 2
 _Q = math.pi / 4
 _UR_HOME = (0.0, -_H, _H, -_H, -_H, 0.0)  # upper arm up, forearm forward, tool down
 _C = math.sqrt(0.5)
-_RY_PI = ((-1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, -1.0))
 _UR_DOWN = ((0.0, -1.0, 0.0), (-1.0, 0.0, 0.0), (0.0, 0.0, -1.0))
 _PANDA_DOWN = ((_C, -_C, 0.0), (-_C, -_C, 0.0), (0.0, 0.0, -1.0))
 # Start positions: computed by arm_kinematics.find_start_positions(kin) (plane of the home tool
@@ -177,8 +96,8 @@ _PANDA_DOWN = ((_C, -_C, 0.0), (-_C, -_C, 0.0), (0.0, 0.0, -1.0))
 KNOWN_ARMS: dict[str, _Known] = {
     "puma560": _Known(
         "", "base_link", "flange",
-        (0.0, _Q, -math.pi, 0.0, -_Q, 0.0),  # qn with the wrist bent the other way: tool down
-        ((0.499, -0.126, 0.468), (0.596, -0.150, 0.468), (0.693, -0.174, 0.468)), _RY_PI,
+        P.HOME,  # qn with the wrist bent the other way: tool down
+        ((0.499, -0.126, 0.468), (0.596, -0.150, 0.468), (0.693, -0.174, 0.468)), P.TOOL_DOWN,
     ),
     "ur5": _Known(
         "ur_description/urdf/ur5_joint_limited_robot.urdf", "base_link", "flange", _UR_HOME,
@@ -535,6 +454,23 @@ def _looks_like_path(robot: str) -> bool:
 
 # --- The entry point -----------------------------------------------------------------------------
 
+@dataclass
+class _Source:
+    """A processed URDF tree and the frames, home and start positions chosen for it."""
+
+    tree: _Tree
+    name: str
+    source: str
+    path: Path | None  # None: to be written to the cache once validated
+    base: str
+    flange: str
+    tool: str
+    sensor_joint: str
+    home: tuple[float, ...] | None  # None: computed (a tool-down home)
+    starts: tuple[tuple[float, float, float], ...] | None  # None: computed
+    tool_down: tuple[tuple[float, float, float], ...] = ()
+
+
 def resolve_arm(
     robot: str,
     base_link: str | None = None,
@@ -556,96 +492,97 @@ def resolve_arm(
     if not isinstance(robot, str) or not robot.strip():
         raise ValueError(f"robot must be a robot name or a URDF path, got {robot!r}")
     robot = robot.strip()
-    path: Path | None
+    home_q = None if home is None else tuple(float(v) for v in home)
     known = KNOWN_ARMS.get(robot.lower())
     if known is not None:
-        name = robot.lower()
-        if name == "puma560":
-            path = urdf_file("puma560.urdf")
-            tree = _load_tree(path)
-            source = str(path)
-        else:
-            original = example_robot_data_dir() / "robots" / known.urdf
-            tree = _load_tree(original)
-            source = f"{ERD_PACKAGE} robots/{known.urdf}"
-            _make_base_root(tree, known.base_link)
-            for old, new in known.rename:
-                tree.rename_link(old, new)
-            _rewrite_meshes(tree, original.parent)
-            _append_sensor_and_tool(tree, known.flange_link)
-            path = None  # written once validated
-        base = base_link or known.base_link
-        flange = flange_link or known.flange_link
-        tool = tool_link or TOOL_LINK
-        sjoint = sensor_joint or SENSOR_JOINT
-        home_q = known.home if home is None else tuple(float(v) for v in home)
-        starts: tuple[tuple[float, float, float], ...] | None = known.starts
-        tool_down = known.tool_down
-        if home is not None:
-            starts, tool_down = None, ()  # the table's belong to the table's home
+        src = _named_source(robot.lower(), known, base_link, flange_link, tool_link, sensor_joint, home_q)
     elif _looks_like_path(robot) or Path(robot).exists():
-        original = Path(robot).expanduser()
-        tree = _load_tree(original)
-        name = tree.root.get("name") or original.stem
-        source = str(original)
-        roots = tree.roots()
-        base = base_link or (roots[0] if len(roots) == 1 else "")
-        if base not in tree.links:
-            raise ValueError(f"base_link {base!r} not found in URDF {original}; "
-                             + _names("links", tree.links))
-        changed = _make_base_root(tree, base)
-        changed |= _rewrite_meshes(tree, original.parent)
-        sjoint = sensor_joint or (SENSOR_JOINT if SENSOR_JOINT in tree.joints else "")
-        if not sjoint:
-            if tool_link is not None:
-                raise ValueError(f"sensor_joint not given and URDF {original} has no "
-                                 f"{SENSOR_JOINT!r}; name it, or leave tool_link unset to append "
-                                 f"the standard sensor and tool to the flange")
-            flange = flange_link or ("flange" if "flange" in tree.links else "")
-            if not flange:
-                raise ValueError(f"flange_link not given and URDF {original} has no link 'flange'; "
-                                 + _names("links", tree.links))
-            if flange not in tree.links:
-                raise ValueError(f"flange_link {flange!r} not found in URDF {original}; "
-                                 + _names("links", tree.links))
-            _append_sensor_and_tool(tree, flange)
-            sjoint, tool, changed = SENSOR_JOINT, TOOL_LINK, True
-        else:
-            if sjoint not in tree.joints:
-                raise ValueError(f"sensor_joint {sjoint!r} not found in URDF {original}; "
-                                 + _names("joints", tree.joints))
-            tool = tool_link or (TOOL_LINK if TOOL_LINK in tree.links else "")
-            if not tool:
-                raise ValueError(f"tool_link not given and URDF {original} has no link {TOOL_LINK!r}; "
-                                 + _names("links", tree.links))
-            flange = flange_link or ("flange" if "flange" in tree.links else tree.parent(sjoint))
-        path = None if changed else original.resolve()  # None: written once validated
-        home_q = None if home is None else tuple(float(v) for v in home)
-        starts, tool_down = None, ()
+        src = _path_source(Path(robot).expanduser(), base_link, flange_link, tool_link, sensor_joint, home_q)
     else:
         raise ValueError(f"unknown robot {robot!r}: known robots are {', '.join(KNOWN_ARMS)}, "
                          f"or give a path to a URDF file")
+    return _spec_of(src, known is not None, cache_dir)
 
-    joints, limits, sensor_link, tool_mass = _validate(tree, base, flange, tool, sjoint)
-    if path is None:
-        path = _write_cached(tree, name, source, cache_dir)
+
+def _named_source(name: str, known: _Known, base_link: str | None, flange_link: str | None,
+                  tool_link: str | None, sensor_joint: str | None, home: tuple[float, ...] | None) -> _Source:
+    """A catalogued arm: the PUMA's URDF as it is, or an example-robot-data URDF processed."""
+    if name == "puma560":
+        path: Path | None = urdf_file("puma560.urdf")
+        tree = _load_tree(path)
+        source = str(path)
+    else:
+        original = example_robot_data_dir() / "robots" / known.urdf
+        tree = _load_tree(original)
+        source = f"{ERD_PACKAGE} robots/{known.urdf}"
+        _make_base_root(tree, known.base_link)
+        for old, new in known.rename:
+            tree.rename_link(old, new)
+        _rewrite_meshes(tree, original.parent)
+        _append_sensor_and_tool(tree, known.flange_link)
+        path = None
+    # The table's start positions and tool orientation belong to the table's home.
+    table = home is None
+    return _Source(tree, name, source, path, base_link or known.base_link, flange_link or known.flange_link,
+                   tool_link or TOOL_LINK, sensor_joint or SENSOR_JOINT, known.home if table else home,
+                   known.starts if table else None, known.tool_down if table else ())
+
+
+def _path_source(original: Path, base_link: str | None, flange_link: str | None, tool_link: str | None,
+                 sensor_joint: str | None, home: tuple[float, ...] | None) -> _Source:
+    """A URDF from a path: rooted at its base, meshes resolved, sensor and tool appended if absent."""
+    tree = _load_tree(original)
+    roots = tree.roots()
+    base = base_link or (roots[0] if len(roots) == 1 else "")
+    if base not in tree.links:
+        raise ValueError(f"base_link {base!r} not found in URDF {original}; " + _names("links", tree.links))
+    changed = _make_base_root(tree, base)
+    changed |= _rewrite_meshes(tree, original.parent)
+    sjoint = sensor_joint or (SENSOR_JOINT if SENSOR_JOINT in tree.joints else "")
+    if not sjoint:
+        if tool_link is not None:
+            raise ValueError(f"sensor_joint not given and URDF {original} has no "
+                             f"{SENSOR_JOINT!r}; name it, or leave tool_link unset to append "
+                             f"the standard sensor and tool to the flange")
+        flange = flange_link or ("flange" if "flange" in tree.links else "")
+        if not flange:
+            raise ValueError(f"flange_link not given and URDF {original} has no link 'flange'; "
+                             + _names("links", tree.links))
+        if flange not in tree.links:
+            raise ValueError(f"flange_link {flange!r} not found in URDF {original}; " + _names("links", tree.links))
+        _append_sensor_and_tool(tree, flange)
+        sjoint, tool, changed = SENSOR_JOINT, TOOL_LINK, True
+    else:
+        if sjoint not in tree.joints:
+            raise ValueError(f"sensor_joint {sjoint!r} not found in URDF {original}; " + _names("joints", tree.joints))
+        tool = tool_link or (TOOL_LINK if TOOL_LINK in tree.links else "")
+        if not tool:
+            raise ValueError(f"tool_link not given and URDF {original} has no link {TOOL_LINK!r}; "
+                             + _names("links", tree.links))
+        flange = flange_link or ("flange" if "flange" in tree.links else tree.parent(sjoint))
+    return _Source(tree, tree.root.get("name") or original.stem, str(original),
+                   None if changed else original.resolve(), base, flange, tool, sjoint, home, None)
+
+
+def _spec_of(src: _Source, catalogued: bool, cache_dir: str | Path | None) -> ArmSpec:
+    """The validated spec of ``src``; a home and start positions computed where it has none."""
+    joints, limits, sensor_link, tool_mass = _validate(src.tree, src.base, src.flange, src.tool, src.sensor_joint)
+    path = src.path if src.path is not None else _write_cached(src.tree, src.name, src.source, cache_dir)
     lower = tuple(l[0] for l in limits)
     upper = tuple(l[1] for l in limits)
     spec = ArmSpec(
-        name=name, urdf=Path(path), base_link=base, flange_link=flange, sensor_link=sensor_link,
-        tool_link=tool, sensor_joint=sjoint, joint_names=joints, lower=lower, upper=upper,
+        name=src.name, urdf=Path(path), base_link=src.base, flange_link=src.flange, sensor_link=sensor_link,
+        tool_link=src.tool, sensor_joint=src.sensor_joint, joint_names=joints, lower=lower, upper=upper,
         velocity_limit=tuple(l[2] for l in limits), effort_limit=tuple(l[3] for l in limits),
-        home=home_q if home_q is not None else tuple(np.clip(0.0, lower, upper)),
-        start_positions=starts or ((math.nan,) * 3,) * 3, tool_mass=tool_mass, source=source,
-        links=tuple(tree.links), tool_down=tool_down, catalogued=known is not None,
+        home=src.home if src.home is not None else tuple(np.clip(0.0, lower, upper)),
+        start_positions=src.starts or ((math.nan,) * 3,) * 3, tool_mass=tool_mass, source=src.source,
+        links=tuple(src.tree.links), tool_down=src.tool_down, catalogued=catalogued,
     )
     if len(spec.home) != spec.n_joints:
         raise ValueError(f"home must have {spec.n_joints} values for {joints}, got {spec.home}")
     if not spec.within_limits(spec.home):
-        raise ValueError(f"home {spec.home} is outside the joint limits of {name}")
-    if home_q is None or starts is None:
+        raise ValueError(f"home {spec.home} is outside the joint limits of {src.name}")
+    if src.home is None or src.starts is None:
         # Computed from the arm itself: a tool-down home, then the three start positions.
-        from puma_uncertainty.robot.arm_kinematics import complete_spec
-
-        spec = complete_spec(spec, compute_home=home_q is None)
+        spec = complete_spec(spec, compute_home=src.home is None)
     return spec

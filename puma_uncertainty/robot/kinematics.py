@@ -11,13 +11,12 @@ argument.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
 
 from puma_uncertainty.robot import puma560 as P
+from puma_uncertainty.robot.ik import ChainKinematics, IKResult, solve_ik
 
 Array = NDArray[np.float64]
 
@@ -158,22 +157,6 @@ def orientation_error(r_target: ArrayLike, r_current: ArrayLike) -> Array:
     return Rotation.from_matrix(rt @ rc.T).as_rotvec()
 
 
-@dataclass(frozen=True)
-class IKResult:
-    """Outcome of :func:`inverse_kinematics`."""
-
-    q: Array
-    """joint angles [rad], within the joint limits"""
-    success: bool
-    """position (and orientation, if asked) within tolerance"""
-    position_error: float
-    """|p_target - p(q)| [m]"""
-    orientation_error: float
-    """angle between target and reached orientation [rad] (0 if no orientation was asked)"""
-    iterations: int
-    """iterations used, over all restarts"""
-
-
 def _check_rotation(r: ArrayLike, name: str) -> Array:
     m = np.asarray(r, dtype=float)
     if m.shape != (3, 3) or not np.all(np.isfinite(m)):
@@ -197,54 +180,72 @@ def inverse_kinematics(
 ) -> IKResult:
     """Numeric IK of ``tool0``: reach ``position`` [m] (and ``rotation``, 3x3, if given).
 
-    Damped-least-squares iterations (:func:`dls_step`) on the 3x6 (position only) or 6x6
-    Jacobian, each step limited to ``max_step`` rad and clipped to the joint limits, so every
-    iterate respects them.  If a start stalls (e.g. against a limit), it restarts from seeded
-    random configurations inside the limits.  Returns the best result; ``success`` says whether
-    it is within ``tol`` [m] / ``rot_tol`` [rad].
+    Damped-least-squares iterations (:func:`~puma_uncertainty.robot.ik.solve_ik` with
+    :func:`dls_step`) on the 3x6 (position only) or 6x6 Jacobian, each step limited to
+    ``max_step`` rad and clipped to the joint limits, so every iterate respects them.  If a start
+    stalls (e.g. against a limit), it restarts from seeded random configurations inside the
+    limits.  Returns the best result; ``success`` says whether it is within ``tol`` [m] /
+    ``rot_tol`` [rad].
     """
     p_t = _as_vector(position, 3, "position")
     r_t = None if rotation is None else _check_rotation(rotation, "rotation")
     start = P.NAMED_CONFIGURATIONS["qn"].copy() if q0 is None else _as_q(q0, "q0").copy()
     if start.shape != (P.N_JOINTS,):
         raise ValueError(f"q0 must have shape ({P.N_JOINTS},), got {start.shape}")
-    for name, v in (("tol", tol), ("rot_tol", rot_tol), ("max_step", max_step)):
-        if not (v > 0 and np.isfinite(v)):
-            raise ValueError(f"{name} must be positive and finite, got {v!r}")
-    if max_iterations < 1 or restarts < 0:
-        raise ValueError(f"max_iterations must be >= 1 and restarts >= 0, got {max_iterations}, {restarts}")
-
-    rng = np.random.default_rng(seed)
     rows = slice(0, 3) if r_t is None else slice(0, 6)
-    best: tuple[float, Array, float, float] | None = None
-    total = 0
-    q = np.clip(start, P.Q_LOWER, P.Q_UPPER)
-    for attempt in range(restarts + 1):
-        if attempt > 0:
-            q = rng.uniform(P.Q_LOWER, P.Q_UPPER)
-        for _ in range(max_iterations):
-            total += 1
-            pose = tool_pose(q)
-            e_p = p_t - pose[:3, 3]
-            e = e_p if r_t is None else np.concatenate([e_p, orientation_error(r_t, pose[:3, :3])])
-            pos_err = float(np.linalg.norm(e_p))
-            rot_err = 0.0 if r_t is None else float(np.linalg.norm(e[3:]))
-            score = pos_err + rot_err
-            if best is None or score < best[0]:
-                best = (score, q.copy(), pos_err, rot_err)
-            if pos_err <= tol and rot_err <= rot_tol:
-                return IKResult(q.copy(), True, pos_err, rot_err, total)
-            dq = dls_step(jacobian(q)[rows], e)
-            norm = float(np.linalg.norm(dq))
-            if norm > max_step:
-                dq *= max_step / norm
-            q_next = np.clip(q + dq, P.Q_LOWER, P.Q_UPPER)
-            if np.max(np.abs(q_next - q)) < 1e-14:  # stalled against a limit or a singularity
-                break
-            q = q_next
-    assert best is not None
-    _, q_best, pos_err, rot_err = best
-    return IKResult(q_best, bool(pos_err <= tol and rot_err <= rot_tol), pos_err, rot_err, total)
+
+    def residual(q: Array) -> tuple[Array, float, float]:
+        pose = tool_pose(q)
+        e_p = p_t - pose[:3, 3]
+        e = e_p if r_t is None else np.concatenate([e_p, orientation_error(r_t, pose[:3, :3])])
+        return e, float(np.linalg.norm(e_p)), 0.0 if r_t is None else float(np.linalg.norm(e[3:]))
+
+    return solve_ik(residual, lambda q: jacobian(q)[rows], dls_step, start, P.Q_LOWER, P.Q_UPPER,
+                    (P.Q_LOWER, P.Q_UPPER), tol=tol, rot_tol=rot_tol, max_iterations=max_iterations,
+                    restarts=restarts, seed=seed, max_step=max_step)
+
+
+class PumaKinematics(ChainKinematics):
+    """The PUMA-560's DH model behind the :class:`~puma_uncertainty.robot.ik.ChainKinematics`
+    interface (``tool0``, the URDF's joint names and limits).
+
+    Its :meth:`start_configuration` is :func:`inverse_kinematics` from qn with seeded restarts
+    (the experiments' start poses have always been those); it has no link geometry, so
+    :meth:`collisions` reports none (check self-collisions with ``ArmKinematics``).
+    """
+
+    joint_names = P.JOINT_NAMES
+    lower = P.Q_LOWER
+    upper = P.Q_UPPER
+    home = np.array(P.HOME)
+
+    def _as_q(self, q: ArrayLike, name: str = "q") -> Array:
+        arr = _as_q(q, name)
+        if arr.shape != (P.N_JOINTS,):
+            raise ValueError(f"{name} must have shape ({P.N_JOINTS},), got {arr.shape}")
+        return arr
+
+    def fk(self, q: ArrayLike) -> Array:
+        return tool_pose(self._as_q(q))
+
+    def jacobian(self, q: ArrayLike) -> Array:
+        return jacobian(self._as_q(q))
+
+    def ik(self, position: ArrayLike | None = None, rotation: ArrayLike | None = None,
+           q0: ArrayLike | None = None, **options) -> IKResult:
+        if position is None:
+            raise ValueError("the PUMA's DH IK needs a position target")
+        return inverse_kinematics(position, rotation, q0, **options)
+
+    def start_configuration(self, position: ArrayLike, rotation: ArrayLike | None = None) -> IKResult:
+        return inverse_kinematics(position, self.tool_down_rotation() if rotation is None else rotation)
+
+    def tool_down_rotation(self) -> Array:
+        return np.array(P.TOOL_DOWN)
+
+    def collisions(self, q: ArrayLike, clearance: float) -> list[tuple[str, str]]:
+        self._as_q(q)
+        return []
 
 
 def _point_masses(q: Array) -> tuple[Array, Array]:

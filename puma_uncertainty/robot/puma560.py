@@ -177,6 +177,12 @@ NAMED_CONFIGURATIONS: Mapping[str, np.ndarray] = MappingProxyType(
 for _q in NAMED_CONFIGURATIONS.values():
     _q.setflags(write=False)
 
+HOME: tuple[float, ...] = (0.0, math.pi / 4, -math.pi, 0.0, -math.pi / 4, 0.0)
+"""The simulation's home [rad]: qn with the wrist pitched so the tool points straight down
+(tool0 at about (0.596, -0.150, 0.468) m, orientation :data:`TOOL_DOWN`)."""
+TOOL_DOWN: tuple[tuple[float, float, float], ...] = ((-1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, -1.0))
+"""tool0's orientation at :data:`HOME`, tool z = -base z: Ry(pi) (rows)."""
+
 # Sanity values of the reference: the wrist centre (DH frame 6 origin) in the base frame [m].
 WRIST_CENTRE_QZ = (0.4521, -0.15005, 1.1036)
 WRIST_CENTRE_QR = (0.0203, -0.15005, 1.5354)
