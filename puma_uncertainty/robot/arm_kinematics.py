@@ -1,9 +1,9 @@
 """Kinematics of any :class:`~puma_uncertainty.robot.arm_spec.ArmSpec` from its URDF (ROS-free).
 
-:func:`kinematics_for` picks the back end of an arm.  :class:`ArmKinematics` loads the arm into a private pybullet ``DIRECT`` client (its own
-``physicsClientId``, never the simulation's) and gives forward kinematics, the geometric Jacobian
-and a damped-least-squares IK with joint limits, so the experiment protocols can compute start
-configurations for any arm.  :func:`find_start_positions` and :func:`check_lines` compute and
+:func:`kinematics_for` picks the back end of an arm.  :class:`ArmKinematics` loads the arm into a
+private pybullet ``DIRECT`` client (its own ``physicsClientId``, never the simulation's) and gives
+forward kinematics, the geometric Jacobian and a damped-least-squares IK with joint limits, so the
+experiment protocols can compute start configurations for any arm.  :func:`find_start_positions` and :func:`check_lines` compute and
 verify the control-uncertainty experiment's three start positions.
 
 Conventions as :mod:`puma_uncertainty.robot.kinematics`: SI units, the base link frame is the
@@ -16,7 +16,6 @@ import dataclasses
 import itertools
 import math
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray

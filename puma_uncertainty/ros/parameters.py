@@ -1,6 +1,7 @@
 """Parameters declared from one table, with descriptors, ranges and an on-set validation callback.
 
-A node lists its parameters as :class:`Param` rows; :func:`declare` declares them all with
+A node lists its parameters as :class:`~puma_uncertainty.params.Param` rows (ROS-free);
+:class:`ParameterTable` declares them all with
 descriptions and ranges (which rclpy enforces for ``ros2 param set`` too), and installs a
 callback that runs each row's ``check`` (finite numbers, choices, custom rules) before a
 change is accepted, so a bad value is refused with its reason and the old one stays.
@@ -8,9 +9,7 @@ change is accepted, so a bad value is refused with its reason and the old one st
 from __future__ import annotations
 
 import array
-import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
 from typing import Any
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
@@ -18,59 +17,31 @@ from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from puma_uncertainty.params import Param
+
+__all__ = ["Param", "ParameterTable", "descriptor", "plain"]  # nodes write their rows with Param
+
 
 def plain(value: Any) -> Any:
     """rclpy hands double and integer arrays over as ``array.array``: make them lists."""
     return list(value) if isinstance(value, array.array) else value
 
 
-@dataclass(frozen=True)
-class Param:
-    """One parameter: name, default, description (with units), optional range or choices."""
-
-    name: str
-    default: Any
-    description: str
-    low: float | int | None = None
-    high: float | int | None = None
-    choices: Sequence[str] = ()
-    read_only: bool = False
-    # Extra rule: returns an error message for a bad value, or None.
-    check: Callable[[Any], str | None] | None = None
-    dynamic_typing: bool = field(default=False)
-
-    def descriptor(self) -> ParameterDescriptor:
-        text = self.description
-        if self.choices:
-            text += f" (one of: {', '.join(self.choices)})"
-        desc = ParameterDescriptor(description=text, read_only=self.read_only,
-                                   dynamic_typing=self.dynamic_typing)
-        if self.low is not None and self.high is not None:
-            if isinstance(self.default, bool):
-                pass
-            elif isinstance(self.default, int):
-                desc.integer_range = [IntegerRange(from_value=int(self.low), to_value=int(self.high), step=0)]
-            elif isinstance(self.default, float):
-                desc.floating_point_range = [FloatingPointRange(from_value=float(self.low),
-                                                                to_value=float(self.high), step=0.0)]
-        return desc
-
-    def validate(self, value: Any) -> str | None:
-        """The reason ``value`` is refused, or None when it is acceptable."""
-        values = value if isinstance(value, (list, tuple)) else [value]
-        for item in values:
-            if isinstance(item, float) and not math.isfinite(item):
-                return f"{self.name}={value!r}: must be finite"
-            if isinstance(item, (int, float)) and not isinstance(item, bool):
-                if self.low is not None and item < self.low:
-                    return f"{self.name}={value!r}: below the minimum {self.low}"
-                if self.high is not None and item > self.high:
-                    return f"{self.name}={value!r}: above the maximum {self.high}"
-        if self.choices and value not in self.choices:
-            return f"{self.name}={value!r}: expected one of {', '.join(self.choices)}"
-        if self.check is not None:
-            return self.check(value)
-        return None
+def descriptor(param: Param) -> ParameterDescriptor:
+    """The ROS descriptor of a row: its description (with the choices), read-only flag and range."""
+    text = param.description
+    if param.choices:
+        text += f" (one of: {', '.join(param.choices)})"
+    desc = ParameterDescriptor(description=text, read_only=param.read_only, dynamic_typing=param.dynamic_typing)
+    if param.low is not None and param.high is not None:
+        if isinstance(param.default, bool):
+            pass
+        elif isinstance(param.default, int):
+            desc.integer_range = [IntegerRange(from_value=int(param.low), to_value=int(param.high), step=0)]
+        elif isinstance(param.default, float):
+            desc.floating_point_range = [FloatingPointRange(from_value=float(param.low),
+                                                            to_value=float(param.high), step=0.0)]
+    return desc
 
 
 class ParameterTable:
@@ -87,7 +58,7 @@ class ParameterTable:
         self.values: dict[str, Any] = {}
         for p in params:
             try:
-                value = plain(node.declare_parameter(p.name, p.default, p.descriptor()).value)
+                value = plain(node.declare_parameter(p.name, p.default, descriptor(p)).value)
             except ParameterException as error:  # an override of the wrong type or out of range
                 raise ValueError(f"invalid parameter {p.name}: {error}") from None
             reason = p.validate(value)

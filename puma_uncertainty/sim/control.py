@@ -220,3 +220,27 @@ def damper_velocity(v_cmd: np.ndarray, contacts: Sequence[ContactPatch], mu: flo
         # Stuck: keep only the normal regulation of each pressed surface.
         return normal_part, state
     return tangential + normal_part, state
+
+
+def quat_multiply(a: Sequence[float], b: Sequence[float]) -> tuple[float, float, float, float]:
+    """Hamilton product a b of quaternions (x, y, z, w)."""
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    return (aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz)
+
+
+def rotvec_quat(w: Sequence[float]) -> tuple[float, float, float, float]:
+    """The quaternion (x, y, z, w) of rotation vector ``w`` [rad]."""
+    angle = math.sqrt(w[0] ** 2 + w[1] ** 2 + w[2] ** 2)
+    if angle < 1e-15:
+        return (0.5 * w[0], 0.5 * w[1], 0.5 * w[2], 1.0)
+    s = math.sin(angle / 2.0) / angle
+    return (w[0] * s, w[1] * s, w[2] * s, math.cos(angle / 2.0))
+
+
+def normalize(q: Sequence[float]) -> tuple[float, float, float, float]:
+    n = math.sqrt(sum(x * x for x in q))
+    return tuple(x / n for x in q)  # type: ignore[return-value]
