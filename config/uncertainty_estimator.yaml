@@ -1,20 +1,39 @@
-# uncertainty_estimator parameters (docs: puma_uncertainty/nodes/uncertainty_estimator.py).
-# ros2 run puma_uncertainty uncertainty_estimator --ros-args --params-file <this file>
+# GENERATED from the Param rows by `python -m puma_uncertainty.ros.parameter_files`: edit the rows.
+# Parameters of the uncertainty_estimator node (ros2 run puma_uncertainty uncertainty_estimator --ros-args --params-file config/uncertainty_estimator.yaml).
+# Units SI; the sigma convention of docs/ARCHITECTURE.md. Descriptions and ranges: ros2 param describe /uncertainty_estimator <name>.
 uncertainty_estimator:
   ros__parameters:
-    command_topic: cmd_vel          # TwistStamped, base frame, tool velocity
-    pose_topic: tool_pose           # PoseWithCovarianceStamped, measured
-    circle_spacing: 0.0254          # [m] the paper's 1-inch circles
-    max_radius: 0.0                 # [m] 0 = up to the longest run
-    min_samples: 10                 # displacements per circle to use it
-    confidence: 0.9                 # chi-square: reject above this confidence level (Fig. 5)
-    interval_level: 0.95            # reported intervals
-    ml_interval: profile            # profile | fisher
-    chi2_bins: 0                    # 0 = 2 n^(2/5)
-    auto_fit_period: 0.0            # [s, wall clock] 0 = fit only on ~/fit
-    command_timeout: 0.0            # [s] puma_sim's cmd_vel_timeout; 0 = commands never time out
-    stationary_window: 0.5          # [s] averaged into each run's start point
-    settle_time: 0.0                # [s]
-    direction_tolerance: 0.01       # [rad]
-    state_file: ""                  # .npz keeping the samples across restarts; empty = off
-    state_save_period: 10.0         # [s, wall clock]
+    # commanded tool velocity topic (TwistStamped)
+    command_topic: "cmd_vel"
+    # measured tool pose topic (PoseWithCovarianceStamped)
+    pose_topic: "tool_pose"
+    # frame of the commands and poses; others are ignored (empty: this one)
+    frame_id: "base_link"
+    # radius step of the circles around each run's start [m] (paper: 1 in) [0.001 .. 1.0]
+    circle_spacing: 0.0254
+    # largest circle [m]; 0 = up to the longest run [0.0 .. 10.0]
+    max_radius: 0.0
+    # circles with fewer displacements are left out of the fits and tests [2 .. 1000000]
+    min_samples: 10
+    # chi-square test: reject at a distance above this confidence level [0.5 .. 0.999]
+    confidence: 0.9
+    # level of the reported intervals [0.5 .. 0.999]
+    interval_level: 0.95
+    # maximum-likelihood intervals (one of: profile, fisher)
+    ml_interval: "profile"
+    # chi-square bins; 0 = 2 n^(2/5) [0 .. 1000]
+    chi2_bins: 0
+    # fit and publish every this many wall-clock seconds; 0 = only on ~/fit [0.0 .. 3600.0]
+    auto_fit_period: 0.0
+    # a command stops acting this long after its stamp [s] (puma_sim's cmd_vel_timeout); 0 = never [0.0 .. 3600.0]
+    command_timeout: 0.0
+    # window before a run whose measurements give its start point [s] [0.001 .. 60.0]
+    stationary_window: 0.5
+    # measurements this soon after a motion are not stationary [s] [0.0 .. 60.0]
+    settle_time: 0.0
+    # contiguous commands within this angle form one run [rad] [1e-06 .. 1.0]
+    direction_tolerance: 0.01
+    # file keeping the samples across restarts (.npz); empty = none
+    state_file: ""
+    # save the samples this often (wall clock) when new ones came [s] [0.1 .. 3600.0]
+    state_save_period: 10.0

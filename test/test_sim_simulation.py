@@ -386,3 +386,15 @@ def test_the_wrist_sensor_is_sampled_at_the_control_ticks_not_in_the_motors_tran
         assert deviation < 0.1, deviation
     finally:
         sim.close()
+
+
+def test_sim_config_defaults_are_the_parameter_rows():
+    """One source: SimConfig's defaults are puma_sim's Param rows (sim.parameters)."""
+    from puma_uncertainty.sim.parameters import SIM_FIELDS, parameter_table
+
+    rows = {r.name: r.default for r in parameter_table()}
+    config = SimConfig()
+    for name in SIM_FIELDS:
+        default = rows[name]
+        assert getattr(config, name) == (tuple(default) if isinstance(default, list) else default), name
+    assert config.seed == rows["seed"] and config.sigma_w == rows["sigma_w"]

@@ -1,0 +1,151 @@
+"""config/<node>.yaml and the README's parameter tables, written from the nodes' ``Param`` rows.
+
+The rows are the one source of every parameter's name, default, range and description; this
+writes them out for users::
+
+    ./dev exec python -m puma_uncertainty.ros.parameter_files          # rewrite the files
+    ./dev exec python -m puma_uncertainty.ros.parameter_files --check  # exit 1 if they drifted
+
+in the repository root (or the directory given): ``config/puma_sim.yaml``,
+``config/uncertainty_estimator.yaml``, ``config/planner.yaml`` and the README's
+``<!-- parameters:NODE -->`` blocks.  test/test_readme.py fails when they drift.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from puma_uncertainty.params import Param
+
+
+def _planner_rows() -> list[Param]:
+    from puma_uncertainty.ros import peg_in_hole_server, velocity_profile_server
+
+    return [*velocity_profile_server.PARAMS, *peg_in_hole_server.PARAMS]  # the node's declaration order
+
+
+def _estimator_rows() -> list[Param]:
+    from puma_uncertainty.nodes import uncertainty_estimator
+
+    return list(uncertainty_estimator.PARAMS)
+
+
+def _puma_sim_rows() -> list[Param]:
+    from puma_uncertainty.sim.parameters import parameter_table
+
+    return parameter_table()
+
+
+NODES: dict[str, Callable[[], list[Param]]] = {
+    "puma_sim": _puma_sim_rows,
+    "uncertainty_estimator": _estimator_rows,
+    "planner": _planner_rows,
+}
+"""Each node's rows, in the order it declares them."""
+
+NOTES = {
+    "puma_sim": "The values are the PUMA-560's (robot: puma560); for another robot leave home, sensed_point "
+                "and the fixtures out: their defaults follow the arm.",
+    "planner": "The velocity_profile.impact_* defaults are puma_sim's impact model, calibrated through the "
+               "node (see puma_uncertainty/ros/velocity_profile_server.py).",
+}
+
+
+def _yaml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return json.dumps(value)
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_yaml_value(v) for v in value) + "]"
+    return repr(value)
+
+
+def description(row: Param) -> str:
+    """The row's description as its ROS descriptor gives it (the choices appended)."""
+    return row.description + (f" (one of: {', '.join(row.choices)})" if row.choices else "")
+
+
+def yaml_text(node: str, rows: Sequence[Param]) -> str:
+    """The parameter file of ``node``: every row's default, its description and range above it."""
+    lines = [f"# GENERATED from the Param rows by `python -m puma_uncertainty.ros.parameter_files`: edit the rows.",
+             f"# Parameters of the {node} node (ros2 run puma_uncertainty {node} --ros-args --params-file "
+             f"config/{node}.yaml).",
+             f"# Units SI; the sigma convention of docs/ARCHITECTURE.md. Descriptions and ranges: ros2 param "
+             f"describe /{node} <name>."]
+    if node in NOTES:
+        lines.append(f"# {NOTES[node]}")
+    lines += [f"{node}:", "  ros__parameters:"]
+    for row in rows:
+        bounds = f" [{row.low!r} .. {row.high!r}]" if row.low is not None and row.high is not None else ""
+        lines += [f"    # {description(row)}{bounds}", f"    {row.name}: {_yaml_value(row.default)}"]
+    return "\n".join(lines) + "\n"
+
+
+def _short(value: Any) -> str:
+    if isinstance(value, float):
+        return f"{value:g}"
+    if isinstance(value, (list, tuple)):
+        items = [_short(v) for v in value]
+        return "[" + ", ".join(items[:4] + (["…"] if len(items) > 4 else [])) + "]"
+    return str(value)
+
+
+def readme_table(rows: Sequence[Param]) -> str:
+    """The README's table of ``rows``, sorted by name."""
+    out = ["| parameter | default | description |", "|---|---|---|"]
+    for row in sorted(rows, key=lambda r: r.name):
+        text = description(row)
+        if row.low is not None and row.high is not None and not isinstance(row.default, bool):
+            text += f" Range {_short(row.low)} … {_short(row.high)}."
+        out.append(f"| `{row.name}` | `{_short(row.default)}` | {text} |")
+    return "\n".join(out) + "\n"
+
+
+def readme_with_tables(readme: str, tables: dict[str, str]) -> str:
+    """``readme`` with each ``<!-- parameters:NODE -->`` block replaced by ``tables[NODE]``."""
+    for node, table in tables.items():
+        pattern = re.compile(rf"(<!-- parameters:{node} -->\n).*?(<!-- /parameters:{node} -->)", re.S)
+        if not pattern.search(readme):
+            raise ValueError(f"README has no <!-- parameters:{node} --> ... <!-- /parameters:{node} --> block")
+        readme = pattern.sub(lambda m: m.group(1) + table + m.group(2), readme, count=1)
+    return readme
+
+
+def generated(root: Path) -> dict[Path, str]:
+    """Every generated file under ``root`` and the text it must hold."""
+    rows = {node: make() for node, make in NODES.items()}
+    out = {root / "config" / f"{node}.yaml": yaml_text(node, r) for node, r in rows.items()}
+    readme = root / "README.md"
+    if not readme.is_file():
+        raise FileNotFoundError(f"{readme} not found: give the repository root")
+    out[readme] = readme_with_tables(readme.read_text(), {node: readme_table(r) for node, r in rows.items()})
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m puma_uncertainty.ros.parameter_files", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("root", nargs="?", default=".", type=Path, help="the repository root (default: .)")
+    parser.add_argument("--check", action="store_true", help="only compare; exit 1 when a file drifted")
+    args = parser.parse_args(argv)
+    drifted = []
+    for path, text in generated(args.root).items():
+        if path.is_file() and path.read_text() == text:
+            continue
+        drifted.append(path)
+        if not args.check:
+            path.write_text(text)
+    verb = "drifted from the Param rows" if args.check else "rewritten from the Param rows"
+    for path in drifted:
+        print(f"{path}: {verb}")
+    return 1 if args.check and drifted else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
