@@ -1,7 +1,6 @@
 # GENERATED from the Param rows by `python -m puma_uncertainty.ros.parameter_files`: edit the rows.
 # Parameters of the planner node (ros2 run puma_uncertainty planner --ros-args --params-file config/planner.yaml).
 # Units SI; the sigma convention of docs/ARCHITECTURE.md. Descriptions and ranges: ros2 param describe /planner <name>.
-# The velocity_profile.impact_* defaults are puma_sim's impact model, calibrated through the node (see puma_uncertainty/ros/velocity_profile_server.py).
 planner:
   ros__parameters:
     # largest time from the start to the contact [s] [0.0 .. 10000.0]
@@ -28,14 +27,23 @@ planner:
     velocity_profile.sigma_c: 0.0
     # robot: control noise [m^(1/2)] until an estimate arrives [0.0 .. 1.0]
     velocity_profile.sigma_m: 0.0
+    # Impact model F_peak = gain v + offset + (noise + noise_slope v) N(0, 1) [N], v [m/s]: calibrated
+    # through the node: 56 impacts (8 at each of 0.02, 0.035, 0.05, 0.065, 0.08, 0.1, 0.12 m/s) of
+    # puma_sim (config/puma_sim.yaml, compliant, as fast as possible, table height scattered by
+    # 1 mm, sigma_m 0; its wrist sensor sampled at the control ticks) driven by
+    # experiments/velocity_profile_client.py (contact threshold 2 N, hold 5 N, puma_sim's guard
+    # reacting 20 ms of sim time after the tripping sample), heteroscedastic least squares
+    # (velocity_profile.impact.calibrate).  Reproduce:
+    #   ./dev exec python -m puma_uncertainty.experiments.velocity_profile_ros 8
+    # Held-out speeds: test/test_experiments_velocity_profile_ros.py.
     # impact model: peak force per impact speed [N s/m] (sqrt(k m_eff)) [1e-06 .. 10000000.0]
-    velocity_profile.impact_gain: 758.9
+    velocity_profile.impact_gain: 758.9  # the node's default: 400.0
     # impact model: peak force at zero speed [N] [-10000.0 .. 10000.0]
-    velocity_profile.impact_offset: -0.23
+    velocity_profile.impact_offset: -0.23  # the node's default: 0.0
     # impact model: std dev of the peak force at zero speed [N] [0.0 .. 10000.0]
-    velocity_profile.impact_noise: 0.0
+    velocity_profile.impact_noise: 0.0  # the node's default: 0.0
     # impact model: growth of that std dev with speed [N s/m] [0.0 .. 10000000.0]
-    velocity_profile.impact_noise_slope: 40.5
+    velocity_profile.impact_noise_slope: 40.5  # the node's default: 0.0
     # planner (one of: dp, step_by_step)
     velocity_profile.method: "dp"
     # the frame of requests and plans

@@ -1,7 +1,8 @@
 """config/<node>.yaml and the README's parameter tables, written from the nodes' ``Param`` rows.
 
-The rows are the one source of every parameter's name, default, range and description; this
-writes them out for users::
+The rows are the one source of every parameter's name, default, range and description (a config
+file's deliberate other values, with their reason, are :data:`CONFIGURED`); this writes them out
+for users::
 
     ./dev exec python -m puma_uncertainty.ros.parameter_files          # rewrite the files
     ./dev exec python -m puma_uncertainty.ros.parameter_files --check  # exit 1 if they drifted
@@ -51,9 +52,27 @@ NODES: dict[str, Callable[[], list[Param]]] = {
 NOTES = {
     "puma_sim": "The values are the PUMA-560's (robot: puma560); for another robot leave home, sensed_point "
                 "and the fixtures out: their defaults follow the arm.",
-    "planner": "The velocity_profile.impact_* defaults are puma_sim's impact model, calibrated through the "
-               "node (see puma_uncertainty/ros/velocity_profile_server.py).",
 }
+
+CONFIGURED: dict[str, tuple[str, dict[str, Any]]] = {
+    "planner": ("""\
+Impact model F_peak = gain v + offset + (noise + noise_slope v) N(0, 1) [N], v [m/s]: calibrated
+through the node: 56 impacts (8 at each of 0.02, 0.035, 0.05, 0.065, 0.08, 0.1, 0.12 m/s) of
+puma_sim (config/puma_sim.yaml, compliant, as fast as possible, table height scattered by
+1 mm, sigma_m 0; its wrist sensor sampled at the control ticks) driven by
+experiments/velocity_profile_client.py (contact threshold 2 N, hold 5 N, puma_sim's guard
+reacting 20 ms of sim time after the tripping sample), heteroscedastic least squares
+(velocity_profile.impact.calibrate).  Reproduce:
+  ./dev exec python -m puma_uncertainty.experiments.velocity_profile_ros 8
+Held-out speeds: test/test_experiments_velocity_profile_ros.py.""", {
+        "velocity_profile.impact_gain": 758.9,
+        "velocity_profile.impact_offset": -0.23,
+        "velocity_profile.impact_noise": 0.0,
+        "velocity_profile.impact_noise_slope": 40.5,
+    }),
+}
+"""Values a config file sets other than the rows' defaults, and why: puma_sim's calibration of the
+planner's impact model (the node's defaults stay generic)."""
 
 
 def _yaml_value(value: Any) -> str:
@@ -81,9 +100,24 @@ def yaml_text(node: str, rows: Sequence[Param]) -> str:
     if node in NOTES:
         lines.append(f"# {NOTES[node]}")
     lines += [f"{node}:", "  ros__parameters:"]
+    why, configured = CONFIGURED.get(node, ("", {}))
+    unknown = sorted(set(configured) - {row.name for row in rows})
+    if unknown:
+        raise ValueError(f"{node}: configured values for parameters it does not have: {unknown}")
     for row in rows:
         bounds = f" [{row.low!r} .. {row.high!r}]" if row.low is not None and row.high is not None else ""
-        lines += [f"    # {description(row)}{bounds}", f"    {row.name}: {_yaml_value(row.default)}"]
+        if row.name in configured and why:
+            lines += [f"    # {line}".rstrip() for line in why.splitlines()]
+            why = ""
+        lines.append(f"    # {description(row)}{bounds}")
+        if row.name in configured:
+            value = configured[row.name]
+            reason = row.validate(value)
+            if reason is not None:
+                raise ValueError(f"{node}: configured {reason}")
+            lines.append(f"    {row.name}: {_yaml_value(value)}  # the node's default: {_yaml_value(row.default)}")
+        else:
+            lines.append(f"    {row.name}: {_yaml_value(row.default)}")
     return "\n".join(lines) + "\n"
 
 

@@ -81,20 +81,11 @@ PARAMS = [
           "< 0: sensed from the start pose", -1.0, 100.0),
     Param(PREFIX + "sigma_c", 0.0, "robot: start-pose std dev [m] until an estimate arrives", 0.0, 1.0),
     Param(PREFIX + "sigma_m", 0.0, "robot: control noise [m^(1/2)] until an estimate arrives", 0.0, 1.0),
-    # Impact model F_peak = gain v + offset + (noise + noise_slope v) N(0, 1) [N], v [m/s]: calibrated
-    # through the node: 56 impacts (8 at each of 0.02, 0.035, 0.05, 0.065, 0.08, 0.1, 0.12 m/s) of
-    # puma_sim (config/puma_sim.yaml, compliant, as fast as possible, table height scattered by
-    # 1 mm, sigma_m 0; its wrist sensor sampled at the control ticks) driven by
-    # experiments/velocity_profile_client.py (contact threshold 2 N, hold 5 N, puma_sim's guard
-    # reacting 20 ms of sim time after the tripping sample), heteroscedastic least squares
-    # (velocity_profile.impact.calibrate).  Reproduce:
-    #   ./dev exec python -m puma_uncertainty.experiments.velocity_profile_ros 8
-    # Held-out speeds: test/test_experiments_velocity_profile_ros.py.
-    Param(PREFIX + "impact_gain", 758.9, "impact model: peak force per impact speed [N s/m] (sqrt(k m_eff))",
+    Param(PREFIX + "impact_gain", 400.0, "impact model: peak force per impact speed [N s/m] (sqrt(k m_eff))",
           1e-6, 1e7),
-    Param(PREFIX + "impact_offset", -0.23, "impact model: peak force at zero speed [N]", -1e4, 1e4),
+    Param(PREFIX + "impact_offset", 0.0, "impact model: peak force at zero speed [N]", -1e4, 1e4),
     Param(PREFIX + "impact_noise", 0.0, "impact model: std dev of the peak force at zero speed [N]", 0.0, 1e4),
-    Param(PREFIX + "impact_noise_slope", 40.5, "impact model: growth of that std dev with speed [N s/m]", 0.0, 1e7),
+    Param(PREFIX + "impact_noise_slope", 0.0, "impact model: growth of that std dev with speed [N s/m]", 0.0, 1e7),
     Param(PREFIX + "method", "dp", "planner", choices=METHODS),
     Param(PREFIX + "frame_id", "base_link", "the frame of requests and plans"),
     Param(PREFIX + "map_columns", 200, "success map: position bins", 1, 4000),
