@@ -14,9 +14,10 @@ from puma_uncertainty.robot.arm_kinematics import (
     ArmKinematics,
     check_lines,
     find_start_positions,
+    kinematics_for,
 )
+from puma_uncertainty.robot.arm_spec import START_LABELS
 from puma_uncertainty.robot.arms import (
-    START_LABELS,
     example_robot_data_dir,
     known_robots,
     resolve_arm,
@@ -220,6 +221,42 @@ def test_puma_ik_matches_dh(puma):
         np.testing.assert_allclose(pose[:3, :3], r, atol=1e-6)
         dh = K.inverse_kinematics(p, r, res.q)
         assert dh.success and np.linalg.norm(dh.q - res.q) < 1e-5
+
+
+def test_kinematics_for_picks_the_dh_model_for_the_puma_and_pybullet_otherwise(tmp_path):
+    spec = resolve_arm("puma560")
+    assert isinstance(kinematics_for(None), K.PumaKinematics)
+    assert isinstance(kinematics_for(spec), K.PumaKinematics)
+    moved = resolve_arm("puma560", home=[0.1, *spec.home[1:]], cache_dir=tmp_path)  # not the table's home
+    for arm in (moved, resolve_arm("ur5")):
+        with kinematics_for(arm) as kin:
+            assert isinstance(kin, ArmKinematics) and kin.joint_names == arm.joint_names
+
+
+def test_both_back_ends_agree_through_the_interface(puma):
+    """The same calls on the DH model and on pybullet give the same tool poses and Jacobians, and
+    start configurations that put the tool at the start positions."""
+    spec, arm_kin = puma
+    dh = kinematics_for(spec)
+    for q in _configs(4):
+        np.testing.assert_allclose(dh.fk(q), arm_kin.fk(q), atol=1e-6)
+        np.testing.assert_allclose(dh.jacobian(q), arm_kin.jacobian(q), atol=1e-6)
+        assert dh.sigma_min(q) == pytest.approx(arm_kin.sigma_min(q), abs=1e-6)
+    np.testing.assert_array_equal(dh.tool_down_rotation(), spec.tool_down_rotation)
+    for p in spec.start_positions:
+        for kin in (dh, arm_kin):
+            res = kin.start_configuration(p)
+            assert res.success and kin.within_limits(res.q)
+            np.testing.assert_allclose(kin.fk(res.q)[:3, 3], p, atol=1e-6)
+            path = kin.ik_path([np.add(p, [0.01 * k, 0.0, 0.0]) for k in range(1, 4)], kin.tool_down_rotation(), res.q)
+            assert len(path) == 3 and all(r.success for r in path)
+    # the DH start configuration is the IK from qn the experiments have always used
+    p = np.array(spec.start_positions[1])
+    np.testing.assert_array_equal(dh.start_configuration(p).q, K.inverse_kinematics(p, np.diag([-1.0, 1, -1])).q)
+    with pytest.raises(ValueError, match="q must have"):
+        dh.fk([0.0] * 5)
+    with pytest.raises(ValueError, match="position target"):
+        dh.ik(None, np.eye(3))
 
 
 def test_rotation_error_matches_scipy():
