@@ -6,7 +6,8 @@ z of DH frame 6 (the wrist centre) with frame 6's orientation.  Twists and Jacob
 linear part first: ``[v; omega]`` in the base frame.
 
 Joint-space functions accept one configuration ``q`` of shape ``(6,)`` or a batch ``(..., 6)``
-and return arrays with the same leading shape.  Bad input raises ``ValueError`` naming the
+and return arrays with the same leading shape.  :class:`PumaKinematics` puts the DH model behind
+the one kinematics interface of every arm (``robot.ik.ChainKinematics``).  Bad input raises ``ValueError`` naming the
 argument.
 """
 from __future__ import annotations
@@ -217,7 +218,6 @@ class PumaKinematics(ChainKinematics):
     joint_names = P.JOINT_NAMES
     lower = P.Q_LOWER
     upper = P.Q_UPPER
-    home = np.array(P.HOME)
 
     def _as_q(self, q: ArrayLike, name: str = "q") -> Array:
         arr = _as_q(q, name)
