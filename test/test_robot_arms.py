@@ -181,6 +181,17 @@ def test_lines_check_can_fail(puma):
     assert not check_lines(kin, outer + 0.15 * u).ok
 
 
+def test_lines_check_on_the_dh_back_end():
+    """check_lines through the interface on the PUMA's DH model: passes at a start position, fails
+    too close to the outer boundary, as on pybullet."""
+    spec = resolve_arm("puma560")
+    dh = kinematics_for(spec)
+    assert check_lines(dh, spec.start_position("middle"), directions=4).ok
+    outer = spec.start_position("outer")
+    u = np.array([outer[0], outer[1], 0.0]) / math.hypot(outer[0], outer[1])
+    assert not check_lines(dh, outer + 0.15 * u, directions=4).ok
+
+
 @pytest.mark.parametrize("name", ["puma560"])
 def test_table_start_positions_are_recomputed(name):
     spec = resolve_arm(name)

@@ -3,8 +3,9 @@
 :func:`kinematics_for` picks the back end of an arm.  :class:`ArmKinematics` loads the arm into a
 private pybullet ``DIRECT`` client (its own ``physicsClientId``, never the simulation's) and gives
 forward kinematics, the geometric Jacobian and a damped-least-squares IK with joint limits, so the
-experiment protocols can compute start configurations for any arm.  :func:`find_start_positions` and :func:`check_lines` compute and
-verify the control-uncertainty experiment's three start positions.
+experiment protocols can compute start configurations for any arm.  :func:`find_start_positions`
+and :func:`check_lines` compute and verify the control-uncertainty experiment's three start
+positions (:func:`check_lines` on either back end).
 
 Conventions as :mod:`puma_uncertainty.robot.kinematics`: SI units, the base link frame is the
 world frame (the arm is loaded at the origin), joint vectors in :attr:`ArmSpec.joint_names`
@@ -335,7 +336,7 @@ class LineCheck:
     """why points failed (empty if ok)"""
 
 
-def _point_ok(kin: ArmKinematics, res: IKResult, tol: float, min_sigma: float,
+def _point_ok(kin: ChainKinematics, res: IKResult, tol: float, min_sigma: float,
               clearance: float | None) -> tuple[bool, float, str]:
     if not (res.success and res.position_error <= tol):
         return False, math.nan, f"IK error {res.position_error:.2e} m"
@@ -352,7 +353,7 @@ def _point_ok(kin: ArmKinematics, res: IKResult, tol: float, min_sigma: float,
 
 
 def check_lines(
-    kin: ArmKinematics,
+    kin: ChainKinematics,
     start: ArrayLike,
     rotation: ArrayLike | None = None,
     *,
@@ -366,11 +367,11 @@ def check_lines(
     """Are the straight horizontal lines of ``length`` [m] in ``directions`` directions from
     ``start`` reachable with the tool held at ``rotation`` (default: tool down as at home)?
 
-    Each line is followed by IK continuation from the start configuration
-    (:meth:`ArmKinematics.start_configuration`) at ``samples`` points; each point needs an IK
+    ``kin`` is either back end.  Each line is followed by IK continuation from the start
+    configuration (``kin.start_configuration``) at ``samples`` points; each point needs an IK
     error below ``tol`` [m] and ``tol`` [rad], joints within limits, a tool Jacobian with
     smallest singular value >= ``min_sigma`` and (unless ``clearance`` is None) no
-    self-collision.
+    self-collision (none on the DH back end, which has no link geometry).
     """
     r = kin.tool_down_rotation() if rotation is None else np.asarray(rotation, dtype=float)
     p0 = K._as_vector(start, 3, "start")

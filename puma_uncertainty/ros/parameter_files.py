@@ -168,8 +168,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("root", nargs="?", default=".", type=Path, help="the repository root (default: .)")
     parser.add_argument("--check", action="store_true", help="only compare; exit 1 when a file drifted")
     args = parser.parse_args(argv)
+    try:
+        files = generated(args.root)
+    except (FileNotFoundError, ValueError) as error:
+        print(f"parameter_files: {error}", file=sys.stderr)
+        return 2
     drifted = []
-    for path, text in generated(args.root).items():
+    for path, text in files.items():
         if path.is_file() and path.read_text() == text:
             continue
         drifted.append(path)

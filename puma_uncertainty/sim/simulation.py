@@ -1,6 +1,6 @@
 """The pybullet PUMA-560 (or any arm) with the paper's three uncertainties injected (ROS-free).
 
-The arm is ``SimConfig.arm``, an :class:`~puma_uncertainty.robot.arms.ArmSpec` (``resolve_arm``:
+The arm is ``SimConfig.arm``, an :class:`~puma_uncertainty.robot.arm_spec.ArmSpec` (``robot.arms.resolve_arm``:
 the PUMA-560 by default, an example-robot-data arm such as ``ur5`` or ``panda``, or any URDF):
 its URDF, joint names (any number of revolute joints), base, tool and F/T-sensor frames, home
 and tool mass; what follows says PUMA and ``tool0`` but holds for every arm alike.
