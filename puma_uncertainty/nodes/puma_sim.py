@@ -64,6 +64,7 @@ from puma_uncertainty.sim.simulation import PumaSimulation
 
 __all__ = ["PumaSim", "arm_parameter_table", "main", "parameter_table", "resolve_robot"]
 
+
 class PumaSim(Node):
     """The ``puma_sim`` node (module docstring).  ``close()`` stops the simulation thread."""
 
