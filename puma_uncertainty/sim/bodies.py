@@ -27,6 +27,7 @@ import pybullet as p
 
 from puma_uncertainty.robot.arm_spec import ArmSpec
 from puma_uncertainty.sim.control import ContactPatch
+from puma_uncertainty.sim.fixture_poses import fixture_bodies
 from puma_uncertainty.sim.fixtures import Fixture
 from puma_uncertainty.uncertainty.environment import EnvironmentModel
 
@@ -169,23 +170,19 @@ def build_fixtures(cid: int, fixtures: Sequence[Fixture], env: EnvironmentModel,
         offset = env.sample_offset(np.asarray(nominal.position, dtype=float), rng)
         true = nominal.moved(offset)
         states.append(FixtureState(nominal.name, nominal, true, offset))
-        yaw_q = (0.0, 0.0, math.sin(true.yaw / 2.0), math.cos(true.yaw / 2.0))
-        cy, sy = math.cos(true.yaw), math.sin(true.yaw)
-        for kind, geometry, centre in true.pieces():
-            if kind == "box":
-                shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=list(geometry), physicsClientId=cid)
-                visual = p.createVisualShape(p.GEOM_BOX, halfExtents=list(geometry),
+        for piece in fixture_bodies(true):
+            if piece.kind == "box":
+                shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=piece.geometry.tolist(), physicsClientId=cid)
+                visual = p.createVisualShape(p.GEOM_BOX, halfExtents=piece.geometry.tolist(),
                                              rgbaColor=[0.6, 0.45, 0.3, 1.0], physicsClientId=cid) if gui else -1
             else:
-                verts = np.asarray(geometry).tolist()
+                verts = piece.geometry.tolist()
                 shape = p.createCollisionShape(p.GEOM_MESH, vertices=verts, physicsClientId=cid)
                 visual = p.createVisualShape(p.GEOM_MESH, vertices=verts, rgbaColor=[0.3, 0.5, 0.7, 1.0],
                                              physicsClientId=cid) if gui else -1
-            world = np.asarray(true.position) + np.array([cy * centre[0] - sy * centre[1],
-                                                          sy * centre[0] + cy * centre[1], centre[2]])
-            body = p.createMultiBody(0.0, shape, visual, basePosition=world.tolist(),
-                                     baseOrientation=yaw_q, physicsClientId=cid)
-            if kind == "mesh":
+            body = p.createMultiBody(0.0, shape, visual, basePosition=piece.position.tolist(),
+                                     baseOrientation=piece.orientation.tolist(), physicsClientId=cid)
+            if piece.kind == "mesh":
                 # Convex hulls get an outward collision margin (~1 mm) by default: the
                 # surface must be where the polygon says.
                 p.changeDynamics(body, -1, collisionMargin=MESH_MARGIN, physicsClientId=cid)
