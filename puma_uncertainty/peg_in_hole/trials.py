@@ -25,6 +25,9 @@ import numpy as np
 from puma_uncertainty.peg_in_hole import compliance as cp
 from puma_uncertainty.peg_in_hole.geometry import Scene
 
+# moves the last direction is held after a plan's planned moves (the guarded move's budget)
+HOLD_MOVES = 10
+
 
 @dataclass(frozen=True)
 class PegModel:
@@ -88,7 +91,7 @@ class TrialResults:
 
 
 def simulate_trials(scene: Scene, model: PegModel, start: np.ndarray, directions: np.ndarray,
-                    n_trials: int, rng: np.random.Generator | int, hold_moves: int = 10,
+                    n_trials: int, rng: np.random.Generator | int, hold_moves: int = HOLD_MOVES,
                     initial_sigma: float | None = None) -> TrialResults:
     """Run ``n_trials`` open-loop trials of the direction sequence ``directions`` [rad].
 
@@ -111,23 +114,44 @@ def simulate_trials(scene: Scene, model: PegModel, start: np.ndarray, directions
     sched = np.concatenate([directions, np.repeat(directions[:, -1:], hold_moves, axis=1)], axis=1)
     z0 = rng.standard_normal((n, 2))
     noise = rng.standard_normal((sched.shape[1], n, 2))
-    p0 = start + sigma0 * z0
+    return execute(scene, model, start + sigma0 * z0, sched, noise)
+
+
+def execute(scene: Scene, model: PegModel, p0: np.ndarray, sched: np.ndarray, noise: np.ndarray) -> TrialResults:
+    """Run trials from the starts ``p0`` (n, 2) through the move schedule ``sched`` (n, H) [rad]
+    (planned moves, then the held ones) with the standard-normal move noise ``noise`` (H, n, 2)."""
+    n = len(p0)
     bad = scene.inside(p0)
     state = cp.MotionState.free(p0)
     state.mode[bad] = cp.ESCAPED  # terminal: counted as failure
     moves = np.zeros(n, dtype=np.int64)
-    scale = model.sigma_m * math.sqrt(model.step)
     for k in range(sched.shape[1]):
-        live = np.nonzero((state.mode != cp.STUCK) & ~bad)[0]
-        if len(live) == 0:
+        if not move(scene, model, state, sched[:, k], noise[k], moves):
             break
-        phi = sched[live, k]
-        target = model.step * np.column_stack([np.cos(phi), np.sin(phi)]) + scale * noise[k, live]
-        dist = np.linalg.norm(target, axis=1)
-        u = target / np.maximum(dist, 1e-300)[:, None]
-        sub = cp.resume(state.subset(live))
-        cp.advance(scene, model.mu, sub, u, dist / model.dt, np.full(len(live), model.dt))
-        state.assign(live, sub)
-        moves[live] += 1
+    return results(scene, state, moves, bad)
+
+
+def move(scene: Scene, model: PegModel, state: cp.MotionState, phi: np.ndarray, noise: np.ndarray,
+         moves: np.ndarray) -> bool:
+    """One move of every trial not yet stuck (nor failed at the start): direction ``phi`` (n,),
+    standard-normal noise ``noise`` (n, 2); ``state`` and the move counts updated in place.
+    False when no trial was left to move."""
+    live = np.nonzero((state.mode != cp.STUCK) & (state.mode != cp.ESCAPED))[0]
+    if len(live) == 0:
+        return False
+    scale = model.sigma_m * math.sqrt(model.step)
+    phi = phi[live]
+    target = model.step * np.column_stack([np.cos(phi), np.sin(phi)]) + scale * noise[live]
+    dist = np.linalg.norm(target, axis=1)
+    u = target / np.maximum(dist, 1e-300)[:, None]
+    sub = cp.resume(state.subset(live))
+    cp.advance(scene, model.mu, sub, u, dist / model.dt, np.full(len(live), model.dt))
+    state.assign(live, sub)
+    moves[live] += 1
+    return True
+
+
+def results(scene: Scene, state: cp.MotionState, moves: np.ndarray, bad: np.ndarray) -> TrialResults:
+    """The verdicts of finished trials: success iff stuck on the goal edge."""
     success = (state.mode == cp.STUCK) & scene.on_goal(state.pos) & ~bad
     return TrialResults(success=success, final=state.pos, mode=state.mode, moves=moves, start_in_obstacle=bad)
