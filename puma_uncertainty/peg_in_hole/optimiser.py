@@ -26,7 +26,7 @@ import numpy as np
 from puma_uncertainty.peg_in_hole import compliance as cp
 from puma_uncertainty.peg_in_hole.geometry import Scene
 from puma_uncertainty.peg_in_hole.success import make_estimator
-from puma_uncertainty.peg_in_hole.trials import PegModel, TrialResults, simulate_trials
+from puma_uncertainty.peg_in_hole.trials import HOLD_MOVES, PegModel, TrialResults, simulate_trials
 
 
 def wrap(phi: float | np.ndarray) -> float | np.ndarray:
@@ -174,7 +174,7 @@ def straight_directions(scene: Scene, start: np.ndarray) -> np.ndarray:
 
 
 def predict_plan_success(scene: Scene, model: PegModel, plan: Plan | np.ndarray, n: int = 20_000,
-                         seed: int = 12345, hold_moves: int = 10,
+                         seed: int = 12345, hold_moves: int = HOLD_MOVES,
                          start: np.ndarray | None = None) -> TrialResults:
     """Plan success probability (ends stuck on the goal) by Monte Carlo over the model.
 

@@ -7,12 +7,15 @@ beliefs into direction commands:
 * service: ``start`` = the current position estimate (x, y of the pose, in the plan's 2-D
   C-space), ``goal`` = a point on the goal edge (checked; its orientation is ignored).  The
   answer is the nominal waypoints A, B, ..., rest point, each pose oriented along the direction
-  of the move that leaves it (the last along the held direction): a yaw quaternion.
+  of the move that leaves it (the last along the held direction): a yaw quaternion.  The plan
+  is ``peg_in_hole.planner``'s: ``executed`` (default, :func:`executed.plan_executed`: the whole
+  plan's executed success probability) or ``eq8`` (the paper's per-step eq. 8, the reference).
 * topics: ``peg_in_hole/belief`` (PoseWithCovarianceStamped: mean x, y and the xy covariance)
   -> one direction decision at N(mean, sigma_t^2 I) with sigma_t^2 the mean of the x and y
-  variances (floored at 1e-12) -> ``peg_in_hole/cmd_vel`` (TwistStamped, speed ``v`` along the
-  optimal direction, frame of the belief, stamp of the belief) and
-  ``peg_in_hole/success_probability`` (Float64, that decision's Psi of eq. 8).
+  variances (floored at 1e-12; executed: the first move of the plan re-planned from that belief)
+  -> ``peg_in_hole/cmd_vel`` (TwistStamped, speed ``v`` along the chosen direction, frame of the
+  belief, stamp of the belief) and ``peg_in_hole/success_probability`` (Float64, that decision's
+  Psi: eq. 8's, or the re-planned plan's executed success probability).
 
 Bad input (mu < 0, v or dt <= 0, a self-intersecting polygon, a goal off the obstacles, a
 start inside an obstacle or outside the C-space bounds, NaN poses) is logged with its reason (throttled) and answered with an
@@ -36,6 +39,7 @@ from nav_msgs.srv import GetPlan
 from rclpy.node import Node
 from std_msgs.msg import Float64
 
+from puma_uncertainty.peg_in_hole import executed as ex
 from puma_uncertainty.peg_in_hole import optimiser as op
 from puma_uncertainty.peg_in_hole import paper_setting as ps
 from puma_uncertainty.peg_in_hole.geometry import Scene
@@ -46,6 +50,7 @@ from puma_uncertainty.ros.parameters import Param, ParameterTable
 from puma_uncertainty.ros.qos import COMMANDS, LATCHED
 
 PREFIX = "peg_in_hole."
+PLANNERS = ("executed", "eq8")
 
 
 def _geometry_check(value: Any) -> str | None:
@@ -77,6 +82,11 @@ PARAMS = (
     Param(PREFIX + "estimator", "ring", "Psi estimator (ring: the fast analytic-in-phi sampler; sampling: plain CRN sampler; paper: eq. 13; guarded: whole-guarded-move criterion)", choices=ESTIMATORS),
     Param(PREFIX + "n_grid", 72, "directions of the global grid over [-pi, pi)", 8, 3600),
     Param(PREFIX + "max_steps", 6, "moves of a plan at most", 1, 100),
+    Param(PREFIX + "planner", "executed", "plan criterion (executed: the whole plan's executed success "
+          "probability, optimised over the directions; eq8: the paper's per-step eq. 8, the reference)",
+          choices=PLANNERS),
+    Param(PREFIX + "executed_samples", 2000, "trials of the common-random-number estimate of a plan's "
+          "executed success probability (planner executed)", 100, 1_000_000),
 )
 
 
@@ -146,10 +156,20 @@ class PegInHoleServer:
             tol = 1e-6 * max(1.0, scene.diameter)
             if not scene.on_goal(g[None], tol)[0]:
                 raise ValueError(f"goal={g.tolist()}: not on the goal edge {scene.goal.tolist()}")
+        return self._plan_from(q, None)
+
+    def _plan_from(self, q: np.ndarray, sigma: float | None) -> op.Plan:
+        """The selected planner's plan from ``q`` (initial std ``sigma``, default sigma_c)."""
         v = self._table.values
-        return op.plan_path(scene, self.model(), q, estimator=str(v[PREFIX + "estimator"]),
+        scene, model = self._scene, self.model()
+        plan = op.plan_path(scene, model, q, estimator=str(v[PREFIX + "estimator"]),
                             n_samples=int(v[PREFIX + "n_samples"]), seed=int(v[PREFIX + "seed"]),
-                            max_steps=int(v[PREFIX + "max_steps"]), n_grid=int(v[PREFIX + "n_grid"]))
+                            max_steps=int(v[PREFIX + "max_steps"]), n_grid=int(v[PREFIX + "n_grid"]), sigma_0=sigma)
+        if v[PREFIX + "planner"] == "eq8":
+            return plan
+        return ex.plan_executed(scene, model, q, sigma_0=sigma, n_samples=int(v[PREFIX + "executed_samples"]),
+                                seed=int(v[PREFIX + "seed"]), n_grid=int(v[PREFIX + "n_grid"]),
+                                max_steps=int(v[PREFIX + "max_steps"]), reference=plan)
 
     def _plan(self, request: GetPlan.Request, response: GetPlan.Response) -> GetPlan.Response:
         frame = request.start.header.frame_id or "map"
@@ -175,12 +195,18 @@ class PegInHoleServer:
 
     # ---------------------------------------------------------------- closed loop
     def decide(self, mean: np.ndarray, variance: float) -> op.Decision:
-        """One direction decision at N(mean, variance I); ValueError if bad."""
+        """One direction decision at N(mean, variance I); ValueError if bad.  Planner eq8: the
+        eq. 8 decision; executed: the first move of the executed-optimal plan re-planned from
+        that belief (its Psi: the plan's estimated executed success probability)."""
         if not all_finite(mean, variance) or variance < 0:
             raise ValueError(f"belief mean={np.asarray(mean).tolist()} variance={variance!r}: must be finite, "
                              "variance >= 0")
         v = self._table.values
-        return op.decide(self._scene, self.model(), np.asarray(mean, dtype=float), math.sqrt(max(variance, 1e-12)),
+        q, sigma = np.asarray(mean, dtype=float), math.sqrt(max(variance, 1e-12))
+        if v[PREFIX + "planner"] == "executed":
+            plan = self._plan_from(self._scene.check_free(q, "belief mean"), sigma)
+            return op.Decision(float(plan.directions[0]), plan.psi, plan.se, np.zeros(0), np.zeros(0), np.zeros(0))
+        return op.decide(self._scene, self.model(), q, sigma,
                          estimator=str(v[PREFIX + "estimator"]), n_samples=int(v[PREFIX + "n_samples"]),
                          seed=int(v[PREFIX + "seed"]), n_grid=int(v[PREFIX + "n_grid"]))
 
