@@ -12,7 +12,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from scipy.special import i0e
+from scipy.special import i0, i0e
 
 from puma_uncertainty.peg_in_hole import compliance as cp
 from puma_uncertainty.peg_in_hole import geometry as geo
@@ -231,6 +231,8 @@ class RefRing:
         self.alpha = np.arctan2(d[:, 1], d[:, 0])
         self.kappa = np.linalg.norm(d, axis=1) * model.step / s_end ** 2
         self.log_norm = -np.log(i0e(self.kappa))
+        k0 = model.step ** 2 / s_end ** 2       # the weight's peak: |p_j - q| = v dt towards phi
+        self.peak = math.exp(k0) / i0(k0)
 
     def _w(self, phi):
         c = np.cos(self.alpha[None] - phi[:, None])
@@ -241,7 +243,7 @@ class RefRing:
         w, _ = self._w(phi)
         psi = w.sum(axis=1) / self.n
         var = np.maximum((w * w).sum(axis=1) / self.n - psi ** 2, 0.0)
-        return psi, np.sqrt(np.maximum(var, 1e-300) / self.n)
+        return psi, np.sqrt(np.maximum(var, self.peak ** 2 / self.n) / self.n)
 
     def derivatives(self, phi):
         p = np.array([phi], dtype=float)

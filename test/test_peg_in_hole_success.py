@@ -50,7 +50,7 @@ def test_sampling_se_matches_replications():
     assert stats.chi2.ppf(0.001, 39) / 39 < ratio < stats.chi2.ppf(0.999, 39) / 39
 
 
-def test_paper_jackknife_se_matches_replications():
+def test_paper_se_matches_replications():
     sc = ps.scene("notch")
     vals, ses = [], []
     for seed in range(25):

@@ -28,17 +28,10 @@ import numpy as np
 from puma_uncertainty.peg_in_hole import compliance as cp
 from puma_uncertainty.peg_in_hole import optimiser as op
 from puma_uncertainty.peg_in_hole.geometry import Scene
-from puma_uncertainty.peg_in_hole.trials import HOLD_MOVES, PegModel, move, results
+from puma_uncertainty.peg_in_hole.trials import HOLD_MOVES, PegModel, binomial_se, move, results
 
 # trials per vectorised call: (candidates x samples) motions in lock-step, bounded for memory
 CHUNK = 200_000
-
-
-def binomial_se(p: np.ndarray, n: int) -> np.ndarray:
-    """Standard error of a Bernoulli mean over n draws, p(1 - p) floored at 1/n (so 0 and 1 are
-    not reported as exact)."""
-    p = np.asarray(p, dtype=float)
-    return np.sqrt(np.maximum(p * (1 - p), 1.0 / n) / n)
 
 
 @dataclass

@@ -18,7 +18,8 @@ Estimators of Psi:
   sum over (free point, obstacle point) pairs weighted by the two densities, O(N^2) segment
   classifications.  The classification does not depend on phi, so a whole direction decision
   reuses it and Psi(phi) is an analytic, differentiable function of phi (only the eq. 7 weights
-  move).  Standard error: leave-one-point-out jackknife.
+  move).  Standard error: the estimator's exact variance, its moments from an auxiliary sample
+  of the densities (:class:`PairMoments`).
 * :class:`SamplingEstimator` (better): sample the densities themselves, ``p_i = q + sigma_t z1``,
   ``p_j = q + v dt d(phi) + s z2`` with fixed standard-normal draws (common random numbers over
   phi, so Psi(phi) moves smoothly, in steps of 1/N, and finite differences are meaningful); an
@@ -33,7 +34,7 @@ import numpy as np
 
 from puma_uncertainty.peg_in_hole import compliance as cp
 from puma_uncertainty.peg_in_hole.geometry import Scene
-from puma_uncertainty.peg_in_hole.trials import PegModel
+from puma_uncertainty.peg_in_hole.trials import PegModel, binomial_se
 
 
 def _directions(phi: np.ndarray) -> np.ndarray:
@@ -100,14 +101,87 @@ class SamplingEstimator:
         per = max(1, chunk // max(1, len(self._fi)))
         psi = np.concatenate([self.successes(phi[k:k + per]).mean(axis=1) for k in range(0, len(phi), per)]) \
             if len(phi) else np.zeros(0)
-        se = np.sqrt(np.maximum(psi * (1 - psi), 1e-300) / self.n)
-        return psi, se
+        return psi, binomial_se(psi, self.n)
 
     def derivatives(self, phi: float) -> tuple[float, float, float]:
         """(Psi, dPsi/dphi, d2Psi/dphi2) by central differences of the CRN estimate."""
         h = self.fd_step
         f = self.evaluate(np.array([phi - h, phi, phi + h]))[0]
         return float(f[1]), float((f[2] - f[0]) / (2 * h)), float((f[2] - 2 * f[1] + f[0]) / h ** 2)
+
+
+class PairMoments:
+    """The variance of the eq. 13 estimate, from the densities (known) and an auxiliary sample.
+
+    Eq. 13 is ``(1/N^2) sum_{i != j} k(x_i, x_j)``, x uniform over C (area A), ``k(x, y) = A^2
+    f(x) S(x, y) g(y)`` (f: eq. 6, g: eq. 7, S: the success indicator, 0 unless x is free and y in
+    an obstacle, so ``k(x, y) k(y, x) = 0``).  Its exact variance is
+
+        N^-4 [N(N-1) (E k^2 - 2 Psi^2) + N(N-1)(N-2) (m_row + m_col - 4 Psi^2)]
+
+    with ``E k^2 = A^2 E_fg[f g S]``, ``m_row = A E_f[f r^2]`` (``r(x) = E_g S(x, .)``) and
+    ``m_col = A E_g[g c^2]`` (``c(y) = E_f S(., y)``).  These are estimated from ``m`` draws
+    x1, x2 ~ f and y1, y2 from the direction-averaged eq. 7 (reweighted per phi by the von Mises
+    kernel, as in :class:`RingEstimator`), the squares by two independent inner draws.  At the
+    paper's N = 200 about two of the uniform points fall where f is not negligible, so the points
+    themselves cannot estimate this variance (their jackknife's z-scores had rms 8).
+    """
+
+    def __init__(self, scene: Scene, model: PegModel, q: np.ndarray, sigma_t: float, m: int,
+                 rng: np.random.Generator) -> None:
+        from scipy.special import i0e
+
+        if int(m) < 2:
+            raise ValueError(f"se_samples={m!r}: must be >= 2")
+        self.area, self.q, self.step = scene.area, q, model.step
+        self.s2 = sigma_t ** 2 + model.move_variance
+        x1, x2 = (q + sigma_t * rng.standard_normal((m, 2)) for _ in range(2))
+        y1, y2 = (q + self.step * _directions(rng.uniform(-math.pi, math.pi, m)) +
+                  math.sqrt(self.s2) * rng.standard_normal((m, 2)) for _ in range(2))
+        free1, free2 = ~scene.inside(x1), ~scene.inside(x2)
+        obs1, obs2 = scene.inside(y1), scene.inside(y2)
+
+        def success(x, y, ok):
+            out = np.zeros(m, dtype=bool)
+            idx = np.nonzero(ok)[0]
+            if len(idx):
+                out[idx] = cp.is_success(cp.classify(scene, model.mu, x[idx], y[idx]))
+            return out
+
+        s11 = success(x1, y1, free1 & obs1)
+        s12 = success(x1, y2, s11 & obs2)      # only the products with s11 are needed
+        s21 = success(x2, y1, s11 & free2)
+        self.m = m
+        f1 = np.exp(-np.sum((x1 - q) ** 2, axis=1) / (2 * sigma_t ** 2)) / (2 * math.pi * sigma_t ** 2)
+        self.i11 = np.nonzero(s11)[0]
+        self.f1 = f1[self.i11]
+        self.y1 = y1[self.i11]
+        self.s12, self.s21 = s12[self.i11], s21[self.i11]
+
+        def kernel(y):     # (alpha, kappa, log normaliser) of the von Mises reweighting
+            d = y - q
+            kappa = np.sqrt(np.sum(d * d, axis=1)) * self.step / self.s2
+            return np.arctan2(d[:, 1], d[:, 0]), kappa, -np.log(i0e(kappa)) - kappa
+
+        self.k1, self.k2 = kernel(self.y1), kernel(y2[self.i11])
+
+    @staticmethod
+    def _omega(kern, phi: np.ndarray) -> np.ndarray:
+        alpha, kappa, log_norm = kern
+        return np.exp(kappa * np.cos(alpha[None] - phi[:, None]) + log_norm)
+
+    def variance(self, phi: np.ndarray, n: int) -> np.ndarray:
+        """Variance of the eq. 13 estimate with ``n`` points at each direction ``phi`` (K,)."""
+        w1 = self._omega(self.k1, phi)                                   # (K, M11)
+        centre = self.q + self.step * _directions(phi)                     # (K, 2)
+        g1 = np.exp(-np.sum((self.y1[None] - centre[:, None]) ** 2, axis=-1) / (2 * self.s2)) \
+            / (2 * math.pi * self.s2)
+        psi = w1.sum(axis=1) / self.m
+        ek2 = self.area ** 2 * (self.f1 * g1 * w1).sum(axis=1) / self.m
+        m_row = self.area * (self.f1 * w1 * self._omega(self.k2, phi) * self.s12).sum(axis=1) / self.m
+        m_col = self.area * (g1 * w1 * self.s21).sum(axis=1) / self.m
+        var = n * (n - 1) * (ek2 - 2 * psi ** 2) + n * (n - 1) * (n - 2) * (m_row + m_col - 4 * psi ** 2)
+        return np.maximum(var, 0.0) / float(n) ** 4
 
 
 @dataclass
@@ -126,6 +200,7 @@ class PaperEstimator:
     n: int = 200
     seed: int | np.random.Generator = 0
     prune: bool = True
+    se_samples: int = 20_000
 
     def __post_init__(self) -> None:
         self.q, self.sigma_t = _check_q(self.q, self.sigma_t)
@@ -157,6 +232,7 @@ class PaperEstimator:
         self.S = ok.reshape(len(free_idx), len(obs_idx)).astype(float)
         self.row = self.S.T @ self.w_free  # (O,): sum over free points of w_i S_ij
         self.scale = (self.scene.area / self.n) ** 2
+        self._moments = PairMoments(self.scene, self.model, self.q, self.sigma_t, self.se_samples, rng)
 
     def _weights(self, phi: np.ndarray, order: int = 0) -> np.ndarray:
         """eq. 7 density (and its phi-derivatives) at the obstacle points, (K, O)."""
@@ -174,26 +250,12 @@ class PaperEstimator:
         return w * (g ** 2 - (self.model.step ** 2 + cc) / s2)
 
     def evaluate(self, phi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(Psi, jackknife standard error) at each direction."""
+        """(Psi, standard error: :class:`PairMoments`) at each direction."""
         phi = np.atleast_1d(np.asarray(phi, dtype=float))
         w = self._weights(phi)                                  # (K, O)
         total = w @ self.row                                    # (K,)
         psi = self.scale * total
-        # leave one point out: a free point removes its row, an obstacle point its column,
-        # any other point (pruned or outside both sets) only rescales
-        n = self.n
-        col = w * self.row[None]                                 # (K, O)
-        rowc = (self.S @ w.T).T * self.w_free[None]              # (K, F)
-        s_loo = (self.scene.area / (n - 1)) ** 2
-        rest = n - col.shape[1] - rowc.shape[1]
-        loo_o = s_loo * (total[:, None] - col)
-        loo_f = s_loo * (total[:, None] - rowc)
-        loo_r = s_loo * total
-        mean = (loo_o.sum(axis=1) + loo_f.sum(axis=1) + rest * loo_r) / n
-        ss = ((loo_o - mean[:, None]) ** 2).sum(axis=1) + ((loo_f - mean[:, None]) ** 2).sum(axis=1) \
-            + rest * (loo_r - mean) ** 2
-        se = np.sqrt((n - 1) / n * ss)
-        return psi, se
+        return psi, np.sqrt(self._moments.variance(phi, self.n))
 
     def derivatives(self, phi: float) -> tuple[float, float, float]:
         """(Psi, dPsi/dphi, d2Psi/dphi2), analytic in phi (the pairs do not move)."""
@@ -256,6 +318,7 @@ class RingEstimator:
         self.alpha = np.arctan2(dy, dx)
         self.kappa = np.sqrt(dx * dx + dy * dy) * big_r / self.s_end ** 2   # = np.linalg.norm(d, axis=1)
         self._log_norm = -np.log(i0e(self.kappa))  # weight = exp(kappa (cos - 1) + log_norm)
+        self._peak_weight = 1.0 / float(i0e(big_r ** 2 / self.s_end ** 2))   # at |p_j - q| = v dt, alpha = phi
         # kappa cos(alpha - phi) = [cos phi, sin phi] . kappa [cos alpha, sin alpha]: the log
         # weights of K directions are one (K, 3) @ (3, M) product, rows (kc, ks, log_norm - kappa)
         self._coef = np.ascontiguousarray(np.stack([self.kappa * np.cos(self.alpha),
@@ -275,7 +338,10 @@ class RingEstimator:
         w = self._weights(phi)
         psi = w.sum(axis=1) / self.n
         var = np.maximum(np.einsum("km,km->k", w, w) / self.n - psi ** 2, 0.0)
-        return psi, np.sqrt(np.maximum(var, 1e-300) / self.n)
+        # floored as if one success at the ring's peak weight had been drawn (the binomial 1/n
+        # floor's analogue): with few successes drawn the sample variance misses the weights
+        # of those not drawn, and with none it is 0
+        return psi, np.sqrt(np.maximum(var, self._peak_weight ** 2 / self.n) / self.n)
 
     def derivatives(self, phi: float) -> tuple[float, float, float]:
         # d/dphi of kappa cos(alpha - phi) is kappa sin(alpha - phi), and of that -kappa cos(alpha - phi)
@@ -321,7 +387,7 @@ class GuardedEstimator:
             r = simulate_trials(self.scene, self.model, self.q, np.array([f]), self.n, self._seed,
                                 hold_moves=self.hold_moves, initial_sigma=self.sigma_t)
             psi[k] = r.rate
-        return psi, np.sqrt(np.maximum(psi * (1 - psi), 1e-300) / self.n)
+        return psi, binomial_se(psi, self.n)
 
     def derivatives(self, phi: float) -> tuple[float, float, float]:
         h = self.fd_step

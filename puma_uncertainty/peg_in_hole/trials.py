@@ -86,8 +86,14 @@ class TrialResults:
 
     @property
     def se(self) -> float:
-        p = self.rate
-        return math.sqrt(max(p * (1 - p), 1.0 / len(self.success)) / len(self.success))
+        return float(binomial_se(self.rate, len(self.success)))
+
+
+def binomial_se(p: float | np.ndarray, n: int) -> np.ndarray:
+    """Standard error of a Bernoulli mean over n draws, p(1 - p) floored at 1/n (as if one
+    success, or failure, had been drawn: 0 and 1 are not reported as exact)."""
+    p = np.asarray(p, dtype=float)
+    return np.sqrt(np.maximum(p * (1 - p), 1.0 / n) / n)
 
 
 def simulate_trials(scene: Scene, model: PegModel, start: np.ndarray, directions: np.ndarray,
