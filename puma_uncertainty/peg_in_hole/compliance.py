@@ -164,84 +164,106 @@ def advance(scene: Scene, mu: float, state: MotionState, u: np.ndarray, speed: n
     speed = np.asarray(speed, dtype=float)
     t = np.array(t_left, dtype=float)
     slide_speed = np.zeros(len(u))
-    far = 4.0 * scene.diameter
     for _ in range(max_events):
-        active = state.mode <= ACTIVE_MAX
-        if not np.any(active):
+        if not np.any(state.mode <= ACTIVE_MAX):
             break
-        # ---- free flight: cast to the first boundary crossing within the time budget
-        idx = np.nonzero(state.mode == FREE)[0]
-        if len(idx):
-            p, ui, ti, vi = _rows(state.pos, idx), _rows(u, idx), t[idx], speed[idx]
-            unbounded = ~np.isfinite(ti)
-            reach = np.where(unbounded, far + _norm(p), vi * ti)
-            delta = ui * reach[:, None]
-            tau, e = scene.cast(p, delta, state.ex1[idx], state.ex2[idx])
-            hit = np.isfinite(tau)
-            state.ex1[idx] = -1
-            state.ex2[idx] = -1
-            tau_c = np.where(hit, tau, 1.0)
-            # time consumed by the flight; unbounded budgets stay unbounded
-            used = np.where(vi > 0, tau_c * reach / np.maximum(vi, 1e-300), 0.0)
-            t[idx] = np.where(unbounded, np.inf, np.maximum(ti - used, 0.0))
-            state.pos[idx] = p + delta * tau_c[:, None]
-            state.edge[idx] = np.where(hit, e, -1)
-            state.mode[idx] = np.where(hit, EDGE, np.where(unbounded, ESCAPED, TIME_FREE))
-        # ---- on an edge's interior: leave, stick or slide
-        idx = np.nonzero(state.mode == EDGE)[0]
-        if len(idx):
-            e = state.edge[idx]
-            ui = _rows(u, idx)
-            tn, nn = _rows(scene.edge_t, e), _rows(scene.edge_n, e)
-            ut = _dot(ui, tn)
-            un = _dot(ui, nn)
-            leave = un >= 0
-            abs_ut, mu_un = np.abs(ut), mu * np.abs(un)
-            slides = ~leave & (abs_ut > mu_un)
-            first = state.first[idx]
-            decided = ~leave & (first < 0)
-            state.first[idx] = np.where(decided, np.where(slides, SLIDE_ON, STICK), first)
-            state.ex1[idx] = np.where(leave, e, -1)
-            state.sgn[idx] = np.where(ut >= 0, 1.0, -1.0)
-            slide_speed[idx] = speed[idx] * (abs_ut - mu_un)
-            state.mode[idx] = np.where(leave, FREE, np.where(slides, SLIDE, STUCK))
-        # ---- sliding: to the vertex ahead, or until the time is up
-        idx = np.nonzero(state.mode == SLIDE)[0]
-        if len(idx):
-            e = state.edge[idx]
-            sg = state.sgn[idx]
-            p, ti = _rows(state.pos, idx), t[idx]
-            # the vertex ahead: edge_b[e] is edge_a[next_edge[e]], so one gather of edge_a
-            target = _rows(scene.edge_a, np.where(sg > 0, scene.next_edge[e], e))
-            dist = _norm(target - p)
-            vs = slide_speed[idx]
-            need = dist / np.maximum(vs, 1e-300)
-            reaches = need <= ti
-            step = np.where(reaches, dist, vs * ti)
-            state.pos[idx] = np.where(reaches[:, None], target, p + (sg * step)[:, None] * _rows(scene.edge_t, e))
-            t[idx] = np.where(reaches, ti - need, 0.0)
-            state.edge[idx] = np.where(reaches, np.where(sg > 0, e, scene.prev_edge[e]), e)
-            state.mode[idx] = np.where(reaches, VERTEX, TIME_CONTACT)
-        # ---- at a vertex: leave, stick in the corner, or slide onto an incident edge
-        idx = np.nonzero(state.mode == VERTEX)[0]
-        if len(idx):
-            e1 = state.edge[idx]
-            ui = _rows(u, idx)
-            action, e, sg, ut, un = _resolve_vertex(scene, e1, ui, mu)
-            leave, slide_on = action == LEAVE, action == SLIDE_ON
-            first = state.first[idx]
-            decided = ~leave & (first < 0)
-            state.first[idx] = np.where(decided, np.where(slide_on, SLIDE_ON, STICK), first)
-            state.ex1[idx] = np.where(leave, e1, -1)
-            state.ex2[idx] = np.where(leave, scene.next_edge[e1], -1)
-            slide_speed[idx] = speed[idx] * (np.abs(ut) - mu * np.abs(un))
-            state.edge[idx] = np.where(slide_on, e, e1)
-            state.sgn[idx] = sg
-            state.mode[idx] = np.where(leave, FREE, np.where(slide_on, SLIDE, STUCK))
+        # one event of each kind per pass, in this order (a flight's contact is decided in the
+        # same pass, a slide's vertex too)
+        _fly(scene, state, u, speed, t)
+        _on_edge(mu, scene, state, u, speed, slide_speed)
+        _slide(scene, state, t, slide_speed)
+        _at_vertex(mu, scene, state, u, speed, slide_speed)
     # anything still active after max_events (a pathological cycle) is left as timed out
     left = state.mode <= ACTIVE_MAX
     state.mode[left] = np.where(state.edge[left] >= 0, TIME_CONTACT, TIME_FREE)
     return state
+
+
+def _fly(scene: Scene, state: MotionState, u: np.ndarray, speed: np.ndarray, t: np.ndarray) -> None:
+    """Free flight: cast to the first boundary crossing within the time budget ``t`` (updated)."""
+    idx = np.nonzero(state.mode == FREE)[0]
+    if len(idx) == 0:
+        return
+    p, ui, ti, vi = _rows(state.pos, idx), _rows(u, idx), t[idx], speed[idx]
+    unbounded = ~np.isfinite(ti)
+    reach = np.where(unbounded, 4.0 * scene.diameter + _norm(p), vi * ti)
+    delta = ui * reach[:, None]
+    tau, e = scene.cast(p, delta, state.ex1[idx], state.ex2[idx])
+    hit = np.isfinite(tau)
+    state.ex1[idx] = -1
+    state.ex2[idx] = -1
+    tau_c = np.where(hit, tau, 1.0)
+    # time consumed by the flight; unbounded budgets stay unbounded
+    used = np.where(vi > 0, tau_c * reach / np.maximum(vi, 1e-300), 0.0)
+    t[idx] = np.where(unbounded, np.inf, np.maximum(ti - used, 0.0))
+    state.pos[idx] = p + delta * tau_c[:, None]
+    state.edge[idx] = np.where(hit, e, -1)
+    state.mode[idx] = np.where(hit, EDGE, np.where(unbounded, ESCAPED, TIME_FREE))
+
+
+def _on_edge(mu: float, scene: Scene, state: MotionState, u: np.ndarray, speed: np.ndarray,
+             slide_speed: np.ndarray) -> None:
+    """On an edge's interior: leave, stick or slide (``slide_speed`` set for the sliders)."""
+    idx = np.nonzero(state.mode == EDGE)[0]
+    if len(idx) == 0:
+        return
+    e = state.edge[idx]
+    ui = _rows(u, idx)
+    tn, nn = _rows(scene.edge_t, e), _rows(scene.edge_n, e)
+    ut = _dot(ui, tn)
+    un = _dot(ui, nn)
+    leave = un >= 0
+    abs_ut, mu_un = np.abs(ut), mu * np.abs(un)
+    slides = ~leave & (abs_ut > mu_un)
+    first = state.first[idx]
+    decided = ~leave & (first < 0)
+    state.first[idx] = np.where(decided, np.where(slides, SLIDE_ON, STICK), first)
+    state.ex1[idx] = np.where(leave, e, -1)
+    state.sgn[idx] = np.where(ut >= 0, 1.0, -1.0)
+    slide_speed[idx] = speed[idx] * (abs_ut - mu_un)
+    state.mode[idx] = np.where(leave, FREE, np.where(slides, SLIDE, STUCK))
+
+
+def _slide(scene: Scene, state: MotionState, t: np.ndarray, slide_speed: np.ndarray) -> None:
+    """Sliding: to the vertex ahead, or until the time ``t`` (updated) is up."""
+    idx = np.nonzero(state.mode == SLIDE)[0]
+    if len(idx) == 0:
+        return
+    e = state.edge[idx]
+    sg = state.sgn[idx]
+    p, ti = _rows(state.pos, idx), t[idx]
+    # the vertex ahead: edge_b[e] is edge_a[next_edge[e]], so one gather of edge_a
+    target = _rows(scene.edge_a, np.where(sg > 0, scene.next_edge[e], e))
+    dist = _norm(target - p)
+    vs = slide_speed[idx]
+    need = dist / np.maximum(vs, 1e-300)
+    reaches = need <= ti
+    step = np.where(reaches, dist, vs * ti)
+    state.pos[idx] = np.where(reaches[:, None], target, p + (sg * step)[:, None] * _rows(scene.edge_t, e))
+    t[idx] = np.where(reaches, ti - need, 0.0)
+    state.edge[idx] = np.where(reaches, np.where(sg > 0, e, scene.prev_edge[e]), e)
+    state.mode[idx] = np.where(reaches, VERTEX, TIME_CONTACT)
+
+
+def _at_vertex(mu: float, scene: Scene, state: MotionState, u: np.ndarray, speed: np.ndarray,
+               slide_speed: np.ndarray) -> None:
+    """At a vertex: leave, stick in the corner, or slide onto an incident edge."""
+    idx = np.nonzero(state.mode == VERTEX)[0]
+    if len(idx) == 0:
+        return
+    e1 = state.edge[idx]
+    ui = _rows(u, idx)
+    action, e, sg, ut, un = _resolve_vertex(scene, e1, ui, mu)
+    leave, slide_on = action == LEAVE, action == SLIDE_ON
+    first = state.first[idx]
+    decided = ~leave & (first < 0)
+    state.first[idx] = np.where(decided, np.where(slide_on, SLIDE_ON, STICK), first)
+    state.ex1[idx] = np.where(leave, e1, -1)
+    state.ex2[idx] = np.where(leave, scene.next_edge[e1], -1)
+    slide_speed[idx] = speed[idx] * (np.abs(ut) - mu * np.abs(un))
+    state.edge[idx] = np.where(slide_on, e, e1)
+    state.sgn[idx] = sg
+    state.mode[idx] = np.where(leave, FREE, np.where(slide_on, SLIDE, STUCK))
 
 
 def resume(state: MotionState) -> MotionState:
