@@ -15,6 +15,8 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from std_msgs.msg import Float64  # noqa: E402
 
+from puma_uncertainty.peg_in_hole import executed as ex  # noqa: E402
+from puma_uncertainty.peg_in_hole import optimiser as op  # noqa: E402
 from puma_uncertainty.peg_in_hole import paper_setting as ps  # noqa: E402
 from puma_uncertainty.ros.peg_in_hole_server import PegInHoleServer  # noqa: E402
 from puma_uncertainty.ros.qos import COMMANDS, LATCHED  # noqa: E402
@@ -25,7 +27,8 @@ from puma_uncertainty.ros.spinning import spin_in_thread  # noqa: E402
 def ros():
     rclpy.init()
     node = rclpy.create_node("peg_server_test", parameter_overrides=[
-        Parameter("peg_in_hole.n_samples", value=2000), Parameter("peg_in_hole.n_grid", value=36)])
+        Parameter("peg_in_hole.n_samples", value=2000), Parameter("peg_in_hole.n_grid", value=36),
+        Parameter("peg_in_hole.executed_samples", value=500)])
     server = PegInHoleServer(node)
     client_node = rclpy.create_node("peg_client_test")
     ex = SingleThreadedExecutor()
@@ -74,11 +77,33 @@ def test_plan_service_waypoints_and_yaws(ros):
     pts = np.array([[p.pose.position.x, p.pose.position.y] for p in poses])
     np.testing.assert_allclose(pts[0], ps.NOTCH["start"])
     assert server.scene.on_goal(pts[-1:])[0]  # the nominal rest point lies on the goal edge (Fig 8)
-    for a, b, p in zip(pts[:-1], pts[1:-1], poses[:-2]):
+    directions = server.plan(np.array(ps.NOTCH["start"])).directions
+    free = 0
+    for k, (a, b, p) in enumerate(zip(pts[:-1], pts[1:], poses[:-1])):
         q = p.pose.orientation
         yaw = 2 * math.atan2(q.z, q.w)
+        assert abs(math.remainder(yaw - directions[k], 2 * math.pi)) < 1e-6
         step = b - a
-        assert abs(math.remainder(yaw - math.atan2(step[1], step[0]), 2 * math.pi)) < 1e-6
+        if abs(np.linalg.norm(step) - 1.0) < 1e-9:   # a nominal free move (v dt = 1): along its yaw
+            free += 1
+            assert abs(math.remainder(yaw - math.atan2(step[1], step[0]), 2 * math.pi)) < 1e-6
+    assert free >= 2
+
+
+def test_planner_choice_executed_by_default_eq8_selectable(ros):
+    node, server, client_node = ros
+    start = np.array(ps.NOTCH["start"])
+    eq8 = op.plan_path(server.scene, server.model(), start, n_samples=2000, seed=0, n_grid=36)
+    want = ex.plan_executed(server.scene, server.model(), start, n_samples=500, seed=0, n_grid=36, reference=eq8)
+    assert node.get_parameter("peg_in_hole.planner").value == "executed"
+    np.testing.assert_array_equal(server.plan(start).directions, want.directions)
+    assert set_param(node, "peg_in_hole.planner", "eq8").successful
+    try:
+        np.testing.assert_array_equal(server.plan(start).directions, eq8.directions)
+    finally:
+        assert set_param(node, "peg_in_hole.planner", "executed").successful
+    result = set_param(node, "peg_in_hole.planner", "bogus")
+    assert not result.successful and node.get_parameter("peg_in_hole.planner").value == "executed"
 
 
 @pytest.mark.parametrize("start, goal, why", [
