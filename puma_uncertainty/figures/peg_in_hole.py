@@ -97,3 +97,24 @@ def figure(scene: Scene, model: PegModel, plan: op.Plan, path: str | Path, paper
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def comparison_figure(tables: dict[str, list], path: str | Path) -> Path:
+    """The planners side by side (:func:`peg_in_hole.comparison.compare` rows per geometry):
+    predicted and measured success probability with 2-SE bars; returns the PNG's path."""
+    fig, axes = plt.subplots(1, len(tables), figsize=(4.5 * len(tables), 3.6), squeeze=False)
+    for ax, (name, rows) in zip(axes[0], tables.items()):
+        x = np.arange(len(rows))
+        for shift, key, color in ((-0.12, "predicted", "tab:blue"), (0.12, "measured", "tab:orange")):
+            ax.errorbar(x + shift, [getattr(r, key) for r in rows], yerr=[2 * getattr(r, key + "_se") for r in rows],
+                        fmt="o", color=color, ms=4, capsize=3, label=key)
+        ax.set_xticks(x, [r.planner for r in rows], rotation=20, fontsize=8)
+        ax.set_ylim(0.0, 1.0)
+        ax.set_title(f"{name}: P(stuck on the goal)", fontsize=9)
+        ax.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
