@@ -26,7 +26,7 @@ import numpy as np
 from puma_uncertainty.peg_in_hole import compliance as cp
 from puma_uncertainty.peg_in_hole.executed import CHUNK
 from puma_uncertainty.peg_in_hole.geometry import Scene
-from puma_uncertainty.peg_in_hole.trials import HOLD_MOVES, PegModel, TrialResults, execute, move, results
+from puma_uncertainty.peg_in_hole.trials import HOLD_MOVES, PegModel, TrialResults, execute, move, results, schedule
 
 # candidate next directions around the plan's [rad]: the re-plan is local to the plan
 OFFSETS = np.linspace(-0.5, 0.5, 11)
@@ -45,7 +45,7 @@ def replan_next(scene: Scene, model: PegModel, means: np.ndarray, variances: np.
     cand = tail[0] + OFFSETS
     seqs = np.repeat(tail[None], len(cand), axis=0)
     seqs[:, 0] = cand
-    sched = np.concatenate([seqs, np.repeat(seqs[:, -1:], hold_moves, axis=1)], axis=1)   # (O, H)
+    sched = schedule(seqs, hold_moves)   # (O, H)
     o_n = len(cand) * n_inner
     rate = np.empty((len(means), len(cand)))
     per = max(1, CHUNK // o_n)

@@ -117,10 +117,15 @@ def simulate_trials(scene: Scene, model: PegModel, start: np.ndarray, directions
         raise ValueError(f"directions shape {directions.shape}: need (K,) or (n_trials, K) finite directions, K >= 1")
     start = np.asarray(start, dtype=float)
     sigma0 = model.sigma_0 if initial_sigma is None else float(initial_sigma)
-    sched = np.concatenate([directions, np.repeat(directions[:, -1:], hold_moves, axis=1)], axis=1)
+    sched = schedule(directions, hold_moves)
     z0 = rng.standard_normal((n, 2))
     noise = rng.standard_normal((sched.shape[1], n, 2))
     return execute(scene, model, start + sigma0 * z0, sched, noise)
+
+
+def schedule(directions: np.ndarray, hold_moves: int) -> np.ndarray:
+    """Direction sequences (n, K) followed by ``hold_moves`` repeats of their last: (n, K + hold)."""
+    return np.concatenate([directions, np.repeat(directions[:, -1:], hold_moves, axis=1)], axis=1)
 
 
 def execute(scene: Scene, model: PegModel, p0: np.ndarray, sched: np.ndarray, noise: np.ndarray) -> TrialResults:
