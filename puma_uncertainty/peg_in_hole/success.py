@@ -23,7 +23,8 @@ Estimators of Psi:
 * :class:`SamplingEstimator` (better): sample the densities themselves, ``p_i = q + sigma_t z1``,
   ``p_j = q + v dt d(phi) + s z2`` with fixed standard-normal draws (common random numbers over
   phi, so Psi(phi) moves smoothly, in steps of 1/N, and finite differences are meaningful); an
-  unbiased Bernoulli mean with standard error ``sqrt(Psi (1 - Psi) / N)``.
+  unbiased Bernoulli mean with standard error ``sqrt(Psi (1 - Psi) / N)`` (Psi (1 - Psi) floored at
+  1/N: :func:`trials.binomial_se`).
 """
 from __future__ import annotations
 
