@@ -67,3 +67,13 @@ def test_whole_plan_estimators_standard_error():
         z.extend((psi - g_truth) / se)
     rms = float(np.sqrt(np.mean(np.square(z))))
     assert 0.8 <= rms <= 1.25, rms
+
+
+def test_eq13_variance_formula_matches_replications():
+    """PairMoments' variance (exact formula, moments from 400 000 auxiliary draws) against the
+    variance of 600 independent eq. 13 estimates at N = 200: their ratio's 3-sigma band is
+    +-3 sqrt((E z^4 - 1) / 600) ~ +-0.44 for E z^4 ~ 14."""
+    sc, q, s, phi = ps.scene("notch"), (0.0, 0.6), 0.2, np.array([-1.2])
+    predicted = PaperEstimator(sc, M, q, s, n=200, seed=1, se_samples=400_000).evaluate(phi)[1][0] ** 2
+    vals = [PaperEstimator(sc, M, q, s, n=200, seed=1000 + k, se_samples=2).evaluate(phi)[0][0] for k in range(600)]
+    assert abs(np.var(vals, ddof=1) / predicted - 1) < 0.44

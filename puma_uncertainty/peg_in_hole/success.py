@@ -18,7 +18,7 @@ Estimators of Psi:
   sum over (free point, obstacle point) pairs weighted by the two densities, O(N^2) segment
   classifications.  The classification does not depend on phi, so a whole direction decision
   reuses it and Psi(phi) is an analytic, differentiable function of phi (only the eq. 7 weights
-  move).  Standard error: the estimator's exact variance, its moments from an auxiliary sample
+  move).  Standard error: the exact variance formula of this U-statistic, its moments from an auxiliary sample
   of the densities (:class:`PairMoments`).
 * :class:`SamplingEstimator` (better): sample the densities themselves, ``p_i = q + sigma_t z1``,
   ``p_j = q + v dt d(phi) + s z2`` with fixed standard-normal draws (common random numbers over
