@@ -25,19 +25,29 @@ def test_a_policy_that_keeps_the_plan_is_the_open_loop_trials(monkeypatch):
         np.testing.assert_array_equal(a.success, b.success)
 
 
-def test_replan_picks_the_best_candidate_on_its_draws():
+def test_replan_keeps_the_plan_unless_a_candidate_is_clearly_better():
+    """On the re-plan's own draws: the chosen direction is the best of the candidates that beat the
+    plan's by KEEP_Z paired standard errors, or the plan's when none does."""
     sc = ps.scene("notch")
     means, variances = np.array([[-1.2, 1.5], [0.1, 0.3]]), np.array([0.01, 0.02])
     d, p = cl.replan_next(sc, M, means, variances, PLAN, n_inner=300, seed=5)
-    assert d.shape == (2,) and np.all((p > 0) & (p <= 1))
     for t in range(2):
+        runs = {}
         for off in cl.OFFSETS:
             tail = PLAN.copy()
             tail[0] += off
-            r = simulate_trials(sc, M, means[t], tail, 300, 5, initial_sigma=math.sqrt(variances[t]))
-            assert r.rate <= p[t]
-    # right above the hole, the re-plan heads down
-    assert abs(d[1] + math.pi / 2) < 0.6
+            runs[off] = simulate_trials(sc, M, means[t], tail, 300, 5, initial_sigma=math.sqrt(variances[t])).success
+        base = runs[0.0].astype(float)
+        clear = {}
+        for off, ok in runs.items():
+            diff = ok - base
+            se = math.sqrt(max(diff.var(ddof=1), 1 / 300) / 300)
+            if diff.mean() > cl.KEEP_Z * se:
+                clear[off] = ok.mean()
+        want = max(clear, key=clear.get) if clear else 0.0
+        assert d[t] == pytest.approx(PLAN[0] + want) and p[t] == runs[want].mean()
+    # right above the hole the plan's first direction (from A) is clearly beaten: it turns down
+    assert d[1] < PLAN[0] - 0.25
 
 
 def test_a_position_sensor_improves_on_the_open_loop_plan():

@@ -11,8 +11,9 @@ trial holds a Gaussian belief N(mean, var I) of its position:
 
 The next direction is re-planned from that belief: the executed success probability of the
 direction followed by the plan's remaining directions (held at the end), over candidates around the
-plan's direction (``OFFSETS``), estimated over ``n_inner`` common random draws per belief; the
-best candidate is commanded.  A belief whose mean lies inside an obstacle, or whose predicted mean
+plan's direction (``OFFSETS``), estimated over ``n_inner`` common random draws per belief (identical
+beliefs share the draws of all their trials, up to ``MAX_INNER``); the best candidate that beats
+the plan's direction by ``KEEP_Z`` paired standard errors is commanded, else the plan's.  A belief whose mean lies inside an obstacle, or whose predicted mean
 made contact (no sensor), is not re-planned: the plan's direction is kept.  After the planned moves
 each trial holds its last direction, as in :func:`trials.simulate_trials`, whose random numbers it
 shares (without a sensor and with all re-plans keeping the plan, the two give the same trials).
@@ -30,12 +31,17 @@ from puma_uncertainty.peg_in_hole.trials import HOLD_MOVES, PegModel, TrialResul
 
 # candidate next directions around the plan's [rad]: the re-plan is local to the plan
 OFFSETS = np.linspace(-0.5, 0.5, 11)
+# a re-planned direction replaces the plan's only when better by this many paired standard errors
+KEEP_Z = 2.0
+# draws per re-plan: identical beliefs (no sensor) share the budget of all trials, up to this
+MAX_INNER = 20_000
 
 
 def replan_next(scene: Scene, model: PegModel, means: np.ndarray, variances: np.ndarray, tail: np.ndarray,
                 n_inner: int = 200, seed: int = 0, hold_moves: int = HOLD_MOVES) -> tuple[np.ndarray, np.ndarray]:
-    """For beliefs N(means[t], variances[t] I) (T beliefs), the best next direction among
-    ``tail[0] + OFFSETS`` followed by ``tail[1:]``: (directions (T,), their estimated success (T,))."""
+    """For beliefs N(means[t], variances[t] I) (T beliefs), the next direction among ``tail[0] +
+    OFFSETS`` followed by ``tail[1:]`` (the best of those beating ``tail[0]`` by ``KEEP_Z`` paired
+    standard errors, else ``tail[0]``): (directions (T,), their estimated success (T,))."""
     means = np.asarray(means, dtype=float).reshape(-1, 2)
     sig = np.sqrt(np.asarray(variances, dtype=float).reshape(-1))
     tail = np.asarray(tail, dtype=float)
@@ -48,6 +54,7 @@ def replan_next(scene: Scene, model: PegModel, means: np.ndarray, variances: np.
     sched = schedule(seqs, hold_moves)   # (O, H)
     o_n = len(cand) * n_inner
     rate = np.empty((len(means), len(cand)))
+    margin = np.empty_like(rate)
     per = max(1, CHUNK // o_n)
     for t0 in range(0, len(means), per):
         m, s = means[t0:t0 + per], sig[t0:t0 + per]
@@ -57,8 +64,15 @@ def replan_next(scene: Scene, model: PegModel, means: np.ndarray, variances: np.
         rows_sched = np.tile(np.repeat(sched, n_inner, axis=0), (b, 1))
         rows_noise = np.tile(noise, (1, b * len(cand), 1))
         res = execute(scene, model, p0.reshape(-1, 2), rows_sched, rows_noise)
-        rate[t0:t0 + b] = res.success.reshape(b, len(cand), n_inner).mean(axis=2)
-    best = np.argmax(rate, axis=1)
+        ok = res.success.reshape(b, len(cand), n_inner).astype(float)
+        rate[t0:t0 + b] = ok.mean(axis=2)
+        # paired on the common draws: a candidate must beat the plan's direction by KEEP_Z
+        # standard errors of the difference (else the noise of n_inner draws picks the winner)
+        diff = ok - ok[:, OFFSETS == 0.0]
+        se = np.sqrt(np.maximum(diff.var(axis=2, ddof=1), 1.0 / n_inner) / n_inner)
+        margin[t0:t0 + b] = diff.mean(axis=2) - KEEP_Z * se
+    best = np.where(np.any(margin > 0, axis=1), np.argmax(np.where(margin > 0, rate, -1.0), axis=1),
+                    int(np.argmax(OFFSETS == 0.0)))
     return cand[best], rate[np.arange(len(means)), best]
 
 
@@ -94,7 +108,8 @@ def closed_loop_trials(scene: Scene, model: PegModel, start: np.ndarray, directi
         if len(ask):
             # identical beliefs (no sensor) are re-planned once
             key, inverse = np.unique(np.column_stack([belief.pos[ask], var[ask]]), axis=0, return_inverse=True)
-            chosen, _ = replan_next(scene, model, key[:, :2], key[:, 2], directions[k:], n_inner,
+            inner = min(MAX_INNER, max(n_inner, n_inner * len(ask) // len(key)))
+            chosen, _ = replan_next(scene, model, key[:, :2], key[:, 2], directions[k:], inner,
                                     seed=seed + 7919 * (k + 1), hold_moves=hold_moves)
             phi[ask] = chosen[inverse.reshape(-1)]
         if not move(scene, model, state, phi, noise[k], moves):
