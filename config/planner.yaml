@@ -74,3 +74,7 @@ planner:
     peg_in_hole.n_grid: 72
     # moves of a plan at most [1 .. 100]
     peg_in_hole.max_steps: 6
+    # plan criterion (executed: the whole plan's executed success probability, optimised over the directions; eq8: the paper's per-step eq. 8, the reference) (one of: executed, eq8)
+    peg_in_hole.planner: "executed"
+    # trials of the common-random-number estimate of a plan's executed success probability (planner executed) [100 .. 1000000]
+    peg_in_hole.executed_samples: 2000
