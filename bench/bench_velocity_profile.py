@@ -1,11 +1,17 @@
-"""Planning time of a 1 m approach at 1 mm resolution: global DP vs the paper's step-by-step rule.
+"""Planning time of a 1 m approach at 1 mm resolution: the optimiser vs the paper's step-by-step
+rule; and the sweep of issue 15, which fails when a baseline beats the optimiser by > 1e-4.
 
 Fair comparison: both planners solve the same problem; one untimed warm-up call each (imports,
-caches, first-touch allocation); then ``repeats`` rounds, each timing one DP and one
+caches, first-touch allocation); then ``repeats`` rounds, each timing one optimiser and one
 step-by-step call back to back, so a change in the machine's load hits both alike.  Reported:
 the median and the half-range (spread) of the wall times and of the process CPU times
 (``time.process_time``: less sensitive to other processes on a shared machine); the ratio is
-step-by-step over DP, of the medians of the same run.
+step-by-step over the optimiser, of the medians of the same run.
+
+Sweep (:mod:`puma_uncertainty.velocity_profile.sweep`, the calibrated impact model of
+config/planner.yaml): every scenario's Psi{S} of the optimiser, its bound and the baselines;
+``profile_sweep_shortfall`` is the largest amount a baseline beats the optimiser by, and an
+AssertionError is raised when it exceeds SWEEP_TOLERANCE (tiny: two scenarios).
 """
 from __future__ import annotations
 
@@ -14,9 +20,14 @@ from collections.abc import Callable
 
 from common import line, spread
 
+from puma_uncertainty.paths import config_file
 from puma_uncertainty.velocity_profile.impact import ImpactModel
 from puma_uncertainty.velocity_profile.model import ApproachModel
-from puma_uncertainty.velocity_profile.planner import Plan, PlanningProblem, plan_dp, plan_step_by_step
+from puma_uncertainty.velocity_profile.optimiser import plan_optimised
+from puma_uncertainty.velocity_profile.planner import Plan, PlanningProblem, plan_step_by_step
+from puma_uncertainty.velocity_profile.sweep import SCENARIOS, sweep
+
+SWEEP_TOLERANCE = 1e-4
 
 
 def problem(resolution: float) -> PlanningProblem:
@@ -36,7 +47,7 @@ def _once(fn: Callable[[], Plan]) -> tuple[float, float, Plan]:
 def run(tiny: bool = False) -> dict[str, float]:
     pb = problem(2e-2 if tiny else 1e-3)
     repeats = 2 if tiny else 15
-    planners = {"dp": lambda: plan_dp(pb), "sbs": lambda: plan_step_by_step(pb)}
+    planners = {"opt": lambda: plan_optimised(pb), "sbs": lambda: plan_step_by_step(pb)}
     plans = {name: fn() for name, fn in planners.items()}   # warm-up, not timed
     wall: dict[str, list[float]] = {name: [] for name in planners}
     cpu: dict[str, list[float]] = {name: [] for name in planners}
@@ -45,22 +56,47 @@ def run(tiny: bool = False) -> dict[str, float]:
             w, c, _plan = _once(fn)
             wall[name].append(w)
             cpu[name].append(c)
-    (dp_t, dp_sp), (sbs_t, sbs_sp) = spread(wall["dp"]), spread(wall["sbs"])
-    (dp_c, dp_csp), (sbs_c, sbs_csp) = spread(cpu["dp"]), spread(cpu["sbs"])
-    dp, sbs = plans["dp"], plans["sbs"]
-    line("profile_ms", dp_t * 1e3, "ms", f"DP wall, {pb.steps} steps, median of {repeats}, +- {dp_sp * 1e3:.2g} ms")
-    line("profile_cpu_ms", dp_c * 1e3, "ms", f"DP CPU, +- {dp_csp * 1e3:.2g} ms")
+    (opt_t, opt_sp), (sbs_t, sbs_sp) = spread(wall["opt"]), spread(wall["sbs"])
+    (opt_c, opt_csp), (sbs_c, sbs_csp) = spread(cpu["opt"]), spread(cpu["sbs"])
+    opt, sbs = plans["opt"], plans["sbs"]
+    line("profile_ms", opt_t * 1e3, "ms", f"optimiser wall, {pb.steps} steps, median of {repeats}, "
+         f"+- {opt_sp * 1e3:.2g} ms")
+    line("profile_cpu_ms", opt_c * 1e3, "ms", f"optimiser CPU, +- {opt_csp * 1e3:.2g} ms")
     line("profile_step_by_step_ms", sbs_t * 1e3, "ms", f"paper's rule wall, +- {sbs_sp * 1e3:.2g} ms")
     line("profile_step_by_step_cpu_ms", sbs_c * 1e3, "ms", f"paper's rule CPU, +- {sbs_csp * 1e3:.2g} ms")
-    line("profile_time_ratio_step_by_step_over_dp", sbs_t / dp_t, "", "wall, same run, interleaved")
-    line("profile_cpu_ratio_step_by_step_over_dp", sbs_c / dp_c, "", "CPU, same run, interleaved")
-    line("profile_psi_dp", dp.success, "", f"upper bound {dp.upper_bound:.4f}")
+    line("profile_time_ratio_step_by_step_over_optimised", sbs_t / opt_t, "", "wall, same run, interleaved")
+    line("profile_cpu_ratio_step_by_step_over_optimised", sbs_c / opt_c, "", "CPU, same run, interleaved")
+    line("profile_psi_optimised", opt.success, "", f"upper bound {opt.upper_bound:.4f}")
     line("profile_psi_step_by_step", sbs.success)
-    line("profile_psi_best_constant", dp.constant_success, "", f"at {dp.constant_velocity:.3g} m/s")
-    return {"profile_ms": dp_t * 1e3, "profile_cpu_ms": dp_c * 1e3, "profile_step_by_step_ms": sbs_t * 1e3,
-            "profile_step_by_step_cpu_ms": sbs_c * 1e3, "profile_time_ratio_step_by_step_over_dp": sbs_t / dp_t,
-            "profile_cpu_ratio_step_by_step_over_dp": sbs_c / dp_c, "profile_psi_dp": dp.success,
-            "profile_psi_step_by_step": sbs.success, "profile_psi_best_constant": dp.constant_success}
+    line("profile_psi_best_constant", opt.constant_success, "", f"at {opt.constant_velocity:.3g} m/s")
+    shortfall = _sweep(SCENARIOS[:2] if tiny else SCENARIOS)
+    return {"profile_sweep_shortfall": shortfall,"profile_ms": opt_t * 1e3, "profile_cpu_ms": opt_c * 1e3, "profile_step_by_step_ms": sbs_t * 1e3,
+            "profile_step_by_step_cpu_ms": sbs_c * 1e3, "profile_time_ratio_step_by_step_over_optimised": sbs_t / opt_t,
+            "profile_cpu_ratio_step_by_step_over_optimised": sbs_c / opt_c, "profile_psi_optimised": opt.success,
+            "profile_psi_step_by_step": sbs.success, "profile_psi_best_constant": opt.constant_success}
+
+
+def calibrated_impact() -> ImpactModel:
+    """The impact model of config/planner.yaml."""
+    import yaml
+
+    values = yaml.safe_load(config_file("planner.yaml").read_text())["planner"]["ros__parameters"]
+    return ImpactModel(*(float(values["velocity_profile." + k])
+                         for k in ("impact_gain", "impact_offset", "impact_noise", "impact_noise_slope")))
+
+
+def _sweep(scenarios) -> float:
+    impact = calibrated_impact()
+    print(f"    sweep, {impact}: tau f_max sigma_w0 | optimised bound | step_by_step constant brake")
+    rows = sweep(impact, scenarios)
+    for r in rows:
+        print(f"    {r.tau_max:3g} {r.f_max:3g} {r.sigma_w0:5g} | {r.optimised:.5f} {r.upper_bound:.4f} | "
+              f"{r.step_by_step:.5f} {r.constant:.5f} {r.brake:.5f}")
+    worst = max(r.shortfall for r in rows)
+    line("profile_sweep_shortfall", worst, "", f"largest baseline - optimiser over {len(rows)} scenarios")
+    bound_ok = all(r.upper_bound >= max(r.optimised, r.step_by_step, r.constant, r.brake) for r in rows)
+    assert worst <= SWEEP_TOLERANCE and bound_ok, f"a baseline beats the optimiser by {worst:.3g} (or the bound fails)"
+    return worst
 
 
 if __name__ == "__main__":

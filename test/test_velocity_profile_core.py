@@ -71,8 +71,8 @@ def test_success_equals_sampled_frequency(noise):
     rng = np.random.default_rng(3)
     n = 200_000
     sc = contact.sample(rng, n)
-    inside = sc <= prof.length
-    t = np.where(sc <= 0, 0.0, prof.time_at(sc))
+    inside = (sc > 0) & (sc <= prof.length)     # a start in contact is no impact
+    t = prof.time_at(sc)
     f = impact.sample(prof.velocity_at(sc), rng)
     ok = inside & (t <= tau) & (f <= fmax)
     se = math.sqrt(ev.success * (1 - ev.success) / n)
@@ -82,8 +82,7 @@ def test_success_equals_sampled_frequency(noise):
     assert abs(f_given_im - ev.force_given_impact) < 3 * se_f
     assert ev.force == pytest.approx(1 - ev.impact * (1 - ev.force_given_impact))
     assert ev.in_time == pytest.approx(contact.cdf(ev.position_at_tau))
-    start, cells = success_cells(prof.v, prof.h, contact, impact, tau, fmax)
-    assert start + cells.sum() == pytest.approx(ev.success, abs=1e-12)
+    assert success_cells(prof.v, prof.h, contact, impact, tau, fmax).sum() == pytest.approx(ev.success, abs=1e-12)
 
 
 def test_tt_and_f_are_not_independent():
@@ -103,3 +102,62 @@ def test_point_mass_contact():
     assert ev.success == pytest.approx(1.0)
     ev = event_probabilities(prof.v, prof.h, contact, impact, 100.0, 100.0 * v_at * 0.99)
     assert ev.success == pytest.approx(0.0, abs=1e-12)
+
+
+# --------------------------------------------------------------------------- exact to 1e-6
+
+CALIBRATED = ImpactModel(758.9, -0.23, 0.0, 40.5)
+
+
+def _reference(prof, contact, impact, tau, f_max):
+    """Psi{S}, Psi{TT}, Psi{IM}, Psi{F and IM} by scipy's adaptive quad on each cell (the nodes,
+    the safe-speed crossings and s_tau as break points), independent of events.py."""
+    from scipy import integrate
+    s_tau = float(prof.position_at_time(tau))
+    g = lambda s: float(impact.probability_within(prof.velocity_at(s), f_max))   # noqa: E731
+    f = lambda s: float(contact.pdf(s)) * g(s)                                   # noqa: E731
+    breaks = np.unique(np.concatenate([prof.s, [s_tau]]))
+    total_s, total_f = 0.0, 0.0
+    for a, b in zip(breaks[:-1], breaks[1:]):
+        val = integrate.quad(f, a, b, epsabs=1e-14, epsrel=1e-13, limit=500)[0]
+        total_f += val
+        if b <= s_tau:
+            total_s += val
+    return total_s, float(contact.cdf(s_tau) - contact.cdf(0.0)), float(contact.cdf(prof.length) - contact.cdf(0.0)), total_f
+
+
+@pytest.mark.parametrize("h", [1e-3, 5e-3])
+@pytest.mark.parametrize("tau", [0.8, 1.5, 6.0])
+def test_events_within_1e6_of_a_quadrature_reference_when_braking_through_the_safe_speed(h, tau):
+    # Brake at a_max from 0.25 m/s to 0.012 m/s: the last cells cross the safe speeds (0.018 -
+    # 0.04 m/s, where P(F <= f_max) goes from 1 to 0) inside one cell; then re-accelerate.
+    s = h * np.arange(int(round(0.3 / h)) + 1)
+    brake = np.sqrt(0.012**2 + 2.0 * np.clip(0.08 - s, 0.0, None))
+    up = np.sqrt(0.012**2 + 2.0 * np.clip(s - 0.14, 0.0, None))
+    v = np.minimum.reduce([np.sqrt(2.0 * s), np.full_like(s, 0.25), np.maximum(brake, np.minimum(up, 0.25)),
+                           np.sqrt(2.0 * (s[-1] - s))])
+    prof = VelocityProfile(h, v)
+    assert np.any((np.minimum(v[:-1], v[1:]) < 0.018) & (np.maximum(v[:-1], v[1:]) > 0.04))   # one cell spans them
+    contact = ContactDistribution(0.1, 0.04)
+    for f_max in (15.0, 20.0, 30.0):
+        ev = event_probabilities(v, h, contact, CALIBRATED, tau, f_max)
+        psi, tt, im, f_and_im = _reference(prof, contact, CALIBRATED, tau, f_max)
+        assert abs(ev.success - psi) < 1e-6, (f_max, ev.success, psi)
+        assert abs(ev.in_time - tt) < 1e-6
+        assert abs(ev.impact - im) < 1e-6
+        assert abs(ev.force_given_impact * ev.impact - f_and_im) < 1e-6
+        assert abs(ev.force - (1.0 - im + f_and_im)) < 1e-6
+
+
+def test_a_start_in_contact_is_neither_success_nor_impact():
+    # A slow safe profile, no time limit in effect: every contact in (0, L] is a success.
+    h = 1e-3
+    s = h * np.arange(301)
+    v = np.minimum.reduce([np.sqrt(2.0 * s), np.full_like(s, 0.01), np.sqrt(2.0 * (s[-1] - s))])
+    contact = ContactDistribution(0.05, 0.04)
+    ev = event_probabilities(v, h, contact, ImpactModel(300.0, 2.0), 1e3, 16.0)
+    assert ev.start_in_contact == pytest.approx(float(contact.cdf(0.0)), abs=1e-15)
+    assert ev.start_in_contact > 0.1
+    assert ev.success == pytest.approx(float(contact.cdf(0.3) - contact.cdf(0.0)), abs=1e-9)
+    assert ev.impact == pytest.approx(ev.success, abs=1e-12)
+    assert ev.in_time == pytest.approx(ev.success, abs=1e-12)

@@ -64,8 +64,8 @@ def success_map(problem: PlanningProblem, plan: Plan | VelocityProfile, columns:
     if columns < 1 or rows < 1:
         raise ValueError(f"columns={columns!r}, rows={rows!r}: must be >= 1")
     contact = problem.contact
-    start, cells = success_cells(profile.v, profile.h, contact, problem.impact, problem.tau_max, problem.f_max)
-    collected = start + np.concatenate([[0.0], np.cumsum(cells)])      # at the nodes
+    cells = success_cells(profile.v, profile.h, contact, problem.impact, problem.tau_max, problem.f_max)
+    collected = np.concatenate([[0.0], np.cumsum(cells)])      # at the nodes
     length = profile.length
     s_edges = np.linspace(0.0, length, columns + 1)
     s = 0.5 * (s_edges[:-1] + s_edges[1:])
