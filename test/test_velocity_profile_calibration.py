@@ -20,7 +20,8 @@ from puma_uncertainty.experiments.velocity_profile import (TrialProtocol, measur
 from puma_uncertainty.sim.simulation import PumaSimulation, SimConfig  # noqa: E402
 from puma_uncertainty.velocity_profile.impact import calibrate  # noqa: E402
 from puma_uncertainty.velocity_profile.model import ApproachModel  # noqa: E402
-from puma_uncertainty.velocity_profile.planner import PlanningProblem, plan_dp  # noqa: E402
+from puma_uncertainty.velocity_profile.optimiser import plan_optimised  # noqa: E402
+from puma_uncertainty.velocity_profile.planner import PlanningProblem  # noqa: E402
 
 # The tool starts 0.10 m above the nominal table top (config/puma_sim.yaml defaults).
 DISTANCE = 0.100
@@ -75,7 +76,7 @@ def test_pybullet_trials_agree_with_predicted_success(calibration):
     approach = ApproachModel(DISTANCE, sigma_w0=0.01, sigma_m=1e-3)
     problem = PlanningProblem(approach, model, tau_max=PROTOCOL.tau_max, f_max=PROTOCOL.f_max, v_max=0.25,
                               a_max=1.0, resolution=1e-3)
-    plan = plan_dp(problem)
+    plan = plan_optimised(problem)
     assert 0.1 < plan.success < 0.95
     sim = PumaSimulation(SimConfig(compliant=True, sigma_m=1e-3, sigma_w0=0.01, seed=11))
     try:

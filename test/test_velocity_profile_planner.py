@@ -1,4 +1,5 @@
-"""Planners: DP vs constant speeds and the paper's step-by-step rule, limits, degenerate cases, the map."""
+"""Planners: the optimiser vs constant speeds, brake profiles and the paper's step-by-step rule, its
+upper bound against many feasible profiles, limits, degenerate cases, the map, the sweep of issue 15."""
 import math
 
 import numpy as np
@@ -6,12 +7,15 @@ import pytest
 
 from puma_uncertainty.velocity_profile.impact import ImpactModel
 from puma_uncertainty.velocity_profile.model import ApproachModel
+from puma_uncertainty.velocity_profile.optimiser import brake_profiles, plan_optimised, project, upper_bound
 from puma_uncertainty.velocity_profile.planner import (PlanningProblem, best_constant_velocity,
-                                                       constant_velocity_profile, plan_dp, plan_step_by_step)
-from puma_uncertainty.velocity_profile.events import event_probabilities
+                                                       constant_velocity_profile, plan_step_by_step)
+from puma_uncertainty.velocity_profile.events import event_probabilities, success_probability
+from puma_uncertainty.velocity_profile.sweep import best_brake_profile, scenario_problem
 from puma_uncertainty.velocity_profile.success_map import parse_frame_id, success_map
 
 IMPACT = ImpactModel(400.0, 2.0)
+CALIBRATED = ImpactModel(758.9, -0.23, 0.0, 40.5)   # config/planner.yaml as of this writing
 
 
 def paper_problem(**kw):
@@ -26,33 +30,31 @@ def check_limits(problem, plan):
     v = plan.profile.v
     assert v[0] == 0.0 and v[-1] == 0.0
     assert np.all(v <= problem.v_max * (1 + 1e-12))
-    assert plan.profile.max_acceleration() <= problem.a_max * (1 + 1e-9)
+    assert plan.profile.max_acceleration() <= problem.a_max * (1 + 1e-12)
 
 
-def test_dp_clearly_beats_constant_speed_when_far_and_uncertain():
+def test_optimised_clearly_beats_constant_speed_when_far_and_uncertain():
     pb = paper_problem()
-    dp = plan_dp(pb)
+    dp = plan_optimised(pb)
     const = best_constant_velocity(pb)
     check_limits(pb, dp)
-    assert dp.method == "dp"
+    assert dp.method == "optimised"
     assert dp.success > const.success + 0.5
     assert dp.reason == ""
-    # the certificate: within the bound, and the bound is at most one cell's mass above the plan
-    # plus a small relaxation gap
     assert dp.upper_bound >= dp.success
-    assert dp.gap < 0.02
     # Shape of Fig. 7: fast where the obstacle is unlikely, safe speed where it is expected.
     s, v = dp.profile.s, dp.profile.v
     assert v[np.searchsorted(s, 0.5)] == pytest.approx(pb.v_max)
     assert v[np.searchsorted(s, 1.0)] <= pb.v_safe + 1e-12
 
 
-def test_dp_not_worse_than_step_by_step_beyond_its_certificate():
+def test_optimised_not_worse_than_step_by_step():
     pb = paper_problem()
-    dp, step = plan_dp(pb), plan_step_by_step(pb)
+    dp, step = plan_optimised(pb), plan_step_by_step(pb)
     check_limits(pb, step)
     assert step.success > 0.5
-    assert dp.success >= step.success - dp.gap
+    assert dp.success >= step.success - 1e-4
+    assert dp.upper_bound >= step.success
 
 
 @pytest.mark.parametrize("seed", range(6))
@@ -63,27 +65,43 @@ def test_never_worse_than_the_best_constant_speed(seed):
     impact = ImpactModel(rng.uniform(100, 600), rng.uniform(0, 3), rng.choice([0.0, 1.0]))
     pb = PlanningProblem(m, impact, tau_max=rng.uniform(0.5, 8), f_max=rng.uniform(8, 40),
                          v_max=0.25, a_max=rng.uniform(0.5, 2.0), resolution=2e-3)
-    dp = plan_dp(pb)
+    dp = plan_optimised(pb)
     const = best_constant_velocity(pb, candidates=512)
     check_limits(pb, dp)
-    assert dp.success >= const.success - 1e-9
-    # the bound holds for every constant-speed profile (all lie on or near the lattice)
-    assert const.success <= dp.upper_bound + 1e-9
+    assert dp.success >= const.success - 1e-4
+    assert const.success <= dp.upper_bound
+    assert dp.success <= dp.upper_bound
 
 
-def test_bound_holds_for_other_profiles():
-    pb = paper_problem()
-    dp = plan_dp(pb)
-    for speed in np.linspace(0.02, 0.25, 12):
-        v = constant_velocity_profile(pb, speed)
-        ev = event_probabilities(v, pb.resolution, pb.contact, pb.impact, pb.tau_max, pb.f_max)
-        assert ev.success <= dp.upper_bound + 1e-9
+@pytest.mark.parametrize("impact", [IMPACT, CALIBRATED], ids=["noise-free", "calibrated"])
+@pytest.mark.parametrize("tau_max", [1.5, 3.0, 6.0])
+def test_bound_holds_for_many_feasible_profiles(impact, tau_max):
+    """Constant speeds, brake profiles and random feasible profiles (random targets projected on
+    the limits), on the paper's problem and a short uncertain approach."""
+    rng = np.random.default_rng(7)
+    for pb in (paper_problem(tau_max=tau_max + 4.0, f_max=22.0 if impact is IMPACT else 20.0, resolution=2e-3),
+               PlanningProblem(ApproachModel(0.1, sigma_w0=0.04, sensed_distance=0.1), impact, tau_max=tau_max,
+                               f_max=20.0, resolution=1e-3)):
+        bound = upper_bound(pb)
+        n = pb.steps + 1
+        knots = np.sort(rng.uniform(0.0, pb.steps * pb.resolution, (200, 6)), axis=1)
+        speeds = rng.uniform(0.0, pb.v_max, (200, 6)) ** rng.uniform(1.0, 3.0, (200, 1)) / pb.v_max ** 0.0
+        s = pb.resolution * np.arange(n)
+        target = np.array([np.interp(s, k, sp) for k, sp in zip(knots, speeds)])
+        candidates = [constant_velocity_profile(pb, np.linspace(0.005, pb.v_max, 64)),
+                      brake_profiles(pb, rng.uniform(0.005, 0.08, 400), rng.uniform(0.0, 1.2, 400)),
+                      project(pb, target)]
+        best = max(float(np.max(success_probability(v, pb.resolution, pb.contact, pb.impact, pb.tau_max,
+                                                    pb.f_max))) for v in candidates)
+        plan = plan_optimised(pb)
+        assert max(best, plan.success) <= bound, (best, plan.success, bound)
+        assert plan.upper_bound == bound
 
 
 def test_no_uncertainty_reaches_the_obstacle_at_the_largest_safe_speed():
     m = ApproachModel(0.6)
     pb = PlanningProblem(m, IMPACT, tau_max=5.0, f_max=22.0, v_max=0.25, a_max=1.0)
-    dp = plan_dp(pb)
+    dp = plan_optimised(pb)
     assert dp.success == pytest.approx(1.0)
     assert float(dp.profile.velocity_at(0.6)) == pytest.approx(pb.v_safe, rel=1e-9)
     # and gets there far sooner than cruising at the safe speed (which misses tau_max)
@@ -93,7 +111,7 @@ def test_no_uncertainty_reaches_the_obstacle_at_the_largest_safe_speed():
 
 def test_tau_max_too_short_says_why():
     pb = paper_problem(tau_max=1.0)
-    dp = plan_dp(pb)
+    dp = plan_optimised(pb)
     assert dp.success < 1e-3
     assert "tau_max" in dp.reason and "too short" in dp.reason
     step = plan_step_by_step(pb)
@@ -102,7 +120,7 @@ def test_tau_max_too_short_says_why():
 
 def test_no_safe_speed_says_why():
     pb = PlanningProblem(ApproachModel(0.3, sigma_w0=0.01), ImpactModel(400.0, 30.0), tau_max=5.0, f_max=20.0)
-    dp = plan_dp(pb)
+    dp = plan_optimised(pb)
     assert dp.success < 1e-3 and "no impact speed is safe" in dp.reason
 
 
@@ -115,7 +133,7 @@ def test_bad_problem_raises(bad):
 
 def test_success_map_axes_and_plan_on_light_ground():
     pb = paper_problem()
-    dp = plan_dp(pb)
+    dp = plan_optimised(pb)
     sm = success_map(pb, dp, columns=120, rows=50)
     assert sm.values.shape == (50, 120)
     assert np.all((sm.values >= 0) & (sm.values <= 1))
@@ -130,86 +148,22 @@ def test_success_map_axes_and_plan_on_light_ground():
     assert sm.values[safe_row, col] > fast + 0.1
 
 
-# --------------------------------------------------------------------------- DP vs a plain reference
+def test_projection_respects_the_limits_exactly():
+    pb = paper_problem(resolution=1e-3)
+    rng = np.random.default_rng(3)
+    v = project(pb, rng.uniform(0.0, 1.0, (20, pb.steps + 1)))
+    h, a = pb.resolution, pb.a_max
+    assert np.all(v[:, 0] == 0.0) and np.all(v[:, -1] == 0.0) and np.all(v <= pb.v_max)
+    assert np.max(np.abs(np.diff(v**2, axis=1))) <= 2.0 * a * h * (1.0 + 1e-12)
 
 
-def _reference_forward(dp, lams, tau):
-    """The forward DP of planner._forward written as plain loops, one multiplier, node, level and
-    predecessor at a time (ties to the lowest predecessor level, as np.argmax): cuts, times,
-    collected probabilities, the bound and the backtracked node speeds (K, N + 1)."""
-    from puma_uncertainty.velocity_profile import planner as P
-    nv, n, h = dp.v.size, dp.n, dp.h
-    s_nodes = h * np.arange(n + 1)
-    first = int(max(np.searchsorted(dp.contact.cdf(s_nodes), P.EMPTY, side="right") - 1, 0))
-    last = max(int(min(np.searchsorted(-dp.contact.sf(s_nodes), -P.EMPTY, side="left") + 1, n)), first + 1)
-    prefix, t_first = P._fastest_to(dp, first)
-    # Moves p -> j: (p, reward row index e, time) in ascending p.
-    into = [[(p, e, float(dp.dt[p, e]) if np.isfinite(dp.dt[p, e]) else 0.0)
-             for p in range(nv) for e in range(dp.offsets.size) if dp.valid[p, e] and dp.nxt[p, e] == j]
-            for j in range(nv)]
-    reach_step = 2.0 * dp.problem.a_max * h
-    speeds, collected, cuts, bound_rows = [], [], [], []
-    for lam in map(float, lams):
-        f = [-lam * float(t) if np.isfinite(t) else -math.inf for t in t_first]
-        T = [float(t) if np.isfinite(t) else math.inf for t in t_first]
-        R = [0.0] * nv
-        back, fmax, scored = [], [], []    # (score, T, node, level): score = R if in time, else -inf
-        for i in range(first, last):
-            nf, nT, nR, arg = [], [], [], []
-            for j in range(nv):
-                top, pick = -math.inf, None
-                for p, e, dt in into[j]:
-                    c = (f[p] + float(dp.reward[i, p, e])) - lam * dt
-                    if pick is None or c > top:
-                        top, pick = c, (p, e, dt)
-                if pick is None or top == -math.inf:   # unreachable from rest: nothing to carry
-                    nf.append(-math.inf), nT.append(math.inf), nR.append(0.0), arg.append(j)
-                    continue
-                p, e, dt = pick
-                nf.append(top), nT.append(T[p] + dt), nR.append(R[p] + float(dp.reward[i, p, e])), arg.append(p)
-            f, T, R = nf, nT, nR
-            back.append(arg)
-            fmax.append(max(f))
-            for j in range(nv):
-                ok = dp.v2[j] <= reach_step * (i + 1) * (1.0 + 1e-9) + 1e-300 and T[j] <= tau
-                scored.append((R[j] if ok else -math.inf, T[j], i + 1, j))
-        bound_rows.append([x + lam * tau for x in fmax])
-        # The cut: the best score; among the states within 1e-13 of it the earliest, the first on
-        # ties (nothing in time: the earliest of all).
-        top = max(r for r, *_ in scored)
-        _, c, j = min((t, c, j) for r, t, c, j in scored if r >= top - 1e-13)
-        collected.append(top)
-        cuts.append((c, j))
-        # From the cut node on the level is held (at rest: the first level above it); before
-        # it the argmax predecessors lead back to node `first`, the closed-form prefix before that.
-        levels = [0] * (n + 1)
-        hold = j if j != 0 else int(dp.nxt[0, dp.offsets.size // 2 + 1])
-        for x in range(c, n + 1):
-            levels[x] = hold
-        for x in range(c - 1, first - 1, -1):
-            j = back[x - first][j]
-            levels[x] = j
-        levels[:first + 1] = list(prefix[j])
-        speeds.append(dp.v[levels])
-    bound = max(min(col) for col in zip(*bound_rows)) + float(dp.contact.cdf(s_nodes[first]))
-    return np.array(collected), np.array(cuts), bound, np.array(speeds)
-
-
-@pytest.mark.parametrize("case", ["paper_coarse", "paper_5mm", "noisy", "certain", "too_short"])
-def test_vectorised_dp_matches_plain_loops(case):
-    from puma_uncertainty.velocity_profile import planner as P
-    pb = {"paper_coarse": lambda: paper_problem(resolution=2e-2),
-          "paper_5mm": lambda: paper_problem(resolution=5e-3),
-          "noisy": lambda: PlanningProblem(ApproachModel(0.3, sigma_w0=0.02), ImpactModel(300.0, 2.0, 1.0, 30.0),
-                                           tau_max=3.0, f_max=20.0, resolution=5e-3),
-          "certain": lambda: PlanningProblem(ApproachModel(0.2), IMPACT, tau_max=2.0, f_max=22.0, resolution=5e-3),
-          "too_short": lambda: paper_problem(tau_max=1.0, resolution=2e-2),
-          }[case]()
-    dp = P.LatticeDP(pb)
-    lams = np.concatenate([[0.0], P._multiplier_scale(pb) * np.logspace(-2, 4, 23)])
-    res = P._forward(dp, lams, pb.tau_max)
-    collected, cuts, bound, speeds = _reference_forward(dp, lams, pb.tau_max)
-    np.testing.assert_allclose(res.collected, collected, rtol=1e-12, atol=1e-15)
-    np.testing.assert_array_equal(np.stack([res.cut, res.level], axis=1), cuts)
-    assert res.bound == pytest.approx(bound, rel=1e-12, abs=1e-15)
-    np.testing.assert_allclose(P._backtrack(dp, res), speeds, rtol=1e-12, atol=0.0)
+# The scenarios of the sweep (issue 15) where a baseline comes closest to the optimiser; the
+# whole sweep runs in bench/bench_velocity_profile.py.
+@pytest.mark.parametrize("scenario", [(2.0, 15.0, 0.02), (2.0, 30.0, 0.04), (3.0, 15.0, 0.04), (6.0, 30.0, 0.04)])
+def test_sweep_scenarios_no_baseline_beats_the_optimiser(scenario):
+    pb = scenario_problem(*scenario, CALIBRATED)
+    opt = plan_optimised(pb)
+    check_limits(pb, opt)
+    baselines = [plan_step_by_step(pb).success, best_constant_velocity(pb).success, best_brake_profile(pb)[0]]
+    assert opt.success >= max(baselines) - 1e-4, (opt.success, baselines)
+    assert opt.upper_bound >= max(baselines + [opt.success])

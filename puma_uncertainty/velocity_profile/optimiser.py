@@ -31,7 +31,8 @@ fastest profile reaches by tau_max.  Everything is bounded from above on grids: 
 interval by its larger end (G is monotone in v), 1/v by its smaller end, psi (non-increasing in
 lambda / p) at a grid point of lambda / p below the true one, and psi being convex in p, its
 integral over a cell by the chord between the cell's smallest and largest density.  The minimum
-over a grid of lambda is the reported bound.  It drops the acceleration limits past the start
+over a grid of lambda, plus the events' TOLERANCE (so that it bounds the computed Psi{S} too),
+is the reported bound.  It drops the acceleration limits past the start
 ramp and the end brake, so it is not tight (the gap is reported, not claimed small).
 """
 from __future__ import annotations
@@ -40,6 +41,7 @@ import math
 
 import numpy as np
 
+from .events import TOLERANCE
 from .planner import (Plan, PlanningProblem, _evaluate, _success, best_constant_velocity, constant_velocity_profile,
                       diagnose, fastest_profile)
 from .model import VelocityProfile
@@ -82,9 +84,9 @@ class _Pointwise:
     """argmax_v [G(v) - c / v] on the speed grid, for c = lambda / p on a geometric grid."""
 
     def __init__(self, problem: PlanningProblem) -> None:
-        self.v = problem.v_max * np.geomspace(V_LOW, 1.0, V_POINTS)
+        self.v = problem.v_max * np.geomspace(V_LOW, 1.0, V_POINTS // 2)
         self.g = problem.impact.probability_within(self.v, problem.f_max)
-        self.c = np.geomspace(1e-8, 1e2, 2000) * problem.v_max
+        self.c = np.geomspace(1e-8, 1e2, 500) * problem.v_max
         score = self.g[None, :] - self.c[:, None] / self.v[None, :]
         self.best = self.v[np.argmax(score, axis=1)]
 
@@ -108,7 +110,7 @@ def lagrangian_profiles(problem: PlanningProblem, multipliers: np.ndarray, shift
     lam = np.asarray(multipliers, dtype=float)[..., None]
     shift = np.asarray(shifts, dtype=float)[..., None]
     p = _density(problem, s + shift)
-    with np.errstate(divide="ignore"):
+    with np.errstate(divide="ignore", over="ignore"):
         c = np.where(p > 0, lam / np.where(p > 0, p, 1.0), np.inf)
     return project(problem, pw.speeds(c))
 
@@ -124,7 +126,8 @@ def _pattern_search(score, start: np.ndarray, steps: np.ndarray, floors: np.ndar
     step = np.asarray(steps, dtype=float).copy()
     dirs = np.array([(i, j) for i in (-1, 0, 1) for j in (-1, 0, 1) if (i, j) != (0, 0)], dtype=float)
     for _ in range(rounds):
-        trial = np.unique(np.clip(x[None] + dirs * step[None], lower, upper), axis=0)
+        trial = np.clip(x[None] + dirs * step[None], lower, upper)
+        trial = np.array(list(dict.fromkeys(map(tuple, trial))))   # without repeats (a step at 0, clipped)
         values = score(trial)
         k = int(np.argmax(values))
         if values[k] > best + 1e-12:
@@ -149,61 +152,77 @@ def _refine(score, grid: np.ndarray, steps: np.ndarray, floors: np.ndarray, lowe
     return best
 
 
-def plan_optimised(problem: PlanningProblem, grid: int = 16) -> Plan:
-    """The best profile of the search of the module docstring, with :func:`upper_bound`.
-
-    ``grid``: points per parameter of the families' grids (the refinement follows).
-    """
-    contact, length, v_max = problem.contact, problem.steps * problem.resolution, problem.v_max
-    spread = max(contact.std, problem.resolution)
-    w_grid = v_max * np.geomspace(0.02, 1.0, grid)
-    w_step = 0.1 * v_max
+def _best_brake(problem: PlanningProblem, grid: int) -> tuple[float, np.ndarray, tuple]:
+    """(Psi{S}, node speeds, (w, x)) of the best brake profile found: grid, then pattern search."""
+    contact, length, v_max, h = problem.contact, problem.steps * problem.resolution, problem.v_max, problem.resolution
+    spread = max(contact.std, h)
+    w_grid, w_step = v_max * np.geomspace(0.02, 1.0, grid), 0.1 * v_max
     if not problem.impact.noisy and 0.0 < problem.v_safe < v_max:
         # Noise-free: holding below the safe speed only loses time, above it fails.
         w_grid, w_step = np.array([problem.v_safe]), 0.0
-    x_grid = np.linspace(0.0, length, 2 * grid)
-    ww, xx = np.meshgrid(w_grid, x_grid, indexing="ij")
-    h = problem.resolution
+    ww, xx = np.meshgrid(w_grid, np.linspace(0.0, length, 2 * grid), indexing="ij")
 
-    def brake_score(rows):
+    def score(rows):
         # w reached at a node: between nodes the last braking cell runs above w (v^2 linear),
         # which costs up to ~1e-2 of Psi{S} at the low speeds where one cell spans 0 .. 0.045 m/s.
         return _success(problem, brake_profiles(problem, rows[:, 0], h * np.round(rows[:, 1] / h)))
 
-    brake, brake_psi = _refine(brake_score, np.column_stack([ww.ravel(), xx.ravel()]),
-                               np.array([w_step, 0.25 * spread]), np.array([min(w_step, W_FLOOR), h]),
-                               np.array([1e-4 * v_max, 0.0]),
-                               np.array([v_max, length]))
-    brake[1] = h * np.round(brake[1] / h)
+    (w, x), psi = _refine(score, np.column_stack([ww.ravel(), xx.ravel()]), np.array([w_step, 0.25 * spread]),
+                          np.array([min(w_step, W_FLOOR), h]), np.array([1e-4 * v_max, 0.0]),
+                          np.array([v_max, length]))
+    x = h * round(x / h)
+    return psi, brake_profiles(problem, w, x), (float(w), float(x))
+
+
+def _best_lagrangian(problem: PlanningProblem, grid: int) -> tuple[float, np.ndarray, tuple]:
+    """(Psi{S}, node speeds, (lambda, delta)) of the best Lagrangian profile found."""
+    contact, v_max = problem.contact, problem.v_max
+    spread = max(contact.std, problem.resolution)
     pw = _Pointwise(problem)
     p_peak = float(_density(problem, np.array([contact.mean]))[0])
     log_lam = np.log(p_peak * v_max * np.geomspace(1e-6, 1.0, grid))
     ll, dd = np.meshgrid(log_lam, spread * np.linspace(-1.0, 1.0, 5), indexing="ij")
-    lag, lag_psi = _refine(lambda rows: _success(problem, lagrangian_profiles(problem, np.exp(rows[:, 0]), rows[:, 1], pw)),
-                           np.column_stack([ll.ravel(), dd.ravel()]), np.array([0.5, 0.25 * spread]),
-                           np.array([1e-3, h]),
-                           np.array([log_lam[0] - 5.0, -3.0 * spread]), np.array([log_lam[-1] + 3.0, 3.0 * spread]))
+
+    def score(rows):
+        return _success(problem, lagrangian_profiles(problem, np.exp(rows[:, 0]), rows[:, 1], pw))
+
+    (lam, delta), psi = _refine(score, np.column_stack([ll.ravel(), dd.ravel()]), np.array([0.5, 0.25 * spread]),
+                                np.array([1e-3, problem.resolution]),
+                                np.array([log_lam[0] - 5.0, -3.0 * spread]), np.array([log_lam[-1] + 3.0, 3.0 * spread]))
+    return psi, lagrangian_profiles(problem, math.exp(lam), delta, pw), (math.exp(lam), float(delta))
+
+
+def plan_optimised(problem: PlanningProblem, grid: int = 16) -> Plan:
+    """The best profile of the search of the module docstring, with :func:`upper_bound`.
+
+    ``grid``: points per parameter of the families' grids (the refinement follows).  With a
+    noise-free impact model the Lagrangian profiles (speeds v_safe or v_max) are brake profiles
+    that speed up again where holding v_safe would still collect: dominated, not searched.
+    """
     constant = best_constant_velocity(problem, candidates=64)
-    candidates = [(constant.success, constant.profile.v),
-                  (brake_psi, brake_profiles(problem, brake[0], brake[1])),
-                  (lag_psi, lagrangian_profiles(problem, math.exp(lag[0]), lag[1], pw))]
-    _, v = max(candidates, key=lambda item: item[0])
+    candidates = {"constant": (constant.success, constant.profile.v, (constant.constant_velocity,)),
+                  "brake": _best_brake(problem, grid)}
+    if problem.impact.noisy:
+        candidates["lagrangian"] = _best_lagrangian(problem, grid)
+    name = max(candidates, key=lambda key: candidates[key][0])
+    v = candidates[name][1]
     plan = Plan("optimised", VelocityProfile(problem.resolution, v), _evaluate(problem, v),
                 upper_bound=upper_bound(problem), constant_velocity=constant.constant_velocity,
                 constant_success=constant.constant_success)
-    plan.extras["brake"] = (float(brake[0]), float(brake[1]), brake_psi)
-    plan.extras["lagrangian"] = (float(math.exp(lag[0])), float(lag[1]), lag_psi)
+    plan.extras.update({key: (value[0], value[2]) for key, value in candidates.items()}, family=name)
     plan.reason = diagnose(problem, plan)
     return plan
 
 
-def upper_bound(problem: PlanningProblem, multipliers: int = 64) -> float:
+def upper_bound(problem: PlanningProblem, multipliers: int = 40) -> float:
     """An upper bound on Psi{S} of every feasible profile of ``problem`` (module docstring)."""
     contact, h, a = problem.contact, problem.resolution, problem.a_max
     length = problem.steps * h
     fast = VelocityProfile(h, fastest_profile(problem))
     s_fast = min(float(fast.position_at_time(problem.tau_max)), length)
-    trivial = float(contact.mass(0.0, s_fast))
+    # The bound is on the true Psi{S}; the events compute it to TOLERANCE (and rounding).
+    slack = TOLERANCE + 1e-12
+    trivial = float(contact.mass(0.0, s_fast)) + slack
     if contact.degenerate or s_fast <= 0.0:
         return trivial
     edges = np.append(np.arange(0.0, s_fast, h), s_fast)
@@ -225,23 +244,21 @@ def upper_bound(problem: PlanningProblem, multipliers: int = 64) -> float:
     phi = np.maximum(np.maximum.accumulate(g_hi[None, :] - c[:, None] / v_top[None, :], axis=1), 0.0)
 
     def psi(p, lam):
-        """psi_lambda(p) bounded from above, at each cell's density p."""
-        with np.errstate(divide="ignore"):
+        """psi_lambda(p) bounded from above, at each cell's density p (rows: lambda)."""
+        with np.errstate(divide="ignore", over="ignore"):
             cc = np.minimum(np.where(p > 0, lam / np.where(p > 0, p, 1.0), c[-1]), c[-1])
         m = np.clip(np.searchsorted(c, cc, side="right") - 1, 0, c.size - 2)
         f = (cc - c[m]) / (c[m + 1] - c[m])
         return p * ((1.0 - f) * phi[m, column] + f * phi[m + 1, column])
 
-    best = trivial
-    lam_scale = float(np.max(p_hi)) * problem.v_max
-    for lam in lam_scale * np.geomspace(1e-7, 10.0, multipliers):
-        lo_v, hi_v = psi(p_lo, lam), psi(p_hi, lam)
-        # psi / p = Phi(lambda / p) grows with p: int psi <= mass psi(p_hi) / p_hi; and psi is
-        # convex in p: int psi <= the chord between (p_lo, psi(p_lo)) and (p_hi, psi(p_hi)).
-        total = mass * hi_v / np.maximum(p_hi, 1e-300)
-        dp = p_hi - p_lo
-        with np.errstate(divide="ignore", invalid="ignore"):
-            chord = width * lo_v + (mass - p_lo * width) / np.where(dp > 0, dp, 1.0) * (hi_v - lo_v)
-        total = np.where(dp > 1e-9 * p_hi, np.minimum(total, chord), total)
-        best = min(best, float(np.sum(total)) + lam * problem.tau_max)
+    lam = float(np.max(p_hi)) * problem.v_max * np.geomspace(1e-7, 10.0, multipliers)[:, None]
+    lo_v, hi_v = psi(p_lo, lam), psi(p_hi, lam)
+    # psi / p = Phi(lambda / p) grows with p: int psi <= mass psi(p_hi) / p_hi; and psi is
+    # convex in p: int psi <= the chord between (p_lo, psi(p_lo)) and (p_hi, psi(p_hi)).
+    total = mass * hi_v / np.maximum(p_hi, 1e-300)
+    dp = p_hi - p_lo
+    with np.errstate(divide="ignore", invalid="ignore"):
+        chord = width * lo_v + (mass - p_lo * width) / np.where(dp > 0, dp, 1.0) * (hi_v - lo_v)
+    total = np.where(dp > 1e-9 * p_hi, np.minimum(total, chord), total)
+    best = min(trivial, float(np.min(total.sum(axis=1) + lam[:, 0] * problem.tau_max)) + slack)
     return best
