@@ -147,6 +147,7 @@ def test_tau_max_too_short_reports_psi_zero_and_why(ros):
 
 @pytest.mark.parametrize("name,value", [("velocity_profile.tau_max", 0.0), ("velocity_profile.f_max", -1.0),
                                         ("velocity_profile.tau_max", math.nan), ("velocity_profile.method", "x"),
+                                        ("velocity_profile.method", "dp"),
                                         ("velocity_profile.resolution", 0.0)])
 def test_bad_parameters_are_refused(ros, name, value):
     node, server, client, got = ros
@@ -178,3 +179,18 @@ def test_update_sigmas_changes_the_plan(ros):
         assert server.sigmas == (0.01, 0.05)
     finally:
         server.update_sigmas(0.0, 0.0)
+
+
+def test_the_optimiser_is_the_default_and_step_by_step_selectable(ros):
+    node, server, client, got = ros
+    assert node.get_parameter("velocity_profile.method").value == "optimised"
+    call(client, pose([0, 0, 1]), pose([0, 0, 0.5]))
+    optimised = server.last_plan
+    assert optimised.method == "optimised" and optimised.upper_bound >= optimised.success
+    assert node.set_parameters([Parameter("velocity_profile.method", value="step_by_step")])[0].successful
+    try:
+        call(client, pose([0, 0, 1]), pose([0, 0, 0.5]))
+        assert server.last_plan.method == "step_by_step"
+        assert optimised.success >= server.last_plan.success - 1e-4
+    finally:
+        node.set_parameters([Parameter("velocity_profile.method", value="optimised")])

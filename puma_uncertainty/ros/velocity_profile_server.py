@@ -53,13 +53,14 @@ from puma_uncertainty.ros.parameters import Param, ParameterTable
 from puma_uncertainty.ros.qos import LATCHED
 from puma_uncertainty.velocity_profile.impact import ImpactModel
 from puma_uncertainty.velocity_profile.model import ApproachModel
-from puma_uncertainty.velocity_profile.planner import NEGLIGIBLE, Plan, PlanningProblem, plan_dp, plan_step_by_step
+from puma_uncertainty.velocity_profile.optimiser import plan_optimised
+from puma_uncertainty.velocity_profile.planner import NEGLIGIBLE, Plan, PlanningProblem, plan_step_by_step
 from puma_uncertainty.velocity_profile.success_map import SuccessMap, success_map
 
 __all__ = ["PARAMS", "PREFIX", "VelocityProfileServer"]
 
 PREFIX = "velocity_profile."
-METHODS = ("dp", "step_by_step")
+METHODS = ("optimised", "step_by_step")
 
 
 def _positive(value: Any) -> str | None:
@@ -86,7 +87,8 @@ PARAMS = [
     Param(PREFIX + "impact_offset", 0.0, "impact model: peak force at zero speed [N]", -1e4, 1e4),
     Param(PREFIX + "impact_noise", 0.0, "impact model: std dev of the peak force at zero speed [N]", 0.0, 1e4),
     Param(PREFIX + "impact_noise_slope", 0.0, "impact model: growth of that std dev with speed [N s/m]", 0.0, 1e7),
-    Param(PREFIX + "method", "dp", "planner", choices=METHODS),
+    Param(PREFIX + "method", "optimised", "planner: optimised (search with an upper bound) or step_by_step "
+          "(the paper's rule)", choices=METHODS),
     Param(PREFIX + "frame_id", "base_link", "the frame of requests and plans"),
     Param(PREFIX + "map_columns", 200, "success map: position bins", 1, 4000),
     Param(PREFIX + "map_rows", 100, "success map: velocity bins", 1, 4000),
@@ -155,7 +157,7 @@ class VelocityProfileServer:
             raise ValueError(f"start == goal ({np.asarray(start).tolist()}): no direction of approach")
         problem = self.problem(distance)
         method = self._table[PREFIX + "method"]
-        plan = plan_dp(problem) if method == "dp" else plan_step_by_step(problem)
+        plan = plan_optimised(problem) if method == "optimised" else plan_step_by_step(problem)
         plan.extras["problem"] = problem
         return plan
 
