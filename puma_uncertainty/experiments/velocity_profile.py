@@ -115,7 +115,8 @@ def summarize(records: list[TrialRecord], predicted: float) -> TrialSummary:
 
 def simulate_trials(model: ApproachModel, profile: VelocityProfile, impact: ImpactModel, tau_max: float,
                     f_max: float, trials: int, rng: np.random.Generator) -> list[TrialRecord]:
-    """``trials`` core-level trials of ``profile`` (module docstring); vectorised over trials."""
+    """``trials`` core-level trials of ``profile`` (module docstring); vectorised over trials.
+    A surface behind the start (the plan starts in contact) is no success (events' C0)."""
     n = int(trials)
     if n < 1:
         raise ValueError(f"trials={trials!r}: must be >= 1")
@@ -144,7 +145,7 @@ def simulate_trials(model: ApproachModel, profile: VelocityProfile, impact: Impa
     records = []
     for k in range(n):
         if hit[k]:
-            ok = bool(t_c[k] <= tau_max and peak[k] <= f_max)
+            ok = bool(not at_start[k] and t_c[k] <= tau_max and peak[k] <= f_max)
             records.append(TrialRecord(True, float(t_c[k]), float(s_c[k]), float(v_c[k]), float(peak[k]), ok))
         else:
             records.append(TrialRecord(False, math.nan, math.nan, 0.0, 0.0, False))
