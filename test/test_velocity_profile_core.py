@@ -161,3 +161,26 @@ def test_a_start_in_contact_is_neither_success_nor_impact():
     assert ev.success == pytest.approx(float(contact.cdf(0.3) - contact.cdf(0.0)), abs=1e-9)
     assert ev.impact == pytest.approx(ev.success, abs=1e-12)
     assert ev.in_time == pytest.approx(ev.success, abs=1e-12)
+
+
+@pytest.mark.parametrize("tails", ["gaussian", "student5"])
+def test_heteroscedastic_calibration_scatter_ratio_is_one_and_holds_on_held_out_speeds(tails):
+    from puma_uncertainty.velocity_profile.impact import scatter_ratio
+    rng = np.random.default_rng(5)
+    true = ImpactModel(760.0, -0.2, 0.3, 40.0)
+    kurtosis = 3.0 if tails == "gaussian" else 9.0     # t(5): 3 + 6 / (5 - 4)
+
+    def peaks(v):
+        xi = rng.standard_normal(v.size) if tails == "gaussian" else rng.standard_t(5, v.size) / math.sqrt(5 / 3)
+        return true.peak_force(v) + true.scatter(v) * xi
+
+    train_v = np.repeat(np.linspace(0.02, 0.12, 7), 40)
+    test_v = np.repeat(np.linspace(0.028, 0.112, 6), 200)
+    train_f = peaks(train_v)
+    fit = calibrate(train_v, train_f, heteroscedastic=True)
+    assert scatter_ratio(fit, train_v, train_f) == pytest.approx(1.0, abs=1e-3)
+    # Held out: the rms of n standardized peaks has a sampling sd ~ sqrt((kurtosis - 1) / n) / 2.
+    band = 3.0 * math.sqrt((kurtosis - 1.0) / test_v.size) / 2.0
+    assert band < 0.15
+    assert abs(scatter_ratio(fit, test_v, peaks(test_v)) - 1.0) < 0.15
+    assert fit.gain == pytest.approx(760.0, rel=0.05)

@@ -10,9 +10,13 @@ with the speed (puma_sim's peaks at one speed vary by a factor of several), henc
     F_peak = gain * v + offset + (noise + noise_slope * v) xi,  xi ~ N(0, 1)   [N], v [m/s] >= 0.
 
 ``calibrate(velocities, peak_forces)`` fits it to measured impacts: ordinary least squares of
-the peaks on the speeds (the speeds are commanded, hence known exactly); then the scatter: least
-squares of |residual| * sqrt(pi / 2) on the speeds (E|xi| = sqrt(2 / pi)), floored at 0;
-``heteroscedastic=False`` keeps a constant ``noise`` = the residual std dev (n - 2 dof).  In this package the peaks come
+the peaks on the speeds (the speeds are commanded, hence known exactly) with a constant ``noise``
+= the residual std dev (n - 2 dof); ``heteroscedastic=True``: Gaussian maximum likelihood of
+gain, offset, noise, noise_slope >= 0 (weighted least squares of the mean alternated with the
+likelihood of the scatter), so that the standardized residuals (F - mean) / scatter have an rms
+of 1 on the fitted impacts: :func:`scatter_ratio`, which is also the check on held-out speeds
+(the former fit of |residual| sqrt(pi / 2) understated the scatter of heavy-tailed peaks by
+~1.4).  In this package the peaks come
 from ``puma_sim`` (ROS-free :class:`puma_uncertainty.sim.simulation.PumaSimulation`): approach a
 surface at a constant commanded speed, stop on contact with the same controller the trials use,
 and take the largest measured wrist force along the approach axis within the post-contact window.
@@ -25,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import special
 
-__all__ = ["ImpactModel", "calibrate"]
+__all__ = ["ImpactModel", "calibrate", "scatter_ratio"]
 
 
 @dataclass(frozen=True)
@@ -99,31 +103,64 @@ class ImpactModel:
         return mean + self.scatter(velocity) * rng.standard_normal(np.shape(mean))
 
 
-def calibrate(velocities: np.ndarray, peak_forces: np.ndarray, heteroscedastic: bool = False) -> ImpactModel:
-    """Least-squares fit of F_peak = gain * v + offset to measured impacts (module docstring).
-
-    ``velocities`` [m/s] and ``peak_forces`` [N]: equal-length 1-D arrays, >= 3 impacts at >= 2
-    distinct speeds.  ``noise`` is the residual std dev (n - 2 degrees of freedom).
-    """
+def _check_impacts(velocities: np.ndarray, peak_forces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     v = np.asarray(velocities, dtype=float).ravel()
     f = np.asarray(peak_forces, dtype=float).ravel()
     if v.size != f.size:
         raise ValueError(f"velocities ({v.size}) and peak_forces ({f.size}) differ in length")
-    if v.size < 3 or np.unique(v).size < 2:
-        raise ValueError(f"calibration needs >= 3 impacts at >= 2 distinct speeds, got {v.size}")
     if not (np.all(np.isfinite(v)) and np.all(np.isfinite(f))):
         raise ValueError("velocities and peak_forces must be finite")
+    return v, f
+
+
+def scatter_ratio(model: ImpactModel, velocities: np.ndarray, peak_forces: np.ndarray) -> float:
+    """rms of (F - mean) / scatter over measured impacts: 1 when the model's scatter is right."""
+    v, f = _check_impacts(velocities, peak_forces)
+    if v.size == 0 or not model.noisy:
+        raise ValueError(f"scatter_ratio needs >= 1 impact and a noisy model, got {v.size} and {model}")
+    return float(np.sqrt(np.mean(((f - model.peak_force(v)) / model.scatter(v)) ** 2)))
+
+
+def calibrate(velocities: np.ndarray, peak_forces: np.ndarray, heteroscedastic: bool = False) -> ImpactModel:
+    """Fit of F_peak = gain * v + offset (+ scatter) to measured impacts (module docstring).
+
+    ``velocities`` [m/s] and ``peak_forces`` [N]: equal-length 1-D arrays, >= 3 impacts at >= 2
+    distinct speeds (>= 3 distinct speeds > 0 for ``heteroscedastic``).
+    """
+    v, f = _check_impacts(velocities, peak_forces)
+    if v.size < 3 or np.unique(v).size < 2:
+        raise ValueError(f"calibration needs >= 3 impacts at >= 2 distinct speeds, got {v.size}")
     design = np.column_stack([np.abs(v), np.ones_like(v)])
     (gain, offset), *_ = np.linalg.lstsq(design, f, rcond=None)
     residual = f - design @ np.array([gain, offset])
     if gain <= 0.0:
         raise ValueError(f"calibration gives a non-positive gain {gain!r}: the peaks do not grow with speed")
+    noise = float(np.sqrt(np.sum(residual**2) / (v.size - 2)))
     if not heteroscedastic:
-        noise = float(np.sqrt(np.sum(residual**2) / (v.size - 2)))
         return ImpactModel(float(gain), float(offset), noise)
-    (slope, base), *_ = np.linalg.lstsq(design, np.abs(residual) * math.sqrt(math.pi / 2.0), rcond=None)
-    if base < 0.0:  # refit through the origin
-        slope, base = float(np.sum(np.abs(v) * np.abs(residual)) / np.sum(v * v)) * math.sqrt(math.pi / 2), 0.0
-    if slope < 0.0:
-        slope, base = 0.0, float(np.mean(np.abs(residual))) * math.sqrt(math.pi / 2.0)
-    return ImpactModel(float(gain), float(offset), float(base), float(slope))
+    if np.unique(v).size < 3 or np.any(np.abs(v) <= 0.0):
+        raise ValueError("a heteroscedastic calibration needs >= 3 distinct speeds, all > 0")
+    from scipy import optimize
+
+    speed = np.abs(v)
+    scale = noise / max(float(np.mean(speed)), 1e-300)
+    sd = np.array([0.5 * noise, 0.5 * scale])    # (noise, noise_slope), a start of the right size
+    for _ in range(50):
+        w = 1.0 / (sd[0] + sd[1] * speed) ** 2
+        (gain, offset), *_ = np.linalg.lstsq(design * np.sqrt(w)[:, None], f * np.sqrt(w), rcond=None)
+        r2 = (f - design @ np.array([gain, offset])) ** 2
+
+        def nll(x):   # in units of (noise, scale): both O(1)
+            s = x[0] * noise + x[1] * scale * speed
+            return float(np.sum(np.log(s) + 0.5 * r2 / s**2))
+
+        fit = optimize.minimize(nll, sd / np.array([noise, scale]), method="L-BFGS-B",
+                                bounds=[(1e-9, None), (0.0, None)])
+        new = fit.x * np.array([noise, scale])
+        if np.allclose(new, sd, rtol=1e-9, atol=0.0):
+            break
+        sd = new
+    if gain <= 0.0:
+        raise ValueError(f"calibration gives a non-positive gain {gain!r}: the peaks do not grow with speed")
+    base = float(sd[0]) if sd[0] > 1e-6 * noise else 0.0
+    return ImpactModel(float(gain), float(offset), base, float(sd[1]))
