@@ -17,10 +17,11 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from dataclasses import replace
 
 from common import line, spread
 
-from puma_uncertainty.paths import config_file
+from puma_uncertainty.experiments.processes import node_params_file, read_params_file
 from puma_uncertainty.velocity_profile.impact import ImpactModel
 from puma_uncertainty.velocity_profile.model import ApproachModel
 from puma_uncertainty.velocity_profile.optimiser import plan_optimised
@@ -69,8 +70,14 @@ def run(tiny: bool = False) -> dict[str, float]:
     line("profile_psi_optimised", opt.success, "", f"upper bound {opt.upper_bound:.4f}")
     line("profile_psi_step_by_step", sbs.success)
     line("profile_psi_best_constant", opt.constant_success, "", f"at {opt.constant_velocity:.3g} m/s")
+    # For reference (no goal): the same approach with the calibrated, noisy impact model.
+    noisy = replace(pb, impact=calibrated_impact(), f_max=20.0)
+    plan_optimised(noisy)
+    noisy_t, noisy_sp = spread([_once(lambda: plan_optimised(noisy))[0] for _ in range(1 if tiny else 5)])
+    line("profile_calibrated_ms", noisy_t * 1e3, "ms", f"optimiser wall, calibrated impact model, +- {noisy_sp * 1e3:.2g} ms")
     shortfall = _sweep(SCENARIOS[:2] if tiny else SCENARIOS)
-    return {"profile_sweep_shortfall": shortfall,"profile_ms": opt_t * 1e3, "profile_cpu_ms": opt_c * 1e3, "profile_step_by_step_ms": sbs_t * 1e3,
+    return {"profile_sweep_shortfall": shortfall, "profile_calibrated_ms": noisy_t * 1e3,
+            "profile_ms": opt_t * 1e3, "profile_cpu_ms": opt_c * 1e3, "profile_step_by_step_ms": sbs_t * 1e3,
             "profile_step_by_step_cpu_ms": sbs_c * 1e3, "profile_time_ratio_step_by_step_over_optimised": sbs_t / opt_t,
             "profile_cpu_ratio_step_by_step_over_optimised": sbs_c / opt_c, "profile_psi_optimised": opt.success,
             "profile_psi_step_by_step": sbs.success, "profile_psi_best_constant": opt.constant_success}
@@ -78,9 +85,7 @@ def run(tiny: bool = False) -> dict[str, float]:
 
 def calibrated_impact() -> ImpactModel:
     """The impact model of config/planner.yaml."""
-    import yaml
-
-    values = yaml.safe_load(config_file("planner.yaml").read_text())["planner"]["ros__parameters"]
+    values = read_params_file(node_params_file("planner"), "planner")
     return ImpactModel(*(float(values["velocity_profile." + k])
                          for k in ("impact_gain", "impact_offset", "impact_noise", "impact_noise_slope")))
 

@@ -1,21 +1,22 @@
 """Planners: the optimiser vs constant speeds, brake profiles and the paper's step-by-step rule, its
 upper bound against many feasible profiles, limits, degenerate cases, the map, the sweep of issue 15."""
-import math
-
 import numpy as np
 import pytest
 
+from puma_uncertainty.experiments.processes import node_params_file, read_params_file
 from puma_uncertainty.velocity_profile.impact import ImpactModel
 from puma_uncertainty.velocity_profile.model import ApproachModel
 from puma_uncertainty.velocity_profile.optimiser import brake_profiles, plan_optimised, project, upper_bound
 from puma_uncertainty.velocity_profile.planner import (PlanningProblem, best_constant_velocity,
                                                        constant_velocity_profile, plan_step_by_step)
-from puma_uncertainty.velocity_profile.events import event_probabilities, success_probability
+from puma_uncertainty.velocity_profile.events import success_probability
 from puma_uncertainty.velocity_profile.sweep import best_brake_profile, scenario_problem
 from puma_uncertainty.velocity_profile.success_map import parse_frame_id, success_map
 
 IMPACT = ImpactModel(400.0, 2.0)
-CALIBRATED = ImpactModel(758.9, -0.23, 0.0, 40.5)   # config/planner.yaml as of this writing
+_YAML = read_params_file(node_params_file("planner"), "planner")
+CALIBRATED = ImpactModel(*(float(_YAML["velocity_profile." + k])         # config/planner.yaml
+                           for k in ("impact_gain", "impact_offset", "impact_noise", "impact_noise_slope")))
 
 
 def paper_problem(**kw):
@@ -85,7 +86,7 @@ def test_bound_holds_for_many_feasible_profiles(impact, tau_max):
         bound = upper_bound(pb)
         n = pb.steps + 1
         knots = np.sort(rng.uniform(0.0, pb.steps * pb.resolution, (200, 6)), axis=1)
-        speeds = rng.uniform(0.0, pb.v_max, (200, 6)) ** rng.uniform(1.0, 3.0, (200, 1)) / pb.v_max ** 0.0
+        speeds = pb.v_max * rng.uniform(0.0, 1.0, (200, 6)) ** rng.uniform(1.0, 3.0, (200, 1))   # mostly slow
         s = pb.resolution * np.arange(n)
         target = np.array([np.interp(s, k, sp) for k, sp in zip(knots, speeds)])
         candidates = [constant_velocity_profile(pb, np.linspace(0.005, pb.v_max, 64)),

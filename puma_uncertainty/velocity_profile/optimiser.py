@@ -42,8 +42,7 @@ import math
 import numpy as np
 
 from .events import TOLERANCE
-from .planner import (Plan, PlanningProblem, _evaluate, _success, best_constant_velocity, constant_velocity_profile,
-                      diagnose, fastest_profile)
+from .planner import Plan, PlanningProblem, _evaluate, _success, best_constant_velocity, diagnose, fastest_profile
 from .model import VelocityProfile
 
 __all__ = ["brake_profiles", "lagrangian_profiles", "plan_optimised", "project", "upper_bound"]

@@ -7,15 +7,11 @@ bench and the tests).  Per scenario: the search of :mod:`.optimiser` with its up
 paper's step-by-step rule, the best constant speed and the best brake profile (full speed, brake
 at a_max to w, hold w) of a search independent of the optimiser's: a 48 x 96 grid of (w, the
 point where w is reached), then the 7 x 7 grid around the best point, halved 6 times.
-
-    python -m puma_uncertainty.velocity_profile.sweep [impact_gain impact_offset impact_noise impact_noise_slope]
-
-prints the table (default: the calibrated values as of this writing, 758.9 -0.23 0 40.5).
+bench/bench_velocity_profile.py prints the table.
 """
 from __future__ import annotations
 
 import itertools
-import sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -80,18 +76,3 @@ def sweep(impact: ImpactModel, scenarios=SCENARIOS) -> list[SweepRow]:
         rows.append(SweepRow(tau, f_max, sigma, opt.success, opt.upper_bound, plan_step_by_step(pb).success,
                              best_constant_velocity(pb).success, best_brake_profile(pb)[0]))
     return rows
-
-
-def _main(argv: list[str]) -> None:
-    values = [float(x) for x in argv] if argv else [758.9, -0.23, 0.0, 40.5]
-    impact = ImpactModel(*values)
-    print(f"impact model {impact}")
-    print(f"{'tau':>4} {'f_max':>5} {'sig_w0':>6} | {'optimised':>9} {'bound':>7} | {'step_by_step':>12} "
-          f"{'constant':>8} {'brake':>7} | {'shortfall':>9}")
-    for r in sweep(impact):
-        print(f"{r.tau_max:4g} {r.f_max:5g} {r.sigma_w0:6g} | {r.optimised:9.5f} {r.upper_bound:7.4f} | "
-              f"{r.step_by_step:12.5f} {r.constant:8.5f} {r.brake:7.5f} | {r.shortfall:9.2e}")
-
-
-if __name__ == "__main__":
-    _main(sys.argv[1:])
