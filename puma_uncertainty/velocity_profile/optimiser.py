@@ -13,8 +13,9 @@ Psi{S} (:mod:`.events`, to 1e-6):
   p the contact density), the pointwise solution of the relaxation below, shifted by ``delta``
   along the path, then projected (lambda on a log grid, delta on a grid).
 
-The best candidate of each of the last two families is refined by a pattern search in its
-parameters, and the best of all is returned.  The tests and bench/bench_velocity_profile.py
+The best candidates of each of the last two families are refined by a pattern search in their
+parameters, and the best of all is returned (with a noise-free impact model the Lagrangian
+profiles are dominated brake profiles and not searched: :func:`plan_optimised`).  The tests and bench/bench_velocity_profile.py
 check that the result is at least the paper's step-by-step rule, the best constant speed and
 the best brake profile of an independent finer search, within 1e-4, on the sweep of
 :mod:`.sweep`; nothing more is claimed.
@@ -28,12 +29,13 @@ tau_max, time(s_tau) <= tau_max, so for every lambda >= 0
 
 v_cap(s) = min(v_max, sqrt(2 a_max s), sqrt(2 a_max (L - s))) and s_fast the length the
 fastest profile reaches by tau_max.  Everything is bounded from above on grids: G on a speed
-interval by its larger end (G is monotone in v), 1/v by its smaller end, psi (non-increasing in
-lambda / p) at a grid point of lambda / p below the true one, and psi being convex in p, its
-integral over a cell by the chord between the cell's smallest and largest density.  The minimum
-over a grid of lambda, plus the events' TOLERANCE (so that it bounds the computed Psi{S} too),
-is the reported bound.  It drops the acceleration limits past the start
-ramp and the end brake, so it is not tight (the gap is reported, not claimed small).
+interval by its larger end (G is monotone in v), 1 / v by its value at the interval's top;
+psi = p Phi(lambda / p) with Phi convex and non-increasing, bounded by its chords between grid
+points of lambda / p; psi being convex in p, its integral over a cell by the chord between the
+cell's smallest and largest density.  The minimum over a grid of lambda, plus the events'
+TOLERANCE (so that it bounds the computed Psi{S} too), is the reported bound.  It drops the
+acceleration limits past the start ramp and the end brake, so it is not tight (the gap is
+reported, not claimed small: 0.001 - 0.16 on the sweep).
 """
 from __future__ import annotations
 
