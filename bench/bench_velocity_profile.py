@@ -25,7 +25,7 @@ from puma_uncertainty.experiments.processes import node_params_file, read_params
 from puma_uncertainty.velocity_profile.impact import ImpactModel
 from puma_uncertainty.velocity_profile.model import ApproachModel
 from puma_uncertainty.velocity_profile.optimiser import plan_optimised
-from puma_uncertainty.velocity_profile.planner import Plan, PlanningProblem, plan_step_by_step
+from puma_uncertainty.velocity_profile.planner import Plan, PlanningProblem, best_constant_velocity, plan_step_by_step
 from puma_uncertainty.velocity_profile.sweep import SCENARIOS, sweep
 
 SWEEP_TOLERANCE = 1e-4
@@ -69,7 +69,8 @@ def run(tiny: bool = False) -> dict[str, float]:
     line("profile_cpu_ratio_step_by_step_over_optimised", sbs_c / opt_c, "", "CPU, same run, interleaved")
     line("profile_psi_optimised", opt.success, "", f"upper bound {opt.upper_bound:.4f}")
     line("profile_psi_step_by_step", sbs.success)
-    line("profile_psi_best_constant", opt.constant_success, "", f"at {opt.constant_velocity:.3g} m/s")
+    constant = best_constant_velocity(pb)
+    line("profile_psi_best_constant", constant.success, "", f"at {constant.constant_velocity:.3g} m/s")
     # For reference (no goal): the same approach with the calibrated, noisy impact model.
     noisy = replace(pb, impact=calibrated_impact(), f_max=20.0)
     plan_optimised(noisy)
@@ -80,7 +81,7 @@ def run(tiny: bool = False) -> dict[str, float]:
             "profile_ms": opt_t * 1e3, "profile_cpu_ms": opt_c * 1e3, "profile_step_by_step_ms": sbs_t * 1e3,
             "profile_step_by_step_cpu_ms": sbs_c * 1e3, "profile_time_ratio_step_by_step_over_optimised": sbs_t / opt_t,
             "profile_cpu_ratio_step_by_step_over_optimised": sbs_c / opt_c, "profile_psi_optimised": opt.success,
-            "profile_psi_step_by_step": sbs.success, "profile_psi_best_constant": opt.constant_success}
+            "profile_psi_step_by_step": sbs.success, "profile_psi_best_constant": constant.success}
 
 
 def calibrated_impact() -> ImpactModel:

@@ -7,7 +7,7 @@ profile below it with v <= v_max, |d(v^2)/ds| <= 2 a_max (|dv/dt| <= a_max), at 
 Search (:func:`plan_optimised`).  Candidates from three families, each scored by the events'
 Psi{S} (:mod:`.events`, to 1e-6):
 
-* constant cruise speeds (ramped from rest);
+* constant cruise speeds (ramped from rest; a noisy impact model only, see :func:`plan_optimised`);
 * brake profiles: full speed, brake at a_max to a speed w reached at x, hold w (w and x on grids);
 * Lagrangian profiles: v*(s) = argmax_v [p(s) G(v) - lambda / v] (G(v) = P(F <= f_max | v),
   p the contact density), the pointwise solution of the relaxation below, shifted by ``delta``
@@ -24,18 +24,18 @@ Upper bound (:func:`upper_bound`).  For a feasible profile with s_tau the length
 tau_max, time(s_tau) <= tau_max, so for every lambda >= 0
 
     Psi{S} = int_0^{s_tau} p G(v) ds <= int_0^{s_tau} [p G(v) - lambda / v] ds + lambda tau_max
-           <= int_0^{s_fast} psi_lambda(p(s), s) ds + lambda tau_max,
-    psi_lambda(p, s) = max(0, max_{0 < v <= v_cap(s)} [p G(v) - lambda / v]),
+           <= max_{S <= s_fast} int_0^S phi_lambda(p(s), s) ds + lambda tau_max,
+    phi_lambda(p, s) = max_{0 < v <= v_cap(s)} [p G(v) - lambda / v],
 
 v_cap(s) = min(v_max, sqrt(2 a_max s), sqrt(2 a_max (L - s))) and s_fast the length the
 fastest profile reaches by tau_max.  Everything is bounded from above on grids: G on a speed
-interval by its larger end (G is monotone in v), 1 / v by its value at the interval's top;
-psi = p Phi(lambda / p) with Phi convex and non-increasing, bounded by its chords between grid
-points of lambda / p; psi being convex in p, its integral over a cell by the chord between the
-cell's smallest and largest density.  The minimum over a grid of lambda, plus the events'
-TOLERANCE (so that it bounds the computed Psi{S} too), is the reported bound.  It drops the
-acceleration limits past the start ramp and the end brake, so it is not tight (the gap is
-reported, not claimed small: 0.001 - 0.16 on the sweep).
+interval by its larger end (G is monotone in v), 1 / v by its value at the interval's top (then
+phi is the upper envelope of lines in p, exact); phi being convex in p, its integral over a cell
+by the chord between the cell's smallest and largest density; S in a cell: that cell by the
+chord of max(0, phi).  The minimum over a grid of lambda, plus the events' TOLERANCE (so that
+it bounds the computed Psi{S} too), is the reported bound.  It drops the acceleration limits
+past the start ramp and the end brake, so it is not tight (the gap is reported, not claimed
+small).
 """
 from __future__ import annotations
 
@@ -51,8 +51,8 @@ __all__ = ["brake_profiles", "lagrangian_profiles", "plan_optimised", "project",
 
 # Speed grid of the pointwise problem: geometric from V_LOW * v_max to v_max.
 V_LOW, V_POINTS = 1e-3, 600
-# lambda / p grid of the bound: 0 and C_POINTS geometric ones.
-C_POINTS = 500
+# The bound's capped cells merge this many speed intervals (V_POINTS a multiple of it).
+MERGE = 4
 # Smallest step of the hold speed in the refinement [m/s].
 W_FLOOR = 2e-6
 
@@ -197,22 +197,41 @@ def plan_optimised(problem: PlanningProblem, grid: int = 16) -> Plan:
     """The best profile of the search of the module docstring, with :func:`upper_bound`.
 
     ``grid``: points per parameter of the families' grids (the refinement follows).  With a
-    noise-free impact model the Lagrangian profiles (speeds v_safe or v_max) are brake profiles
-    that speed up again where holding v_safe would still collect: dominated, not searched.
+    noise-free impact model the constant speeds (the best is v_safe: a brake profile with x = 0)
+    and the Lagrangian profiles (speeds v_safe or v_max: brake profiles that speed up again where
+    holding v_safe would still collect) are dominated by brake profiles, and not searched.
     """
-    constant = best_constant_velocity(problem, candidates=64)
-    candidates = {"constant": (constant.success, constant.profile.v, (constant.constant_velocity,)),
-                  "brake": _best_brake(problem, grid)}
+    candidates = {"brake": _best_brake(problem, grid)}
     if problem.impact.noisy:
+        constant = best_constant_velocity(problem, candidates=64)
+        candidates["constant"] = (constant.success, constant.profile.v, (constant.constant_velocity,))
         candidates["lagrangian"] = _best_lagrangian(problem, grid)
     name = max(candidates, key=lambda key: candidates[key][0])
     v = candidates[name][1]
     plan = Plan("optimised", VelocityProfile(problem.resolution, v), _evaluate(problem, v),
-                upper_bound=upper_bound(problem), constant_velocity=constant.constant_velocity,
-                constant_success=constant.constant_success)
+                upper_bound=upper_bound(problem))
     plan.extras.update({key: (value[0], value[2]) for key, value in candidates.items()}, family=name)
     plan.reason = diagnose(problem, plan)
     return plan
+
+
+def _upper_hull(slope: np.ndarray, intercept: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Upper envelope of the lines y = slope x + intercept: (its lines' slopes, intercepts, and
+    the x where each line after the first takes over)."""
+    hull: list[int] = []
+    for k in np.lexsort((intercept, slope)):
+        if hull and slope[hull[-1]] == slope[k]:
+            hull.pop()     # the same slope, a lower intercept (sorted)
+        while len(hull) >= 2:
+            i, j = hull[-2], hull[-1]
+            # j is never on top when k overtakes i no later than j does
+            if (intercept[i] - intercept[k]) * (slope[j] - slope[i]) <= (intercept[i] - intercept[j]) * (slope[k] - slope[i]):
+                hull.pop()
+            else:
+                break
+        hull.append(int(k))
+    s, b = slope[hull], intercept[hull]
+    return s, b, (b[:-1] - b[1:]) / (s[1:] - s[:-1])
 
 
 def upper_bound(problem: PlanningProblem, multipliers: int = 40) -> float:
@@ -231,35 +250,50 @@ def upper_bound(problem: PlanningProblem, multipliers: int = 40) -> float:
     mass, width = contact.mass(lo_s, hi_s), hi_s - lo_s
     p_hi = contact.pdf(np.clip(contact.mean, lo_s, hi_s))
     p_lo = np.minimum(contact.pdf(lo_s), contact.pdf(hi_s))
+    theta = np.where(p_hi > p_lo, np.clip((mass / width - p_lo) / np.where(p_hi > p_lo, p_hi - p_lo, 1.0), 0.0, 1.0),
+                     1.0)
     cap = np.minimum.reduce([np.full_like(hi_s, problem.v_max), np.sqrt(2.0 * a * hi_s),
                              np.sqrt(np.maximum(2.0 * a * (length - lo_s), 0.0))])
     # Speed intervals (v_k, v_{k+1}]: G bounded by its larger end, 1 / v by 1 / v_{k+1}; a cell
     # may use the intervals whose lower end is below its cap.
     v = np.concatenate([[0.0], problem.v_max * np.geomspace(V_LOW, 1.0, V_POINTS)])
     g = problem.impact.probability_within(v, problem.f_max)
-    g_hi, v_top = np.maximum(g[:-1], g[1:]), v[1:]
-    column = np.clip(np.searchsorted(v[:-1], cap, side="left"), 1, v_top.size) - 1
-    # Phi(c) = max(0, max_{k <= K} [g_hi_k - c / v_top_k]): convex and non-increasing in c, so
-    # its chords between grid points bound it from above, and Phi(c_last) bounds it past c_last.
-    c = np.concatenate([[0.0], problem.v_max * np.geomspace(1e-8, 1e3, C_POINTS)])
-    phi = np.maximum(np.maximum.accumulate(g_hi[None, :] - c[:, None] / v_top[None, :], axis=1), 0.0)
+    g_hi, inv_v = np.maximum(g[:-1], g[1:]), 1.0 / v[1:]
+    column = np.clip(np.searchsorted(v[:-1], cap, side="left"), 1, inv_v.size) - 1
+    # phi(p) = max_k [p g_hi_k - lambda / v_k]: over all intervals by their upper envelope in
+    # x = p / lambda; the capped cells (start ramp, end brake) directly.
+    hs, hb, hx = _upper_hull(g_hi, -inv_v)
+    capped = np.flatnonzero(column < inv_v.size - 1)
+    g_merged = g_hi.reshape(-1, MERGE).max(axis=1)
+    inv_merged = inv_v.reshape(-1, MERGE).min(axis=1)
 
-    def psi(p, lam):
-        """psi_lambda(p) bounded from above, at each cell's density p (rows: lambda)."""
-        with np.errstate(divide="ignore", over="ignore"):
-            cc = np.minimum(np.where(p > 0, lam / np.where(p > 0, p, 1.0), c[-1]), c[-1])
-        m = np.clip(np.searchsorted(c, cc, side="right") - 1, 0, c.size - 2)
-        f = (cc - c[m]) / (c[m + 1] - c[m])
-        return p * ((1.0 - f) * phi[m, column] + f * phi[m + 1, column])
+    def phi(p, lam):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x = np.where(lam[:, None] > 0, p[None, :] / np.where(lam[:, None] > 0, lam[:, None], 1.0), np.inf)
+        k = np.searchsorted(hx, x)
+        out = np.where(lam[:, None] > 0, hs[k] * p[None, :] + hb[k] * lam[:, None], np.max(g_hi) * p[None, :])
+        if capped.size:   # intervals merged by MERGE (G by the largest, 1 / v by the top's): fewer lines
+            allowed = np.arange(g_merged.size)[None, :] <= column[capped, None] // MERGE
+            lines = np.where(allowed[None], g_merged[None, None, :] * p[capped][None, :, None]
+                             - lam[:, None, None] * inv_merged[None, None, :], -np.inf)
+            out[:, capped] = lines.max(axis=2)
+        return out
 
-    lam = float(np.max(p_hi)) * problem.v_max * np.geomspace(1e-7, 10.0, multipliers)[:, None]
-    lo_v, hi_v = psi(p_lo, lam), psi(p_hi, lam)
-    # psi / p = Phi(lambda / p) grows with p: int psi <= mass psi(p_hi) / p_hi; and psi is
-    # convex in p: int psi <= the chord between (p_lo, psi(p_lo)) and (p_hi, psi(p_hi)).
-    total = mass * hi_v / np.maximum(p_hi, 1e-300)
-    dp = p_hi - p_lo
-    with np.errstate(divide="ignore", invalid="ignore"):
-        chord = width * lo_v + (mass - p_lo * width) / np.where(dp > 0, dp, 1.0) * (hi_v - lo_v)
-    total = np.where(dp > 1e-9 * p_hi, np.minimum(total, chord), total)
-    best = min(trivial, float(np.min(total.sum(axis=1) + lam[:, 0] * problem.tau_max)) + slack)
-    return best
+    def bound(lam):
+        lo_v, hi_v = phi(p_lo, lam), phi(p_hi, lam)
+        # phi is convex in p: its integral over a cell is at most the chord's (theta: where the
+        # cell's mean density lies between its smallest and largest); the same for max(0, phi).
+        cell = width * ((1.0 - theta) * lo_v + theta * hi_v)
+        part = width * ((1.0 - theta) * np.maximum(lo_v, 0.0) + theta * np.maximum(hi_v, 0.0))
+        # s_tau in cell c + 1: the whole cells before it, the part of cell c + 1 at most max(0, phi).
+        before = np.concatenate([np.zeros((lam.size, 1)), np.cumsum(cell, axis=1)[:, :-1]], axis=1)
+        return np.max(before + part, axis=1) + lam * problem.tau_max
+
+    # Convex in lambda (a max of sums of maxima of affine functions): a log grid, then a linear
+    # grid between the neighbours of its best point.
+    lam = float(np.max(p_hi)) * problem.v_max * np.concatenate([[0.0], np.geomspace(1e-6, 10.0, multipliers // 2 - 1)])
+    values = bound(lam)
+    k = int(np.argmin(values))
+    fine = np.linspace(lam[max(k - 1, 0)], lam[min(k + 1, lam.size - 1)], multipliers // 2)
+    best = min(float(np.min(values)), float(np.min(bound(fine))))
+    return min(trivial, best + slack)
