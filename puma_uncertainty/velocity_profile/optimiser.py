@@ -30,7 +30,7 @@ tau_max, time(s_tau) <= tau_max, so for every lambda >= 0
 v_cap(s) = min(v_max, sqrt(2 a_max s), sqrt(2 a_max (L - s))) and s_fast the length the
 fastest profile reaches by tau_max.  Everything is bounded from above on grids: G on a speed
 interval by its larger end (G is monotone in v), 1 / v by its value at the interval's top (then
-phi is the upper envelope of lines in p, exact); phi being convex in p, its integral over a cell
+phi is the upper envelope of lines in p); phi being convex in p, its integral over a cell
 by the chord between the cell's smallest and largest density; S in a cell: that cell by the
 chord of max(0, phi).  The minimum over a grid of lambda, plus the events' TOLERANCE (so that
 it bounds the computed Psi{S} too), is the reported bound.  It drops the acceleration limits

@@ -162,8 +162,8 @@ def _success(problem: PlanningProblem, v: np.ndarray) -> np.ndarray:
 def best_constant_velocity(problem: PlanningProblem, candidates: int = 256) -> Plan:
     """The best constant cruise speed (ramped at a_max from rest), searched on a fine grid of speeds.
 
-    The grid is uniform in (0, v_max] plus the safe speed, so the noise-free optimum (often
-    exactly the safe speed) is on it.
+    The grid is uniform in (0, v_max] plus the safe speed, the noise-free model's best constant
+    speed (slower ones reach less within tau_max, faster ones break f_max).
     """
     speeds = np.linspace(problem.v_max / candidates, problem.v_max, candidates)
     vs = problem.v_safe
@@ -187,7 +187,7 @@ class Lattice:
     spacing 2 a_max h plus the safe speed (noise-free impact model) or the speeds where
     P(F <= f_max) = NOISY_LEVEL_PROBABILITIES (noisy model), and v_max; a move j -> j' over a
     cell is allowed when |v_j'^2 - v_j^2| <= 2 a_max h, takes ``dt`` and collects ``reward``, the
-    cell's exact share of Psi{S} without the time limit (:func:`.events.cell_success`)."""
+    cell's share of Psi{S} without the time limit (:func:`.events.cell_success`)."""
 
     def __init__(self, problem: PlanningProblem) -> None:
         self.problem = problem
