@@ -184,3 +184,18 @@ def test_heteroscedastic_calibration_scatter_ratio_is_one_and_holds_on_held_out_
     assert band < 0.15
     assert abs(scatter_ratio(fit, test_v, peaks(test_v)) - 1.0) < 0.15
     assert fit.gain == pytest.approx(760.0, rel=0.05)
+
+
+def test_core_trials_count_a_start_in_contact_as_no_success():
+    from puma_uncertainty.experiments.velocity_profile import simulate_trials
+    h = 1e-3
+    s = h * np.arange(301)
+    v = np.minimum.reduce([np.sqrt(2.0 * s), np.full_like(s, 0.01), np.sqrt(2.0 * (s[-1] - s))])
+    model = ApproachModel(0.05, sigma_w0=0.04, sensed_distance=0.05)
+    impact = ImpactModel(300.0, 2.0)
+    ev = event_probabilities(v, h, model.contact(), impact, 1e3, 16.0)
+    records = simulate_trials(model, VelocityProfile(h, v), impact, 1e3, 16.0, 20_000, np.random.default_rng(2))
+    rate = np.mean([r.success for r in records])
+    se = math.sqrt(ev.success * (1.0 - ev.success) / len(records))
+    assert abs(rate - ev.success) < 3.0 * se
+    assert ev.start_in_contact > 10.0 * se      # counting those as successes would be seen
