@@ -44,8 +44,8 @@ planner:
     velocity_profile.impact_noise: 0.0  # the node's default: 0.0
     # impact model: growth of that std dev with speed [N s/m] [0.0 .. 10000000.0]
     velocity_profile.impact_noise_slope: 40.5  # the node's default: 0.0
-    # planner (one of: dp, step_by_step)
-    velocity_profile.method: "dp"
+    # planner: optimised (search with an upper bound) or step_by_step (the paper's rule) (one of: optimised, step_by_step)
+    velocity_profile.method: "optimised"
     # the frame of requests and plans
     velocity_profile.frame_id: "base_link"
     # success map: position bins [1 .. 4000]

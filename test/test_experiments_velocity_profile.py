@@ -7,7 +7,8 @@ import pytest
 from puma_uncertainty.experiments.velocity_profile import TrialProtocol, simulate_trials, summarize
 from puma_uncertainty.velocity_profile.impact import ImpactModel
 from puma_uncertainty.velocity_profile.model import ApproachModel
-from puma_uncertainty.velocity_profile.planner import PlanningProblem, best_constant_velocity, plan_dp, plan_step_by_step
+from puma_uncertainty.velocity_profile.optimiser import plan_optimised
+from puma_uncertainty.velocity_profile.planner import PlanningProblem, best_constant_velocity, plan_step_by_step
 
 TRIALS = 800
 
@@ -23,7 +24,7 @@ def run(pb, plan, seed):
 
 
 @pytest.mark.parametrize("noise", [0.0, 2.0])
-@pytest.mark.parametrize("planner", [plan_dp, plan_step_by_step, best_constant_velocity])
+@pytest.mark.parametrize("planner", [plan_optimised, plan_step_by_step, best_constant_velocity])
 def test_predicted_success_matches_trials(planner, noise):
     pb = paper_problem(noise)
     plan = planner(pb)
@@ -34,7 +35,7 @@ def test_predicted_success_matches_trials(planner, noise):
 
 def test_dp_clearly_better_than_constant_in_trials():
     pb = paper_problem()
-    dp, const = plan_dp(pb), best_constant_velocity(pb)
+    dp, const = plan_optimised(pb), best_constant_velocity(pb)
     a = summarize(run(pb, dp, 5), dp.success)
     b = summarize(run(pb, const, 6), const.success)
     pooled = (a.successes + b.successes) / (2 * TRIALS)
@@ -44,14 +45,14 @@ def test_dp_clearly_better_than_constant_in_trials():
 
 def test_a_wrong_prediction_is_detected():
     pb = paper_problem()
-    dp = plan_dp(pb)
+    dp = plan_optimised(pb)
     summary = summarize(run(pb, dp, 7), dp.success - 0.1)
     assert not summary.agrees
 
 
 def test_records_and_protocol():
     pb = paper_problem()
-    dp = plan_dp(pb)
+    dp = plan_optimised(pb)
     recs = run(pb, dp, 3)
     for r in recs[:50]:
         if r.contact:

@@ -5,7 +5,8 @@ from puma_uncertainty.experiments.velocity_profile import TrialRecord, simulate_
 from puma_uncertainty.figures.velocity_profile import make_figures
 from puma_uncertainty.velocity_profile.impact import ImpactModel
 from puma_uncertainty.velocity_profile.model import ApproachModel
-from puma_uncertainty.velocity_profile.planner import PlanningProblem, plan_dp
+from puma_uncertainty.velocity_profile.optimiser import plan_optimised
+from puma_uncertainty.velocity_profile.planner import PlanningProblem
 
 PNG = b"\x89PNG\r\n\x1a\n"
 
@@ -13,7 +14,7 @@ PNG = b"\x89PNG\r\n\x1a\n"
 def test_figures(tmp_path):
     pb = PlanningProblem(ApproachModel(1.0, sigma_w0=0.02, sigma_w=0.05, sensed_distance=0.5), ImpactModel(400.0, 2.0),
                          tau_max=6.0, f_max=22.0, resolution=2e-3)
-    plan = plan_dp(pb)
+    plan = plan_optimised(pb)
     recs = simulate_trials(pb.model, plan.profile, pb.impact, pb.tau_max, pb.f_max, 100, np.random.default_rng(0))
     paths = make_figures(pb, plan, recs, tmp_path / "a")
     traced = [TrialRecord(True, 1.0, 0.9, 0.05, 10.0, True, np.linspace(0, 2, 50), np.linspace(0, 10, 50))]

@@ -554,8 +554,8 @@ VP = "velocity_profile."
 class VelocityProfileStep(ClientStep):
     """Velocity profiles: each planner's profile executed on puma_sim against the uncertain table.
 
-    Per planner (``velocity_profile.method`` of the planner node: ``dp``, the global dynamic
-    programme, and ``step_by_step``, the paper's per-step choice): set the method, plan through
+    Per planner (``velocity_profile.method`` of the planner node: ``optimised``, the search over
+    brake and Lagrangian profiles, and ``step_by_step``, the paper's per-step choice): set the method, plan through
     ``/planner/plan_velocity_profile`` (its latched ``~/success_probability`` is the predicted
     Psi{S}, ``~/success_map`` the map of Fig. 6), then run the trials with
     :class:`~puma_uncertainty.experiments.velocity_profile_client.VelocityProfileClient` (the sim
@@ -565,7 +565,7 @@ class VelocityProfileStep(ClientStep):
     name = "velocity-profile"
     nodes = ("puma_sim", "uncertainty_estimator", "planner")
     client_module = "puma_uncertainty.experiments.velocity_profile_client"
-    methods = ("dp", "step_by_step")
+    methods = ("optimised", "step_by_step")
 
     def node_parameters(self, options: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
         planner = _planner_file_parameters()
