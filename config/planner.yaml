@@ -19,10 +19,10 @@ planner:
     # through the node: 56 impacts (8 at each of 0.02, 0.035, 0.05, 0.065, 0.08, 0.1, 0.12 m/s) of
     # puma_sim (config/puma_sim.yaml, compliant, as fast as possible, table height scattered by
     # 1 mm, sigma_m 0; its wrist sensor sampled at the control ticks) driven by
-    # experiments/velocity_profile_client.py (contact threshold 2 N, hold 5 N, puma_sim's guard
+    # clients/velocity_profile.py (contact threshold 2 N, hold 5 N, puma_sim's guard
     # reacting 20 ms of sim time after the tripping sample), heteroscedastic least squares
     # (velocity_profile.impact.calibrate).  Reproduce:
-    #   ./dev exec python -m puma_uncertainty.experiments.velocity_profile_ros 8
+    #   ./dev exec python -m puma_uncertainty.suite.calibrate_impact 8
     # Held-out speeds: test/test_experiments_velocity_profile_ros.py.
     velocity_profile.impact_gain: 758.9       # [N s/m]
     velocity_profile.impact_offset: -0.23     # [N]

@@ -73,7 +73,7 @@ def _node_param(text: str) -> tuple[str, str, Any]:
 
 
 def _add_suite_options(parser: argparse.ArgumentParser) -> None:
-    from puma_uncertainty.experiments.suite import DEFAULT_OPTIONS as D
+    from puma_uncertainty.suite.runner import DEFAULT_OPTIONS as D
 
     parser.add_argument("--out", type=Path, default=None,
                         help="results directory to create (default: results/<UTC timestamp>/)")
@@ -114,7 +114,7 @@ def _add_suite_options(parser: argparse.ArgumentParser) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     from puma_uncertainty import __version__
-    from puma_uncertainty.experiments.suite import STEP_NAMES
+    from puma_uncertainty.suite.runner import STEP_NAMES
 
     parser = _Parser(prog=PROG, description="Timcenko & Allen (1992) uncertainty models on a simulated "
                      "PUMA-560: experiments, offline estimation, recording, reports.")
@@ -158,7 +158,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 # -- subcommands ---------------------------------------------------------------------------------
 def _suite_options(args: argparse.Namespace) -> dict[str, Any]:
-    from puma_uncertainty.experiments.suite import DEFAULT_OPTIONS, SMALL_OPTIONS
+    from puma_uncertainty.suite.runner import DEFAULT_OPTIONS, SMALL_OPTIONS
 
     options = dict(DEFAULT_OPTIONS)
     if args.small:
@@ -173,8 +173,8 @@ def _suite_options(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def _run_suite(args: argparse.Namespace, names: Sequence[str], argv: Sequence[str]) -> int:
-    from puma_uncertainty.experiments.suite import Suite, SuiteConfig, SuiteError, default_out_dir, \
-        resolve_steps, summary_table
+    from puma_uncertainty.suite.results import default_out_dir, summary_table
+    from puma_uncertainty.suite.runner import Suite, SuiteConfig, SuiteError, resolve_steps
 
     out = args.out if args.out is not None else default_out_dir()
     node_parameters: dict[str, dict[str, Any]] = {}
@@ -229,9 +229,9 @@ def _estimate(args: argparse.Namespace) -> int:
     except (FileNotFoundError, ValueError) as error:  # wrong types, empty topics, bad numbers
         raise UsageError(str(error)) from None
     if args.json:
-        from puma_uncertainty.experiments.suite import _jsonable
+        from puma_uncertainty.suite.results import jsonable
 
-        print(json.dumps(_jsonable(result.to_dict()), indent=2))
+        print(json.dumps(jsonable(result.to_dict()), indent=2))
     else:
         print(result.summary())
     return 0
@@ -273,7 +273,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(arguments)
     try:
         if args.command == "run":
-            from puma_uncertainty.experiments.suite import STEP_NAMES
+            from puma_uncertainty.suite.runner import STEP_NAMES
 
             return _run_suite(args, STEP_NAMES, arguments)
         if args.command == "experiment":

@@ -1068,7 +1068,7 @@ def estimator_streams(seed: int = 7, t0: float = 0.0) -> tuple:
     """Valid commands and poses (the control experiment at core level, 16 lines) for a real fit."""
     import numpy as np
 
-    from puma_uncertainty.experiments.control_uncertainty import ControlUncertaintyProtocol, simulate
+    from puma_uncertainty.protocols.control import ControlUncertaintyProtocol, simulate
 
     feed = ControlUncertaintyProtocol(n_runs=1, places=(("middle", (0.60, -0.15005, 0.50)),))
     ex = simulate(feed, 2.54e-4, 1.4e-3, np.random.default_rng(seed), rate=25.0, lines=feed.lines(with_ik=False))

@@ -28,7 +28,7 @@ from std_srvs.srv import SetBool
 from test_sim_ros_harness import harness  # noqa: F401  (fixture)
 
 from puma_uncertainty.estimation.estimator import EstimatorConfig, UncertaintyEstimator
-from puma_uncertainty.experiments.control_uncertainty import (ControlUncertaintyProtocol, arm_places,
+from puma_uncertainty.protocols.control import (ControlUncertaintyProtocol, arm_places,
                                                               effective_sigma_c)
 from puma_uncertainty.robot.arms import resolve_arm
 from puma_uncertainty.ros.conversions import to_seconds
@@ -151,7 +151,7 @@ def _set_paused(node, paused: bool) -> None:
 
 @pytest.mark.parametrize("robot", ["ur5", "panda"])
 def test_short_control_uncertainty_experiment_recovers_the_sigmas(robot):
-    from puma_uncertainty.experiments.control_uncertainty_client import ControlUncertaintyClient
+    from puma_uncertainty.clients.control import ControlUncertaintyClient
 
     spec = resolve_arm(robot)
     middle = tuple(p for p in arm_places(spec) if p[0] == "middle")

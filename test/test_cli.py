@@ -78,7 +78,7 @@ def test_bad_number_of_simulators_is_refused_before_anything_starts(capsys, tmp_
 
 
 def test_suite_refuses_a_bad_number_of_simulators_too(tmp_path: Path) -> None:
-    from puma_uncertainty.experiments.suite import DEFAULT_OPTIONS, Suite, SuiteConfig, SuiteError, resolve_steps
+    from puma_uncertainty.suite.runner import DEFAULT_OPTIONS, Suite, SuiteConfig, SuiteError, resolve_steps
 
     config = SuiteConfig(out=tmp_path / "r", steps=resolve_steps(["control"]), options={**DEFAULT_OPTIONS, "sims": 0},
                          progress=False)
@@ -178,7 +178,7 @@ def test_estimate_from_a_synthetic_bag(capsys, tmp_path: Path) -> None:
     import numpy as np
     from geometry_msgs.msg import PoseWithCovarianceStamped, TwistStamped
 
-    from puma_uncertainty.experiments.control_uncertainty import ControlUncertaintyProtocol, simulate
+    from puma_uncertainty.protocols.control import ControlUncertaintyProtocol, simulate
     from puma_uncertainty.ros.conversions import to_time
 
     protocol = ControlUncertaintyProtocol(n_directions=8, n_runs=4, places=(("middle", (0.6, -0.15, 0.5)),))

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from puma_uncertainty.estimation.estimator import EstimationError, EstimatorConfig, UncertaintyEstimator
-from puma_uncertainty.experiments.control_uncertainty import ControlUncertaintyProtocol, simulate
+from puma_uncertainty.protocols.control import ControlUncertaintyProtocol, simulate
 
 PROTOCOL = ControlUncertaintyProtocol(n_runs=4, places=(("middle", (0.6, -0.15005, 0.5)),))
 

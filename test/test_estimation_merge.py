@@ -4,7 +4,7 @@ import pytest
 
 from puma_uncertainty.estimation.estimator import EstimatorConfig, UncertaintyEstimator
 from puma_uncertainty.estimation.merge import Segment, fit_runs, segment_runs
-from puma_uncertainty.experiments.control_uncertainty import ControlUncertaintyProtocol, simulate
+from puma_uncertainty.protocols.control import ControlUncertaintyProtocol, simulate
 
 PROTOCOL = ControlUncertaintyProtocol(n_directions=8, n_runs=4, places=(("middle", (0.6, -0.15005, 0.5)),))
 

@@ -7,7 +7,7 @@ from rclpy.serialization import serialize_message
 from puma_uncertainty.bag.writer import BagWriter
 from puma_uncertainty.estimation.estimator import EstimationError, UncertaintyEstimator
 from puma_uncertainty.estimation.offline import estimate_from_bag
-from puma_uncertainty.experiments.control_uncertainty import ControlUncertaintyProtocol, simulate
+from puma_uncertainty.protocols.control import ControlUncertaintyProtocol, simulate
 from puma_uncertainty.ros.conversions import array_to_point, array_to_vector3, to_time
 
 PROTOCOL = ControlUncertaintyProtocol(n_runs=2, places=(("middle", (0.6, -0.15005, 0.5)),))

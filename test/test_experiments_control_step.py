@@ -1,9 +1,9 @@
-"""experiments.control_step: the lost-pose count looks only where the estimator keeps every pose."""
+"""suite.steps.control: the lost-pose count looks only where the estimator keeps every pose."""
 import numpy as np
 import pytest
 
 pytest.importorskip("rclpy")
-from puma_uncertainty.experiments.control_step import POSE_RATE, ControlStep  # noqa: E402
+from puma_uncertainty.suite.steps.control import POSE_RATE, ControlStep  # noqa: E402
 
 WINDOW = 0.5   # [s] the hold before each line
 

@@ -12,7 +12,7 @@ from scipy import stats
 
 from puma_uncertainty.estimation.estimator import EstimatorConfig, UncertaintyEstimator
 from puma_uncertainty.estimation.fit import least_squares, maximum_likelihood
-from puma_uncertainty.experiments.control_uncertainty import (
+from puma_uncertainty.protocols.control import (
     TOOL_DOWN, ControlUncertaintyProtocol, check_reachable, effective_sigma_c, simulate)
 
 QUANTIZATION = 1.778e-4  # the paper's mouse pad: 0.007 in

@@ -1,7 +1,7 @@
 """The ROS-free protocol: predicted plan success agrees with trials, beats straight-to-goal."""
 import json
 
-from puma_uncertainty.experiments import peg_in_hole as ex
+from puma_uncertainty.protocols import peg_in_hole as ex
 from puma_uncertainty.peg_in_hole import paper_setting as ps
 
 
@@ -22,7 +22,7 @@ def test_plane_map_of_the_sim_client():
     import numpy as np
     import pytest
 
-    from puma_uncertainty.experiments.peg_in_hole_client import PlaneMap
+    from puma_uncertainty.clients.peg_in_hole import PlaneMap
 
     pm = PlaneMap(origin=(0.6, 0.25), scale=0.05, tool_radius=0.005)
     q = np.array([[-1.2, 1.5], [0.0, -1.0]])

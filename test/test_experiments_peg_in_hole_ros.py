@@ -1,7 +1,7 @@
 """Peg-in-hole in pybullet through ROS: the plan's predicted success vs 30 trials in puma_sim.
 
 puma_sim runs as a subprocess (as fast as possible, real_time_factor 0), the planner in-process;
-the client (experiments/peg_in_hole_client.py) maps the paper's notch onto the fixture, executes
+the client (clients/peg_in_hole.py) maps the paper's notch onto the fixture, executes
 the planner's plan open loop with future-stamped commands and judges each trial from
 ground_truth/tool_pose.  Agreement: the exact binomial test of the successes against the
 predicted Psi at the 3-standard-error level (two-sided p > 0.0027).
@@ -20,7 +20,7 @@ import pytest
 import rclpy
 from rclpy.executors import MultiThreadedExecutor
 
-from puma_uncertainty.experiments import peg_in_hole_client as pc
+from puma_uncertainty.clients import peg_in_hole as pc
 from puma_uncertainty.nodes.planner import Planner
 from puma_uncertainty.peg_in_hole import paper_setting as ps
 from puma_uncertainty.ros.spinning import spin_in_thread

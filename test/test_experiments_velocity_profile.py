@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from puma_uncertainty.experiments.velocity_profile import TrialProtocol, simulate_trials, summarize
+from puma_uncertainty.protocols.velocity_profile import TrialProtocol, simulate_trials, summarize
 from puma_uncertainty.velocity_profile.impact import ImpactModel
 from puma_uncertainty.velocity_profile.model import ApproachModel
 from puma_uncertainty.velocity_profile.planner import PlanningProblem, best_constant_velocity, plan_dp, plan_step_by_step

@@ -1,5 +1,5 @@
 """The velocity-profile experiment THROUGH ROS: puma_sim and planner as child processes, the
-client of :mod:`puma_uncertainty.experiments.velocity_profile_client`.
+client of :mod:`puma_uncertainty.clients.velocity_profile`.
 
 1. the impact model of config/planner.yaml (calibrated through the node, see its comment)
    predicts the peak wrist force at held-out speeds: the standardized peaks have mean 0 within
@@ -21,12 +21,12 @@ from scipy import stats
 
 pytest.importorskip("rclpy")
 pytest.importorskip("pybullet")
-from puma_uncertainty.experiments.processes import node_params_file, read_params_file  # noqa: E402
-from puma_uncertainty.experiments.suite import set_parameters  # noqa: E402
-from puma_uncertainty.experiments.velocity_profile import TrialProtocol  # noqa: E402
-from puma_uncertainty.experiments.velocity_profile_client import (VelocityProfileClient, measure_impacts,  # noqa: E402
+from puma_uncertainty.suite.processes import node_params_file, read_params_file  # noqa: E402
+from puma_uncertainty.suite.step_api import set_parameters  # noqa: E402
+from puma_uncertainty.protocols.velocity_profile import TrialProtocol  # noqa: E402
+from puma_uncertainty.clients.velocity_profile import (VelocityProfileClient, measure_impacts,  # noqa: E402
                                                                   run_trials)
-from puma_uncertainty.experiments.velocity_profile_ros import (CALIBRATION, CALIBRATION_SPEEDS, DISTANCE,  # noqa: E402
+from puma_uncertainty.suite.calibrate_impact import (CALIBRATION, CALIBRATION_SPEEDS, DISTANCE,  # noqa: E402
                                                                ros_session)
 from puma_uncertainty.velocity_profile.impact import ImpactModel  # noqa: E402
 

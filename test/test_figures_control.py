@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from puma_uncertainty.estimation.estimator import UncertaintyEstimator
-from puma_uncertainty.experiments.control_uncertainty import ControlUncertaintyProtocol, simulate
+from puma_uncertainty.protocols.control import ControlUncertaintyProtocol, simulate
 from puma_uncertainty.figures.control import control_figures, plot_confidence, plot_paths
 
 PNG = b"\x89PNG\r\n\x1a\n"

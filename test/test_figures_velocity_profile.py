@@ -1,7 +1,7 @@
 """Figures 6 and 7 are written as PNGs, from core trials and from traced trials."""
 import numpy as np
 
-from puma_uncertainty.experiments.velocity_profile import TrialRecord, simulate_trials
+from puma_uncertainty.protocols.velocity_profile import TrialRecord, simulate_trials
 from puma_uncertainty.figures.velocity_profile import make_figures
 from puma_uncertainty.velocity_profile.impact import ImpactModel
 from puma_uncertainty.velocity_profile.model import ApproachModel

@@ -24,7 +24,7 @@ from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
 
 from puma_uncertainty.estimation.estimator import EstimatorConfig, UncertaintyEstimator
-from puma_uncertainty.experiments.control_uncertainty import ControlUncertaintyProtocol, effective_sigma_c, simulate
+from puma_uncertainty.protocols.control import ControlUncertaintyProtocol, effective_sigma_c, simulate
 from puma_uncertainty.nodes.uncertainty_estimator import UncertaintyEstimatorNode
 from puma_uncertainty.ros.estimate_message import STATUS_NAME, estimate_key_values, parse_estimate
 from puma_uncertainty.ros.conversions import array_to_point, array_to_vector3, to_time
@@ -259,7 +259,7 @@ def run_sim_experiment(ros, tmp_path, protocol, sigma_c, sigma_m, quantization, 
 
     Returns (live estimate, bag path, wall seconds, poses the bag should hold).
     """
-    from puma_uncertainty.experiments.control_uncertainty_client import ControlUncertaintyClient
+    from puma_uncertainty.clients.control import ControlUncertaintyClient
 
     # puma_sim and the recorder in processes of their own, as deployed: in-process the physics
     # thread would hold the GIL against the subscribers, and a recorder sharing this process's GIL

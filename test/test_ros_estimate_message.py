@@ -10,7 +10,7 @@ pytest.importorskip("diagnostic_msgs")
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue  # noqa: E402
 
 from puma_uncertainty.estimation.estimator import UncertaintyEstimator  # noqa: E402
-from puma_uncertainty.experiments.control_uncertainty import ControlUncertaintyProtocol, simulate  # noqa: E402
+from puma_uncertainty.protocols.control import ControlUncertaintyProtocol, simulate  # noqa: E402
 from puma_uncertainty.ros.estimate_message import STATUS_NAME, estimate_key_values, parse_estimate  # noqa: E402
 
 

@@ -14,15 +14,10 @@ from pathlib import Path
 import pytest
 
 from puma_uncertainty.bag.reader import read_messages, topics
-from puma_uncertainty.experiments.suite import (
-    DEFAULT_OPTIONS,
-    NodeProcess,
-    StepResult,
-    Suite,
-    SuiteConfig,
-    SuiteError,
-    summary_table,
-)
+from puma_uncertainty.suite.processes import NodeProcess
+from puma_uncertainty.suite.results import summary_table
+from puma_uncertainty.suite.runner import DEFAULT_OPTIONS, Suite, SuiteConfig
+from puma_uncertainty.suite.step_api import StepResult, SuiteError
 
 N_COMMANDS = 25
 
@@ -157,7 +152,8 @@ def test_node_process_escalates_to_sigkill(tmp_path: Path) -> None:
 SUITE_SCRIPT = """
 import sys, time
 from pathlib import Path
-from puma_uncertainty.experiments.suite import DEFAULT_OPTIONS, StepResult, Suite, SuiteConfig
+from puma_uncertainty.suite.runner import DEFAULT_OPTIONS, Suite, SuiteConfig
+from puma_uncertainty.suite.step_api import StepResult
 
 class Sleeper:
     name = "control"
@@ -202,9 +198,9 @@ def test_interrupted_suite_stops_its_processes_and_keeps_the_bag(tmp_path: Path,
         os.killpg(proc.pid, 0)
 
 
-CLIENTS = ["puma_uncertainty.experiments.control_uncertainty_client",
-           "puma_uncertainty.experiments.velocity_profile_client",
-           "puma_uncertainty.experiments.peg_in_hole_client",
+CLIENTS = ["puma_uncertainty.clients.control",
+           "puma_uncertainty.clients.velocity_profile",
+           "puma_uncertainty.clients.peg_in_hole",
            "puma_uncertainty.nodes.puma_sim", "puma_uncertainty.nodes.uncertainty_estimator",
            "puma_uncertainty.nodes.planner"]
 MISSING = [m for m in CLIENTS if importlib.util.find_spec(m) is None]
@@ -304,7 +300,7 @@ def test_launch_file_describes_the_three_nodes() -> None:
 
 
 def test_estimate_results_from_the_estimators_key_values() -> None:
-    from puma_uncertainty.experiments.suite import estimate_results
+    from puma_uncertainty.suite.steps.control import estimate_results
 
     values = {"sigma_c": "0.0002", "sigma_m": "0.003", "ml.sigma_c.low": "0.00015", "ml.sigma_c.high": "0.00025",
               "ml.sigma_m.low": "0.0025", "ml.sigma_m.high": "nan", "n_runs": "16", "model_accepted": "true",
@@ -323,28 +319,31 @@ def test_estimate_results_from_the_estimators_key_values() -> None:
 
 
 def test_step_registry_and_helpers() -> None:
-    from puma_uncertainty.experiments.suite import STEP_NAMES, _jsonable, _places, choose_domain_id, resolve_steps
+    from puma_uncertainty.suite.results import choose_domain_id, jsonable
+    from puma_uncertainty.suite.runner import STEP_NAMES, resolve_steps
+    from puma_uncertainty.suite.steps.control import protocol_places
 
     assert [s.name for s in resolve_steps(STEP_NAMES)] == list(STEP_NAMES)
     with pytest.raises(ValueError, match="juggling"):
         resolve_steps(["juggling"])
-    assert [p[0] for p in _places(1)] == ["middle"]
-    assert [p[0] for p in _places(3)] == ["inner", "middle", "outer"]
+    assert [p[0] for p in protocol_places(1)] == ["middle"]
+    assert [p[0] for p in protocol_places(3)] == ["inner", "middle", "outer"]
     with pytest.raises(ValueError, match="places=4"):
-        _places(4)
+        protocol_places(4)
     assert choose_domain_id({"ROS_DOMAIN_ID": "17"}) == 17
     assert 1 <= choose_domain_id({}) <= 100
     import numpy as np
 
-    assert _jsonable({"a": np.float64(1.5), "b": np.arange(2), "c": (Path("x"),)}) == {"a": 1.5, "b": [0, 1],
+    assert jsonable({"a": np.float64(1.5), "b": np.arange(2), "c": (Path("x"),)}) == {"a": 1.5, "b": [0, 1],
                                                                                        "c": ["x"]}
 
 
 def test_the_peg_in_hole_step_plans_as_the_planner_node() -> None:
     """The 2-D plan of the report uses the planner node's settings, and at the suite's default
     seed it beats heading straight (with the paper's N = 200 the same seed planned Psi 0.38)."""
-    from puma_uncertainty.experiments import peg_in_hole as protocol
-    from puma_uncertainty.experiments.suite import DEFAULT_OPTIONS, peg_planning_settings
+    from puma_uncertainty.protocols import peg_in_hole as protocol
+    from puma_uncertainty.suite.runner import DEFAULT_OPTIONS
+    from puma_uncertainty.suite.steps.peg_in_hole import peg_planning_settings
     from puma_uncertainty.peg_in_hole import paper_setting as ps
 
     defaults = peg_planning_settings({})

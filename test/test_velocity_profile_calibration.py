@@ -15,7 +15,7 @@ import pytest
 from scipy import stats
 
 pytest.importorskip("pybullet")
-from puma_uncertainty.experiments.velocity_profile import (TrialProtocol, measure_impact, run_sim_trial,  # noqa: E402
+from puma_uncertainty.protocols.velocity_profile import (TrialProtocol, measure_impact, run_sim_trial,  # noqa: E402
                                                            summarize)
 from puma_uncertainty.sim.simulation import PumaSimulation, SimConfig  # noqa: E402
 from puma_uncertainty.velocity_profile.impact import calibrate  # noqa: E402

@@ -15,7 +15,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import matplotlib
@@ -150,6 +150,23 @@ def plot_variances(estimate: Estimate, path: str | Path) -> Path:
     ax.legend(fontsize=7)
     ax.set_title("Variances of the displacements and eq. 4")
     return _save(fig, path)
+
+
+def plot_chi_square_variances(rows: Sequence[Mapping[str, float | None]], path: str | Path) -> Path:
+    """The suite's variance figure [m^2 against m]: each distance's measured variance and eq. 4 at
+    the ML fit, from the report's ``chi_square`` rows (``length_m``, ``variance``, ``predicted_variance``)."""
+    rows = [r for r in rows if r.get("length_m") is not None]
+    fig, ax = plt.subplots(figsize=(5, 3.5))
+    s = [r["length_m"] for r in rows]
+    ax.plot(s, [r.get("variance") for r in rows], "o", label="measured variance")
+    ax.plot(s, [r.get("predicted_variance") for r in rows], "-", label="eq. 4 (ML fit)")
+    ax.set_xlabel("distance travelled [m]")
+    ax.set_ylabel("variance [m$^2$]")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return Path(path)
 
 
 def plot_confidence(estimate: Estimate, path: str | Path) -> Path:

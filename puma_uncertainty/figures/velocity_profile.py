@@ -18,11 +18,12 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from puma_uncertainty.experiments.velocity_profile import TrialRecord  # noqa: E402
+from puma_uncertainty.protocols.velocity_profile import TrialRecord  # noqa: E402
+from puma_uncertainty.velocity_profile.model import VelocityProfile  # noqa: E402
 from puma_uncertainty.velocity_profile.planner import Plan, PlanningProblem  # noqa: E402
 from puma_uncertainty.velocity_profile.success_map import SuccessMap, success_map  # noqa: E402
 
-__all__ = ["figure_profile", "figure_success_map", "make_figures"]
+__all__ = ["figure_planned_trials", "figure_profile", "figure_success_map", "make_figures"]
 
 
 def figure_success_map(problem: PlanningProblem, plan: Plan, path: Path, smap: SuccessMap | None = None) -> Path:
@@ -80,3 +81,35 @@ def make_figures(problem: PlanningProblem, plan: Plan, records: list[TrialRecord
     out.mkdir(parents=True, exist_ok=True)
     return [figure_success_map(problem, plan, out / "velocity_profile_fig6.png"),
             figure_profile(problem, plan, records, out / "velocity_profile_fig7.png")]
+
+
+def figure_planned_trials(path: Path, method: str, profile: VelocityProfile, records: list[TrialRecord],
+                          success_map_image: tuple[np.ndarray, tuple[float, float, float, float]] | None,
+                          predicted: float, f_max: float, tau_max: float) -> Path:
+    """The suite's figure of one planner: its success map (``success_map_image``: values and
+    extent s0, s1, v0, v1, as the planner node publishes it; None: the profile alone) with the
+    commanded cell speeds over it (top), the trials' peak forces at their contact times (bottom)."""
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(6.4, 6.4))
+    if success_map_image is not None:
+        values, extent = success_map_image
+        top.imshow(values, origin="lower", aspect="auto", extent=extent, cmap="gray", vmin=0, vmax=1)
+    # cell mean speeds (what is commanded): the node speeds rebuilt from the plan's times alternate
+    mid = 0.5 * (profile.s[1:] + profile.s[:-1])
+    top.plot(mid, np.diff(profile.s) / np.diff(profile.t), color="tab:red", label=f"planned ({method})")
+    top.set_xlabel("position along the approach s [m]")
+    top.set_ylabel("velocity [m/s]")
+    top.set_title(f"success map and profile, predicted Psi{{S}} = {predicted:.3f}")
+    top.legend(loc="upper right")
+    hits = [r for r in records if r.contact]
+    bottom.scatter([r.contact_time for r in hits], [r.peak_force for r in hits],
+                   c=["tab:green" if r.success else "tab:red" for r in hits], s=14)
+    bottom.axhline(f_max, color="k", ls="--", lw=1, label="f_max")
+    bottom.axvline(tau_max, color="k", ls=":", lw=1, label="tau_max")
+    bottom.set_xlabel("contact time [s]")
+    bottom.set_ylabel("peak force [N]")
+    bottom.set_title(f"puma_sim trials: {sum(r.success for r in records)}/{len(records)} successful")
+    bottom.legend(loc="upper right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -22,7 +22,7 @@ on the way to the nominal contact point, so
 (The first-passage time of ``s + sigma_m W(s)`` has an inverse-Gaussian law whose variance is
 ``sigma_m^2 x`` at level ``x``: evaluating it at ``x = distance`` instead of the drawn surface
 position changes the variance by the relative amount ``|s_c - distance| / distance``, below
-1e-3 in every setting this package plans for; :mod:`puma_uncertainty.experiments.velocity_profile`
+1e-3 in every setting this package plans for; :mod:`puma_uncertainty.protocols.velocity_profile`
 simulates the full first passage and the tests check the agreement.)
 
 Units: SI; ``sigma_c``, ``sigma_w0`` std devs [m], ``sigma_m``, ``sigma_w`` [m^(1/2)]

@@ -7,7 +7,7 @@ own process group, output in a temporary log), an rclpy context with a client no
 executor thread, waits until the services are up, and on exit stops everything.
 ``session.node`` is the client node.
 
-Calibration (``python -m puma_uncertainty.experiments.velocity_profile_ros``): impacts at
+Calibration (``python -m puma_uncertainty.suite.calibrate_impact``): impacts at
 ``CALIBRATION_SPEEDS`` through the node, least squares (``velocity_profile.impact.calibrate``,
 heteroscedastic), printed as the ``velocity_profile.impact_*`` lines of config/planner.yaml.
 """
@@ -23,8 +23,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from puma_uncertainty.experiments.processes import NodeProcess, node_params_file
-from puma_uncertainty.experiments.velocity_profile import TrialProtocol
+from puma_uncertainty.suite.processes import NodeProcess, node_params_file
+from puma_uncertainty.protocols.velocity_profile import TrialProtocol
 
 __all__ = ["CALIBRATION", "CALIBRATION_SPEEDS", "CALIBRATION_SIM", "RosSession", "ros_session"]
 
@@ -107,7 +107,7 @@ def calibrate_main(repetitions: int = 8) -> int:
     """Measure impacts through the node at CALIBRATION_SPEEDS and print the fitted coefficients."""
     import numpy as np
 
-    from puma_uncertainty.experiments.velocity_profile_client import VelocityProfileClient, measure_impacts
+    from puma_uncertainty.clients.velocity_profile import VelocityProfileClient, measure_impacts
     from puma_uncertainty.velocity_profile.impact import calibrate
 
     with ros_session(CALIBRATION_SIM, None) as session:

@@ -11,7 +11,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
-from puma_uncertainty.experiments.step_api import SuiteError
+from puma_uncertainty.suite.step_api import SuiteError
 
 def default_out_dir() -> Path:
     return Path("results") / datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
@@ -84,16 +84,16 @@ def choose_domain_id(environ: Mapping[str, str] | None = None) -> int:
     return random.Random(os.getpid() ^ int(time.time())).randint(1, 100)
 
 
-def _jsonable(value: Any) -> Any:
+def jsonable(value: Any) -> Any:
     """numpy scalars/arrays, tuples, Paths -> JSON types; NaN/inf stay floats (json writes them)."""
     if isinstance(value, Mapping):
-        return {str(k): _jsonable(v) for k, v in value.items()}
+        return {str(k): jsonable(v) for k, v in value.items()}
     if isinstance(value, (list, tuple, set)):
-        return [_jsonable(v) for v in value]
+        return [jsonable(v) for v in value]
     if isinstance(value, Path):
         return str(value)
     if hasattr(value, "tolist"):
-        return _jsonable(value.tolist())
+        return jsonable(value.tolist())
     if hasattr(value, "item") and callable(value.item):
         return value.item()
     if isinstance(value, (str, int, float, bool)) or value is None:

@@ -115,51 +115,14 @@ class Step(Protocol):
     def run(self, context: Context) -> StepResult: ...
 
 
-def _estimator_config(parameters: Mapping[str, Any]) -> Any:
-    """The EstimatorConfig the uncertainty_estimator node builds from these parameters."""
-    import dataclasses
-    import math
-
-    from puma_uncertainty.estimation.estimator import EstimatorConfig
-
-    names = {f.name for f in dataclasses.fields(EstimatorConfig)}
-    kwargs = {k: v for k, v in parameters.items() if k in names}
-    if "command_timeout" in kwargs:
-        kwargs["command_timeout"] = float(kwargs["command_timeout"]) or math.inf  # the node's "0 = never"
-    return EstimatorConfig(**kwargs)
-
-
-def _import_client(module: str) -> Any:
-    import importlib
-
-    try:
-        return importlib.import_module(module)
-    except ModuleNotFoundError as error:
-        if error.name and module.startswith(error.name):
-            raise SuiteError(f"experiment client {module} is not installed") from None
-        raise
-
-
 class ClientStep:
-    """Base of the adapters: the step's name, the nodes it needs, the client module it drives."""
+    """Base of the steps: the step's name, the nodes it needs, no node parameters of its own."""
 
     name = ""
     nodes: Sequence[str] = ()
-    client_module = ""
 
     def node_parameters(self, options: Mapping[str, Any]) -> dict[str, dict[str, Any]]:  # noqa: ARG002
         return {}
-
-    def client(self) -> Any:
-        return _import_client(self.client_module)
-
-    @property
-    def max_real_time_factor(self) -> float | None:
-        """The pace the client keeps up with (its module's ``MAX_REAL_TIME_FACTOR``); None: any pace."""
-        try:
-            return getattr(self.client(), "MAX_REAL_TIME_FACTOR", None)
-        except SuiteError:
-            return None
 
     def run(self, context: Context) -> StepResult:
         raise NotImplementedError
@@ -214,61 +177,6 @@ class LatestMessage:
 
     def close(self) -> None:
         self._node.destroy_subscription(self._subscription)
-
-
-def _float(values: Mapping[str, str], key: str) -> float | None:
-    try:
-        value = float(values[key])
-    except (KeyError, ValueError):
-        return None
-    return value if value == value else None  # NaN -> None
-
-
-def estimate_results(values: Mapping[str, str], injected: Mapping[str, float | None]) -> dict[str, Any]:
-    """The report's control results from the estimator's key/values (nodes/uncertainty_estimator.py)."""
-    results: dict[str, Any] = {}
-    for key in ("sigma_c", "sigma_m"):
-        results[key] = {"injected": injected.get(key), "estimate": _float(values, key),
-                        "ci": [_float(values, f"ml.{key}.low"), _float(values, f"ml.{key}.high")]}
-    rows = []
-    k = 1
-    while f"distance.{k}.radius" in values:
-        p = f"distance.{k}"
-        dof = _float(values, f"{p}.dof")
-        rows.append({"length_m": _float(values, f"{p}.radius"), "points": int(_float(values, f"{p}.count") or 0),
-                     "variance": _float(values, f"{p}.variance"),
-                     "predicted_variance": _float(values, f"{p}.predicted_variance"),
-                     "statistic": _float(values, f"{p}.chi2"), "dof": None if dof is None else int(dof),
-                     "p_value": _float(values, f"{p}.p"), "confidence_level": _float(values, f"{p}.confidence"),
-                     "verdict": values.get(f"{p}.verdict")})
-        k += 1
-    results["chi_square"] = rows
-    details: dict[str, Any] = {"interval_level": _float(values, "interval_level"),
-                               "chi-square confidence": _float(values, "confidence"),
-                               "model_accepted": values.get("model_accepted"),
-                               "distances accepted": values.get("n_distances_accepted"),
-                               "distances tested": values.get("n_distances_tested")}
-    for prefix, label in (("ls", "least squares (paper)"), ("wls", "weighted least squares")):
-        for key in ("sigma_c", "sigma_m"):
-            details[f"{label} {key}"] = _float(values, f"{prefix}.{key}")
-            details[f"{label} {key} interval"] = [_float(values, f"{prefix}.{key}.low"),
-                                                  _float(values, f"{prefix}.{key}.high")]
-    for key in ("n_runs", "n_rejected_runs", "n_crossings", "n_commands", "n_poses", "n_invalid"):
-        details[key] = int(_float(values, key) or 0)
-    results["details"] = details
-    return results
-
-
-def _places(count: int) -> tuple:
-    from puma_uncertainty.experiments.control_uncertainty import DEFAULT_PLACES
-
-    if count >= len(DEFAULT_PLACES):
-        if count > len(DEFAULT_PLACES):
-            raise ValueError(f"places={count}: at most {len(DEFAULT_PLACES)} (inner, middle, outer)")
-        return DEFAULT_PLACES
-    # one place: the middle of the workspace; two: its boundaries
-    chosen = {1: ("middle",), 2: ("inner", "outer")}[count]
-    return tuple(p for p in DEFAULT_PLACES if p[0] in chosen)
 
 
 def sim_parameters(options: Mapping[str, Any]) -> dict[str, Any]:

@@ -1,4 +1,4 @@
-"""Peg-in-hole trials in ``puma_sim`` through ROS (the thin client of experiments/peg_in_hole.py).
+"""Peg-in-hole trials in ``puma_sim`` through ROS (the thin client of protocols/peg_in_hole.py).
 
 **The 2-D plan on the fixture.**  :class:`PlaneMap` maps the plan's C-space onto a horizontal
 plane of the sim: ``xy = origin + scale q`` [m] (q in plan units; default (0.6, 0.25) + 0.05 q).

@@ -49,19 +49,16 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 
-from puma_uncertainty.experiments.processes import (NodeProcess, _param_text, namespaced,  # noqa: F401
-                                                    namespaced_params_file, node_params_file, read_params_file)
-from puma_uncertainty.experiments.step_api import (ClientStep, Context, LatestMessage, OwnNode,  # noqa: F401
-                                                   Progress, Step, StepResult, SuiteError, _estimator_config,
-                                                   _float, _import_client, _places, call_trigger,
-                                                   estimate_results, set_parameters, set_paused,
-                                                   sim_parameters)
-from puma_uncertainty.experiments.control_step import ControlStep  # noqa: E402
-from puma_uncertainty.experiments.results import (_jsonable, choose_domain_id, default_out_dir,  # noqa: F401
-                                                  finish_out_dir, prepare_out_dir, software_versions,
-                                                  summary_table)
+from puma_uncertainty.suite.processes import (NodeProcess, namespaced, namespaced_params_file, node_params_file,
+                                              read_params_file)
+from puma_uncertainty.suite.results import (choose_domain_id, finish_out_dir, jsonable, prepare_out_dir,
+                                            software_versions)
+from puma_uncertainty.suite.step_api import (Context, LatestMessage, OwnNode, Progress, Step, SuiteError,
+                                             set_parameters, set_paused)
+from puma_uncertainty.suite.steps.control import ControlStep
+from puma_uncertainty.suite.steps.peg_in_hole import PegInHoleStep
+from puma_uncertainty.suite.steps.velocity_profile import VelocityProfileStep
 
 RESULTS_SCHEMA = "puma_uncertainty.results/1"
 NODES = ("puma_sim", "uncertainty_estimator", "planner")
@@ -470,7 +467,7 @@ class Suite:
             entry["wall_window_ns"] = [time.time_ns(), None]
             try:
                 result = step.run(ctx)
-                entry.update(status="ok", results=_jsonable(result.results), figures=dict(result.figures),
+                entry.update(status="ok", results=jsonable(result.results), figures=dict(result.figures),
                              headline=result.headline)
                 done[step.name] = entry["results"]
             except KeyboardInterrupt:
@@ -531,7 +528,7 @@ class Suite:
 
         path = self.work / "results.json"
         tmp = path.with_name(".results.json.tmp")
-        tmp.write_text(json.dumps(_jsonable(self.data), indent=2, sort_keys=False) + "\n")
+        tmp.write_text(json.dumps(jsonable(self.data), indent=2, sort_keys=False) + "\n")
         tmp.replace(path)
         try:
             write_report(self.work, self.data)
@@ -541,284 +538,6 @@ class Suite:
 
 def _raise_keyboard_interrupt(signum: int, frame: Any) -> None:  # noqa: ARG001
     raise KeyboardInterrupt
-
-
-# -- the experiments as steps (adapters to the experiment clients) --------------------------------
-def _planner_file_parameters() -> dict[str, Any]:
-    return read_params_file(node_params_file("planner"), "planner")
-
-
-VP = "velocity_profile."
-
-
-class VelocityProfileStep(ClientStep):
-    """Velocity profiles: each planner's profile executed on puma_sim against the uncertain table.
-
-    Per planner (``velocity_profile.method`` of the planner node: ``dp``, the global dynamic
-    programme, and ``step_by_step``, the paper's per-step choice): set the method, plan through
-    ``/planner/plan_velocity_profile`` (its latched ``~/success_probability`` is the predicted
-    Psi{S}, ``~/success_map`` the map of Fig. 6), then run the trials with
-    :class:`~puma_uncertainty.experiments.velocity_profile_client.VelocityProfileClient` (the sim
-    re-draws the table at each reset from sigma_w0, the planner's environment model).
-    """
-
-    name = "velocity-profile"
-    nodes = ("puma_sim", "uncertainty_estimator", "planner")
-    client_module = "puma_uncertainty.experiments.velocity_profile_client"
-    methods = ("dp", "step_by_step")
-
-    def node_parameters(self, options: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
-        planner = _planner_file_parameters()
-        sim = {**sim_parameters(options), "compliant": True}
-        # the world the planner believes in: the table's height scatter at the sensed point
-        for key in ("sigma_w0", "sigma_w"):
-            if VP + key in planner:
-                sim[key] = float(planner[VP + key])
-        return {"puma_sim": sim}
-
-    @staticmethod
-    def home_start(context: Context, client: Any, timeout: float = 30.0) -> Any:
-        """The tool's home pose, from ground truth: the first ``/ground_truth/tool_pose`` stamped at
-        or after a ``/puma_sim/reset``.  Not the measured ``tool_pose``: its noise, read at a
-        wall-clock-dependent moment, made the goal (and Psi{S}) differ between runs of one seed."""
-        from geometry_msgs.msg import PoseStamped
-
-        from puma_uncertainty.ros.qos import SENSOR_STREAM
-        from puma_uncertainty.ros.sim_answers import answer_time
-
-        truth = LatestMessage(context.node, PoseStamped, "/ground_truth/tool_pose", SENSOR_STREAM)
-        try:
-            truth.wait_newer(0, timeout)  # matched before the reset: its first pose after it is not missed
-            ok, message = call_trigger(context.node, "/puma_sim/reset")
-            if not ok:
-                raise SuiteError(f"/puma_sim/reset failed: {message}")
-            t_reset = answer_time(message)
-            deadline = time.monotonic() + timeout
-            seen = truth.count
-            while True:
-                msg = truth.wait_newer(seen, max(0.1, deadline - time.monotonic()))
-                seen = truth.count
-                t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-                if t_reset is None or t >= t_reset - 1e-9:
-                    break
-        finally:
-            truth.close()
-        frame = msg.header.frame_id
-        out = PoseStamped()
-        out.header.frame_id = frame
-        out.header.stamp = msg.header.stamp
-        out.pose = msg.pose
-        return out
-
-    def run(self, context: Context) -> StepResult:
-        client_module = self.client()
-        from sensor_msgs.msg import Image
-        from std_msgs.msg import Float64
-
-        from puma_uncertainty.experiments.velocity_profile import TrialProtocol, summarize
-        from puma_uncertainty.ros.qos import LATCHED
-
-        planner = context.node_parameters.get("planner", {})
-        sim = context.node_parameters.get("puma_sim", {})
-        trials = int(context.options["velocity_profile_trials"])
-        protocol = TrialProtocol(trials=trials, tau_max=float(planner.get(VP + "tau_max", 6.0)),
-                                 f_max=float(planner.get(VP + "f_max", 20.0)),
-                                 target_force=float(planner.get(VP + "target_force", 5.0)), seed=context.seed)
-        context.progress.total(trials * len(self.methods))
-        psi = LatestMessage(context.node, Float64, "/planner/success_probability", LATCHED)
-        maps = LatestMessage(context.node, Image, "/planner/success_map", LATCHED)
-        client = client_module.VelocityProfileClient(context.node, protocol, float(sim.get("admittance", 1e-3)))
-        rows, series = [], {}
-        try:
-            # plan from home (where every trial starts after its reset), not where the last step left the arm
-            start = self.home_start(context, client)
-            p = start.pose.position
-            # the nominal contact point: straight down onto the nominal table top
-            goal = np.array([p.x, p.y, float(sim.get("table_height", p.z - 0.1))])
-            for method in self.methods:
-                set_parameters(context.node, "/planner", {VP + "method": method})
-                seen_psi, seen_map = psi.count, maps.count
-                profile, direction = client.plan(goal, start)
-                predicted = float(psi.wait_newer(seen_psi, 30.0).data)
-                smap = maps.wait_newer(seen_map, 30.0)
-                records = []
-                for _ in range(trials):
-                    records.append(client.trial(profile, direction))
-                    context.progress.advance()
-                    done = sum(r.success for r in records)
-                    context.progress.note(planner=method, success=f"{done}/{len(records)}", predicted=predicted)
-                summary = summarize(records, predicted)
-                rows.append({"name": method, "predicted": predicted, "trials": summary.trials,
-                             "successes": summary.successes, "measured": summary.rate,
-                             "binomial_p_value": summary.p_value, "agrees_3_sigma": summary.agrees})
-                series[method] = (profile, records, smap, predicted)
-        finally:
-            client.close()   # the guard disarmed, the sim running again
-            psi.close()
-            maps.close()
-        data = context.data_dir(self.name)
-        (data / "trials.json").write_text(json.dumps({m: [{
-            "contact": r.contact, "contact_time": r.contact_time, "contact_position": r.contact_position,
-            "impact_velocity": r.impact_velocity, "peak_force": r.peak_force, "success": r.success}
-            for r in recs] for m, (_, recs, _, _) in series.items()}, indent=1, default=float))
-        figures = {}
-        for method, (profile, records, smap, predicted) in series.items():
-            path = _velocity_profile_figure(context.figures_dir / f"velocity_profile_{method}.png", method,
-                                            profile, records, smap, predicted, protocol)
-            figures[f"{method}: success map, profile and trials (cf. paper Figs. 6-7)"] = context.relative(path)
-        results = {"planners": rows, "details": {
-            "tau_max [s]": protocol.tau_max, "f_max [N]": protocol.f_max, "target_force [N]": protocol.target_force,
-            "trials per planner": trials, "goal [m]": [float(x) for x in goal],
-            "sigma_w0 (sim) [m]": sim.get("sigma_w0"), "sigma_w0 (planner) [m]": planner.get(VP + "sigma_w0")}}
-        headline = ", ".join(f"{r['name']}: {r['successes']}/{r['trials']} (pred. {r['predicted']:.2f})"
-                             for r in rows)
-        return StepResult(results=results, figures=figures, headline=headline)
-
-
-def _velocity_profile_figure(path: Path, method: str, profile: Any, records: list, smap: Any, predicted: float,
-                             protocol: Any) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, (top, bottom) = plt.subplots(2, 1, figsize=(6.4, 6.4))
-    try:
-        values = np.frombuffer(bytes(smap.data), dtype=np.float32).reshape(smap.height, smap.width)
-        parts = dict(part.split(":", 1) for part in smap.header.frame_id.split()[1:])
-        s0, s1 = (float(x) for x in parts["s"].split(":"))
-        v0, v1 = (float(x) for x in parts["v"].split(":"))
-        top.imshow(values, origin="lower", aspect="auto", extent=(s0, s1, v0, v1), cmap="gray", vmin=0, vmax=1)
-    except (ValueError, KeyError):
-        pass  # no usable map: the profile alone
-    # cell mean speeds (what is commanded): the node speeds rebuilt from the plan's times alternate
-    mid = 0.5 * (profile.s[1:] + profile.s[:-1])
-    top.plot(mid, np.diff(profile.s) / np.diff(profile.t), color="tab:red", label=f"planned ({method})")
-    top.set_xlabel("position along the approach s [m]")
-    top.set_ylabel("velocity [m/s]")
-    top.set_title(f"success map and profile, predicted Psi{{S}} = {predicted:.3f}")
-    top.legend(loc="upper right")
-    hits = [r for r in records if r.contact]
-    bottom.scatter([r.contact_time for r in hits], [r.peak_force for r in hits],
-                   c=["tab:green" if r.success else "tab:red" for r in hits], s=14)
-    bottom.axhline(protocol.f_max, color="k", ls="--", lw=1, label="f_max")
-    bottom.axvline(protocol.tau_max, color="k", ls=":", lw=1, label="tau_max")
-    bottom.set_xlabel("contact time [s]")
-    bottom.set_ylabel("peak force [N]")
-    bottom.set_title(f"puma_sim trials: {sum(r.success for r in records)}/{len(records)} successful")
-    bottom.legend(loc="upper right")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
-
-
-class PegInHoleStep(ClientStep):
-    """Peg-in-hole (paper Fig. 8): the success-probability plan against the straight-to-goal baseline.
-
-    The ROS-free protocol (:func:`puma_uncertainty.experiments.peg_in_hole.run`) plans on the
-    paper's notch with the paper's model, predicts Psi by Monte Carlo and measures it in 2-D
-    trials (plan and baseline); then the plan from ``/planner/plan_peg_in_hole`` is executed in
-    puma_sim (compliant mode, fixture = the plan's obstacle) by
-    :func:`~puma_uncertainty.experiments.peg_in_hole_client.run_trials`.
-    """
-
-    name = "peg-in-hole"
-    nodes = ("puma_sim", "planner")
-    client_module = "puma_uncertainty.experiments.peg_in_hole_client"
-    geometry = "notch"
-
-    def node_parameters(self, options: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
-        return {"puma_sim": {**sim_parameters(options), "compliant": True}}
-
-    def run(self, context: Context) -> StepResult:
-        client_module = self.client()
-        import rclpy
-        from rclpy.signals import SignalHandlerOptions
-
-        from puma_uncertainty.experiments import peg_in_hole as protocol
-        from puma_uncertainty.peg_in_hole import paper_setting
-
-        options = context.options
-        trials, samples = int(options["peg_in_hole_trials"]), int(options["peg_in_hole_samples"])
-        sim_trials = int(options.get("peg_in_hole_sim_trials", trials))
-        scene, model = paper_setting.scene(self.geometry), paper_setting.PAPER_MODEL
-        planning = peg_planning_settings(context.node_parameters.get("planner", {}))
-        context.progress.total(2 + sim_trials)
-        context.log(f"planning on {self.geometry} as the planner node does ({planning}), {trials} 2-D trials")
-        comparison = protocol.run(scene, model, n_trials=trials, n_predict=max(20 * trials, 2000),
-                                  seed=context.seed, **planning)
-        context.progress.advance(2)
-        context.progress.note(predicted=comparison.predicted, measured_2d=comparison.measured)
-        # the client spins its own node on rclpy's default context: one without signal handlers
-        owns = not rclpy.ok()
-        if owns:
-            rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-        try:
-            sim = client_module.run_trials(scene, model, n_trials=sim_trials, seed=context.seed) \
-                if sim_trials > 0 else None
-        finally:
-            if owns:
-                rclpy.try_shutdown()
-        context.progress.advance(sim_trials)
-        rows = [
-            {"name": "success-probability plan, 2-D trials", "predicted": comparison.predicted,
-             "trials": trials, "successes": int(round(comparison.measured * trials)),
-             "measured": comparison.measured},
-            {"name": "straight to the goal, 2-D trials", "predicted": None, "trials": trials,
-             "successes": int(round(comparison.straight * trials)), "measured": comparison.straight},
-        ]
-        if sim is not None:
-            # the plan puma_sim ran is the planner node's, predicted by the client for that plan
-            rows.append({"name": "success-probability plan, puma_sim", "predicted": sim.predicted,
-                         "trials": sim.trials, "successes": sim.successes, "measured": sim.rate})
-        data = context.data_dir(self.name)
-        (data / "comparison.json").write_text(json.dumps(
-            {**comparison.as_dict(), "sim": None if sim is None else
-             {"successes": sim.successes, "trials": sim.trials, "finals": sim.finals, "predicted": sim.predicted,
-              "predicted_se": sim.predicted_se, "directions": sim.directions, "waypoints": sim.waypoints}},
-            indent=1, default=float))
-        figures = {}
-        try:
-            from puma_uncertainty.figures import peg_in_hole as peg_figures
-
-            path = context.figures_dir / "peg_in_hole_plan.png"
-            peg_figures.figure(scene, model, comparison.plan, path, paper_n=samples)
-            figures["planned path A, B, C, ... with uncertainty circles (cf. paper Fig. 8)"] = context.relative(path)
-        except Exception as failure:  # a figure must not lose the numbers
-            context.log(f"peg-in-hole figure failed: {failure}")
-        results = {"planners": rows, "details": {
-            "geometry": self.geometry, "planning estimator (as the planner node)": planning["estimator"],
-            "planning samples per decision": planning["n_samples"], "Monte-Carlo points of eq. 13 (figure)": samples,
-            "predicted standard error": comparison.predicted_se, "agreement z": comparison.agreement_z,
-            "improvement over straight z": comparison.improvement_z,
-            "waypoints A, B, C, ...": _rounded(comparison.plan.waypoints),
-            **({} if sim is None else {"puma_sim: the planner node's waypoints": _rounded(sim.waypoints),
-                                       "puma_sim: binomial p of the prediction": sim.p_value}),
-            "sigma_0": model.sigma_0, "sigma_m": model.sigma_m, "v": model.v, "dt": model.dt, "mu": model.mu}}
-        headline = (f"Psi predicted {comparison.predicted:.2f}, 2-D {comparison.measured:.2f} "
-                    f"(straight {comparison.straight:.2f})"
-                    + ("" if sim is None else f", puma_sim {sim.successes}/{sim.trials}"))
-        return StepResult(results=results, figures=figures, headline=headline)
-
-
-def peg_planning_settings(planner: Mapping[str, Any]) -> dict[str, Any]:
-    """How the planner node plans peg-in-hole (its declared defaults under ``planner``, the
-    parameters it was started with): ``estimator``, ``n_samples``, ``n_grid``, ``max_steps``, as
-    :func:`~puma_uncertainty.experiments.peg_in_hole.run` takes them.  The suite's 2-D plan uses
-    them too, so that the plan it reports is the kind puma_sim runs (with the paper's N = 200
-    points the decision is a coin toss on some seeds: the suite's 1992 planned Psi 0.38, worse than
-    heading straight, where 10^4 samples plan 0.74)."""
-    from puma_uncertainty.ros.peg_in_hole_server import PARAMS, PREFIX
-
-    values = {row.name: row.default for row in PARAMS}
-    values.update({name: value for name, value in planner.items() if name in values})
-    return {"estimator": str(values[PREFIX + "estimator"]), "n_samples": int(values[PREFIX + "n_samples"]),
-            "n_grid": int(values[PREFIX + "n_grid"]), "max_steps": int(values[PREFIX + "max_steps"])}
-
-
-def _rounded(points: Any) -> list[list[float]]:
-    return [[round(float(c), 4) for c in point] for point in points]
 
 
 STEP_FACTORIES: dict[str, Callable[[], Step]] = {

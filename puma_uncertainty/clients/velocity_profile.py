@@ -1,4 +1,4 @@
-"""The ROS driver of the velocity-profile experiment (protocol: :mod:`.velocity_profile`).
+"""The ROS driver of the velocity-profile experiment (protocol: :mod:`puma_uncertainty.protocols.velocity_profile`).
 
 Per series: ask the planner (``/planner/plan_velocity_profile``, nav_msgs/GetPlan) for the profile
 from the tool's start pose (``tool_pose``) to the nominal contact point; its latched
@@ -60,7 +60,7 @@ from std_msgs.msg import Float64
 from rcl_interfaces.srv import GetParameters, SetParameters
 from std_srvs.srv import SetBool, Trigger
 
-from puma_uncertainty.experiments.velocity_profile import (TrialProtocol, TrialRecord, TrialSummary, impact_profile,
+from puma_uncertainty.protocols.velocity_profile import (TrialProtocol, TrialRecord, TrialSummary, impact_profile,
                                                            summarize)
 from puma_uncertainty.ros.conversions import array_to_vector3, pose_to_arrays, to_seconds, to_time
 from puma_uncertainty.ros.draining import create_draining_subscription
@@ -461,7 +461,7 @@ def measure_impacts(client: VelocityProfileClient, speeds: Sequence[float], repe
                     direction: Sequence[float] = (0.0, 0.0, -1.0), a_max: float = 1.0, fast: float = 0.25,
                     slow_margin: float = 0.01) -> np.ndarray:
     """Impacts through ROS for calibrating the impact model: for each speed (in turn,
-    ``repetitions`` rounds) one trial of :func:`~.velocity_profile.impact_profile` (fast to
+    ``repetitions`` rounds) one trial of :func:`~puma_uncertainty.protocols.velocity_profile.impact_profile` (fast to
     ``distance - slow_margin``, then the constant speed into the surface ``distance`` [m] ahead
     along ``direction``).  Returns rows (speed [m/s], peak force [N], contact time [s]) of the
     trials with a contact (a trial without one is dropped)."""

@@ -1,6 +1,6 @@
 """Runs the control-uncertainty protocol on puma_sim through its public interface only.
 
-Per line (:mod:`.control_uncertainty` gives the timeline): a ``joint_trajectory``
+Per line (:mod:`puma_uncertainty.protocols.control` gives the timeline): a ``joint_trajectory``
 (trajectory_msgs/JointTrajectory) to the line's start pose, reached after ``move_time`` (the first
 line after a reset, from home: ``first_move_time``); after ``settle + hold`` the line itself as
 future-stamped ``cmd_vel`` set-points (geometry_msgs/TwistStamped, base frame, tool velocity) every
@@ -53,7 +53,7 @@ from rosgraph_msgs.msg import Clock
 from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from puma_uncertainty.experiments.control_uncertainty import ControlUncertaintyProtocol, Line
+from puma_uncertainty.protocols.control import ControlUncertaintyProtocol, Line
 from puma_uncertainty.robot.puma560 import JOINT_NAMES
 from puma_uncertainty.ros.conversions import array_to_vector3, to_duration, to_time
 from puma_uncertainty.ros.matching import wait_for_subscribers

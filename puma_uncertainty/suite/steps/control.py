@@ -6,7 +6,7 @@ starts ``options["sims"]`` simulators of its own, each with its estimator, in na
 topics ``/sim_<i>/cmd_vel``, ``/sim_<i>/tool_pose``, ``/sim_<i>/clock``), and hands the stars out
 to whichever simulator is free.  Before a star the client sets the simulator's ``seed`` to
 :func:`star_seed` (master seed, place, repetition) and resets it (paused, at an exact time), then
-queues the star's lines in simulation time (:mod:`.control_uncertainty_client`): a star's noise is
+queues the star's lines in simulation time (:mod:`puma_uncertainty.clients.control`): a star's noise is
 the same whichever simulator runs it and whatever ran before.
 
 Per-simulator estimators, merged: each ``sim_<i>/uncertainty_estimator`` collects its simulator's
@@ -41,9 +41,8 @@ from typing import Any
 import numpy as np
 
 from puma_uncertainty.estimation.runs import STAMP_TOLERANCE
-from puma_uncertainty.experiments.step_api import (ClientStep, Context, LatestMessage, OwnNode, StepResult,
-                                                   SuiteError, _estimator_config, _places, estimate_results,
-                                                   sim_parameters)
+from puma_uncertainty.suite.step_api import (ClientStep, Context, LatestMessage, OwnNode, StepResult, SuiteError,
+                                             sim_parameters)
 
 RECORDER_LAG = 1000
 """Poses the recorder may be behind a simulator's estimator when a star starts: the poses it
@@ -52,6 +51,75 @@ writer's SENSOR_STREAM history."""
 POSE_RATE = 50.0  # [Hz] tool_pose of the control simulators: every 20 physics steps
 CLOCK_RATE = 10.0  # [Hz] /clock: the client paces batches half a second ahead, each wake-up costs
 JOINT_STATE_RATE = 10.0  # [Hz] nobody reads joint_states here: fewer messages, a faster sim
+
+
+def _estimator_config(parameters: Mapping[str, Any]) -> Any:
+    """The EstimatorConfig the uncertainty_estimator node builds from these parameters."""
+    import dataclasses
+    import math
+
+    from puma_uncertainty.estimation.estimator import EstimatorConfig
+
+    names = {f.name for f in dataclasses.fields(EstimatorConfig)}
+    kwargs = {k: v for k, v in parameters.items() if k in names}
+    if "command_timeout" in kwargs:
+        kwargs["command_timeout"] = float(kwargs["command_timeout"]) or math.inf  # the node's "0 = never"
+    return EstimatorConfig(**kwargs)
+
+
+def _float(values: Mapping[str, str], key: str) -> float | None:
+    try:
+        value = float(values[key])
+    except (KeyError, ValueError):
+        return None
+    return value if value == value else None  # NaN -> None
+
+
+def estimate_results(values: Mapping[str, str], injected: Mapping[str, float | None]) -> dict[str, Any]:
+    """The report's control results from the estimator's key/values (nodes/uncertainty_estimator.py)."""
+    results: dict[str, Any] = {}
+    for key in ("sigma_c", "sigma_m"):
+        results[key] = {"injected": injected.get(key), "estimate": _float(values, key),
+                        "ci": [_float(values, f"ml.{key}.low"), _float(values, f"ml.{key}.high")]}
+    rows = []
+    k = 1
+    while f"distance.{k}.radius" in values:
+        p = f"distance.{k}"
+        dof = _float(values, f"{p}.dof")
+        rows.append({"length_m": _float(values, f"{p}.radius"), "points": int(_float(values, f"{p}.count") or 0),
+                     "variance": _float(values, f"{p}.variance"),
+                     "predicted_variance": _float(values, f"{p}.predicted_variance"),
+                     "statistic": _float(values, f"{p}.chi2"), "dof": None if dof is None else int(dof),
+                     "p_value": _float(values, f"{p}.p"), "confidence_level": _float(values, f"{p}.confidence"),
+                     "verdict": values.get(f"{p}.verdict")})
+        k += 1
+    results["chi_square"] = rows
+    details: dict[str, Any] = {"interval_level": _float(values, "interval_level"),
+                               "chi-square confidence": _float(values, "confidence"),
+                               "model_accepted": values.get("model_accepted"),
+                               "distances accepted": values.get("n_distances_accepted"),
+                               "distances tested": values.get("n_distances_tested")}
+    for prefix, label in (("ls", "least squares (paper)"), ("wls", "weighted least squares")):
+        for key in ("sigma_c", "sigma_m"):
+            details[f"{label} {key}"] = _float(values, f"{prefix}.{key}")
+            details[f"{label} {key} interval"] = [_float(values, f"{prefix}.{key}.low"),
+                                                  _float(values, f"{prefix}.{key}.high")]
+    for key in ("n_runs", "n_rejected_runs", "n_crossings", "n_commands", "n_poses", "n_invalid"):
+        details[key] = int(_float(values, key) or 0)
+    results["details"] = details
+    return results
+
+
+def protocol_places(count: int) -> tuple:
+    from puma_uncertainty.protocols.control import DEFAULT_PLACES
+
+    if count >= len(DEFAULT_PLACES):
+        if count > len(DEFAULT_PLACES):
+            raise ValueError(f"places={count}: at most {len(DEFAULT_PLACES)} (inner, middle, outer)")
+        return DEFAULT_PLACES
+    # one place: the middle of the workspace; two: its boundaries
+    chosen = {1: ("middle",), 2: ("inner", "outer")}[count]
+    return tuple(p for p in DEFAULT_PLACES if p[0] in chosen)
 
 
 def _stationary_window(protocol: Any) -> float:
@@ -87,17 +155,16 @@ class ControlStep(ClientStep):
 
     name = "control"
     nodes: Sequence[str] = ()
-    client_module = "puma_uncertainty.experiments.control_uncertainty_client"
 
     def node_parameters(self, options: Mapping[str, Any]) -> dict[str, dict[str, Any]]:  # noqa: ARG002
         return {}
 
     @staticmethod
     def protocol(options: Mapping[str, Any]) -> Any:
-        from puma_uncertainty.experiments.control_uncertainty import ControlUncertaintyProtocol
+        from puma_uncertainty.protocols.control import ControlUncertaintyProtocol
 
         kwargs: dict[str, Any] = {"n_directions": int(options["directions"]), "n_runs": int(options["runs"]),
-                                  "places": _places(int(options["places"]))}
+                                  "places": protocol_places(int(options["places"]))}
         if options.get("line_length_m"):
             kwargs["length"] = float(options["line_length_m"])
         return ControlUncertaintyProtocol(**kwargs)
@@ -120,7 +187,7 @@ class ControlStep(ClientStep):
 
     @staticmethod
     def injected(sim_parameters: Mapping[str, Any]) -> dict[str, float | None]:
-        from puma_uncertainty.experiments.control_uncertainty import effective_sigma_c
+        from puma_uncertainty.protocols.control import effective_sigma_c
 
         sigma_c, sigma_m = sim_parameters.get("sigma_c"), sim_parameters.get("sigma_m")
         quantization = float(sim_parameters.get("quantization") or 0.0)
@@ -130,7 +197,8 @@ class ControlStep(ClientStep):
 
     # ------------------------------------------------------------------ running
     def run(self, context: Context) -> StepResult:
-        client_module = self.client()
+        from puma_uncertainty.clients.control import ControlUncertaintyClient, save_commanded
+
         protocol = self.protocol(context.options)
         lines = protocol.lines()
         spaces = namespaces(int(context.options.get("sims", 1)))
@@ -148,7 +216,7 @@ class ControlStep(ClientStep):
 
         # long-lived service clients: a response to a client created just before its call can be
         # lost while the server has not matched it yet
-        clients = {ns: client_module.ControlUncertaintyClient(
+        clients = {ns: ControlUncertaintyClient(
             context.node, sim_name=f"{ns}/puma_sim", cmd_vel_topic=f"/{ns}/cmd_vel",
             trajectory_topic=f"/{ns}/joint_trajectory", clock_topic=f"/{ns}/clock", spin=time.sleep)
             for ns in spaces}
@@ -224,7 +292,7 @@ class ControlStep(ClientStep):
                 statuses[ns].close()
         commanded.sort(key=lambda c: c.line.index)
         segments.sort(key=lambda s: s["keys"][0])
-        client_module.save_commanded(commanded, context.data_dir(self.name) / "commanded_lines.json")
+        save_commanded(commanded, context.data_dir(self.name) / "commanded_lines.json")
         missing = self.missing_poses(samples, segments, _stationary_window(protocol))
         config = _estimator_config(context.node_parameters.get(f"{spaces[0]}/uncertainty_estimator", {}))
         estimate, runs, data = self.merged_estimate(samples, segments, config)
@@ -394,11 +462,11 @@ class ControlStep(ClientStep):
     # ------------------------------------------------------------------ figures and the bag
     def figures(self, context: Context, values: Mapping[str, str], results: Mapping[str, Any], runs: list,
                 data: Any, estimate: Any) -> dict[str, str]:
-        figures = {"variance vs distance (cf. paper Fig. 4)": context.relative(
-            _variance_figure(context.figures_dir / "control_variance.png", results))}
-        try:
-            from puma_uncertainty.figures.control import control_figures
+        from puma_uncertainty.figures.control import control_figures, plot_chi_square_variances
 
+        figures = {"variance vs distance (cf. paper Fig. 4)": context.relative(
+            plot_chi_square_variances(results.get("chi_square", []), context.figures_dir / "control_variance.png"))}
+        try:
             folder = context.figures_dir / "control"
             folder.mkdir(parents=True, exist_ok=True)
             paths = control_figures(runs, data, estimate, folder)
@@ -445,26 +513,6 @@ FIGURE_TITLES = {"fig2_paths": "observed paths of one star of runs (cf. paper Fi
                  "fig3_histogram": "displacements at the last circle (cf. paper Fig. 3)",
                  "fig4_variances": "variance vs distance with the fits of eq. 4 (cf. paper Fig. 4)",
                  "fig5_confidence": "chi-square confidence per distance (cf. paper Fig. 5)"}
-
-
-def _variance_figure(path: Path, results: Mapping[str, Any]) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    rows = [r for r in results.get("chi_square", []) if r.get("length_m") is not None]
-    fig, ax = plt.subplots(figsize=(5, 3.5))
-    s = [r["length_m"] for r in rows]
-    ax.plot(s, [r.get("variance") for r in rows], "o", label="measured variance")
-    ax.plot(s, [r.get("predicted_variance") for r in rows], "-", label="eq. 4 (ML fit)")
-    ax.set_xlabel("distance travelled [m]")
-    ax.set_ylabel("variance [m$^2$]")
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
 
 
 __all__ = ["ControlStep", "namespaces", "star_seed", "stars"]

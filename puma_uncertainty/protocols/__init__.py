@@ -1,0 +1,1 @@
+"""The experiments' trial protocols, ROS-free: written once against the simulator interface."""

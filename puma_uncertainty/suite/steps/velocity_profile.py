@@ -1,0 +1,159 @@
+"""The velocity-profile step: each planner's profile executed on puma_sim against the uncertain table."""
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from puma_uncertainty.figures.velocity_profile import figure_planned_trials
+from puma_uncertainty.suite.processes import node_params_file, read_params_file
+from puma_uncertainty.suite.step_api import (ClientStep, Context, LatestMessage, StepResult, SuiteError, call_trigger,
+                                             set_parameters, sim_parameters)
+from puma_uncertainty.velocity_profile.success_map import parse_frame_id
+
+
+def _planner_file_parameters() -> dict[str, Any]:
+    return read_params_file(node_params_file("planner"), "planner")
+
+
+VP = "velocity_profile."
+
+
+class VelocityProfileStep(ClientStep):
+    """Velocity profiles: each planner's profile executed on puma_sim against the uncertain table.
+
+    Per planner (``velocity_profile.method`` of the planner node: ``dp``, the global dynamic
+    programme, and ``step_by_step``, the paper's per-step choice): set the method, plan through
+    ``/planner/plan_velocity_profile`` (its latched ``~/success_probability`` is the predicted
+    Psi{S}, ``~/success_map`` the map of Fig. 6), then run the trials with
+    :class:`~puma_uncertainty.clients.velocity_profile.VelocityProfileClient` (the sim
+    re-draws the table at each reset from sigma_w0, the planner's environment model).
+    """
+
+    name = "velocity-profile"
+    nodes = ("puma_sim", "uncertainty_estimator", "planner")
+    methods = ("dp", "step_by_step")
+
+    def node_parameters(self, options: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
+        planner = _planner_file_parameters()
+        sim = {**sim_parameters(options), "compliant": True}
+        # the world the planner believes in: the table's height scatter at the sensed point
+        for key in ("sigma_w0", "sigma_w"):
+            if VP + key in planner:
+                sim[key] = float(planner[VP + key])
+        return {"puma_sim": sim}
+
+    @staticmethod
+    def home_start(context: Context, client: Any, timeout: float = 30.0) -> Any:
+        """The tool's home pose, from ground truth: the first ``/ground_truth/tool_pose`` stamped at
+        or after a ``/puma_sim/reset``.  Not the measured ``tool_pose``: its noise, read at a
+        wall-clock-dependent moment, made the goal (and Psi{S}) differ between runs of one seed."""
+        from geometry_msgs.msg import PoseStamped
+
+        from puma_uncertainty.ros.qos import SENSOR_STREAM
+        from puma_uncertainty.ros.sim_answers import answer_time
+
+        truth = LatestMessage(context.node, PoseStamped, "/ground_truth/tool_pose", SENSOR_STREAM)
+        try:
+            truth.wait_newer(0, timeout)  # matched before the reset: its first pose after it is not missed
+            ok, message = call_trigger(context.node, "/puma_sim/reset")
+            if not ok:
+                raise SuiteError(f"/puma_sim/reset failed: {message}")
+            t_reset = answer_time(message)
+            deadline = time.monotonic() + timeout
+            seen = truth.count
+            while True:
+                msg = truth.wait_newer(seen, max(0.1, deadline - time.monotonic()))
+                seen = truth.count
+                t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+                if t_reset is None or t >= t_reset - 1e-9:
+                    break
+        finally:
+            truth.close()
+        frame = msg.header.frame_id
+        out = PoseStamped()
+        out.header.frame_id = frame
+        out.header.stamp = msg.header.stamp
+        out.pose = msg.pose
+        return out
+
+    def run(self, context: Context) -> StepResult:
+        from sensor_msgs.msg import Image
+        from std_msgs.msg import Float64
+
+        from puma_uncertainty.clients.velocity_profile import VelocityProfileClient
+
+        from puma_uncertainty.protocols.velocity_profile import TrialProtocol, summarize
+        from puma_uncertainty.ros.qos import LATCHED
+
+        planner = context.node_parameters.get("planner", {})
+        sim = context.node_parameters.get("puma_sim", {})
+        trials = int(context.options["velocity_profile_trials"])
+        protocol = TrialProtocol(trials=trials, tau_max=float(planner.get(VP + "tau_max", 6.0)),
+                                 f_max=float(planner.get(VP + "f_max", 20.0)),
+                                 target_force=float(planner.get(VP + "target_force", 5.0)), seed=context.seed)
+        context.progress.total(trials * len(self.methods))
+        psi = LatestMessage(context.node, Float64, "/planner/success_probability", LATCHED)
+        maps = LatestMessage(context.node, Image, "/planner/success_map", LATCHED)
+        client = VelocityProfileClient(context.node, protocol, float(sim.get("admittance", 1e-3)))
+        rows, series = [], {}
+        try:
+            # plan from home (where every trial starts after its reset), not where the last step left the arm
+            start = self.home_start(context, client)
+            p = start.pose.position
+            # the nominal contact point: straight down onto the nominal table top
+            goal = np.array([p.x, p.y, float(sim.get("table_height", p.z - 0.1))])
+            for method in self.methods:
+                set_parameters(context.node, "/planner", {VP + "method": method})
+                seen_psi, seen_map = psi.count, maps.count
+                profile, direction = client.plan(goal, start)
+                predicted = float(psi.wait_newer(seen_psi, 30.0).data)
+                smap = maps.wait_newer(seen_map, 30.0)
+                records = []
+                for _ in range(trials):
+                    records.append(client.trial(profile, direction))
+                    context.progress.advance()
+                    done = sum(r.success for r in records)
+                    context.progress.note(planner=method, success=f"{done}/{len(records)}", predicted=predicted)
+                summary = summarize(records, predicted)
+                rows.append({"name": method, "predicted": predicted, "trials": summary.trials,
+                             "successes": summary.successes, "measured": summary.rate,
+                             "binomial_p_value": summary.p_value, "agrees_3_sigma": summary.agrees})
+                series[method] = (profile, records, smap, predicted)
+        finally:
+            client.close()   # the guard disarmed, the sim running again
+            psi.close()
+            maps.close()
+        data = context.data_dir(self.name)
+        (data / "trials.json").write_text(json.dumps({m: [{
+            "contact": r.contact, "contact_time": r.contact_time, "contact_position": r.contact_position,
+            "impact_velocity": r.impact_velocity, "peak_force": r.peak_force, "success": r.success}
+            for r in recs] for m, (_, recs, _, _) in series.items()}, indent=1, default=float))
+        figures = {}
+        for method, (profile, records, smap, predicted) in series.items():
+            path = figure_planned_trials(context.figures_dir / f"velocity_profile_{method}.png", method, profile,
+                                         records, success_map_image(smap), predicted, protocol.f_max, protocol.tau_max)
+            figures[f"{method}: success map, profile and trials (cf. paper Figs. 6-7)"] = context.relative(path)
+        results = {"planners": rows, "details": {
+            "tau_max [s]": protocol.tau_max, "f_max [N]": protocol.f_max, "target_force [N]": protocol.target_force,
+            "trials per planner": trials, "goal [m]": [float(x) for x in goal],
+            "sigma_w0 (sim) [m]": sim.get("sigma_w0"), "sigma_w0 (planner) [m]": planner.get(VP + "sigma_w0")}}
+        headline = ", ".join(f"{r['name']}: {r['successes']}/{r['trials']} (pred. {r['predicted']:.2f})"
+                             for r in rows)
+        return StepResult(results=results, figures=figures, headline=headline)
+
+
+
+
+def success_map_image(smap: Any) -> tuple[np.ndarray, tuple[float, float, float, float]] | None:
+    """The planner's ``~/success_map`` (sensor_msgs/Image, 32FC1, its frame_id naming the axes'
+    ranges, :func:`~puma_uncertainty.velocity_profile.success_map.parse_frame_id`) as (values, extent); None when it cannot be read."""
+    try:
+        values = np.frombuffer(bytes(smap.data), dtype=np.float32).reshape(smap.height, smap.width)
+        (s0, s1), (v0, v1) = parse_frame_id(smap.header.frame_id)
+    except ValueError:
+        return None
+    return values, (s0, s1, v0, v1)
