@@ -14,7 +14,9 @@ sensor link's frame.
 Publishes (relative names, REP 103 units): ``joint_states`` (measured), ``wrist_wrench``
 (measured, frame ``ft_sensor``), ``tool_pose`` (measured, PoseWithCovarianceStamped, frame
 ``base_link``), ``ground_truth/joint_states``, ``ground_truth/tool_pose`` (PoseStamped),
-``ground_truth/wrist_wrench``, and ``/clock``.  Subscribes ``cmd_vel`` (TwistStamped, tool
+``ground_truth/wrist_wrench``, ``/clock``, and ``~/status`` (DiagnosticArray, latched: the state as
+typed key values, ``protocols.simulator.SimStatus``; on each reset, pause, guard trip and, while
+paused, each arrival of commands).  Subscribes ``cmd_vel`` (TwistStamped, tool
 velocity in the base frame) and ``joint_trajectory`` (JointTrajectory).  Services ``~/reset``
 (Trigger) and ``~/set_paused`` (SetBool).  Parameters: config/puma_sim.yaml.
 
@@ -42,6 +44,7 @@ import threading
 import time
 from typing import Any
 
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped, TwistStamped, WrenchStamped
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -56,11 +59,12 @@ from puma_uncertainty.ros.conversions import to_seconds
 from puma_uncertainty.ros.draining import create_draining_subscription
 from puma_uncertainty.ros.node_main import run_node
 from puma_uncertainty.ros.parameters import Param, ParameterTable
-from puma_uncertainty.ros.qos import COMMANDS, SENSOR_STREAM
+from puma_uncertainty.ros.qos import COMMANDS, LATCHED, SENSOR_STREAM
 from puma_uncertainty.ros.raw_messages import RawMessage, stamp_parts
 from puma_uncertainty.sim.fixtures import BoxFixture, PrismFixture, notch_polygon, world_layout
 from puma_uncertainty.sim.simulation import (NOISE_MODELS, PumaSimulation, SimConfig, home_problem,
                                              home_tool_position, puma_arm)
+from puma_uncertainty.transport.stepping import SimStepper, Tick
 
 __all__ = ["PumaSim", "arm_parameter_table", "main", "parameter_table", "resolve_robot"]
 
@@ -297,7 +301,8 @@ class PumaSim(Node):
         self._stop = threading.Event()
         self._paused = bool(self.params["start_paused"])
         self._base_frame = str(self.params["base_frame"])
-        self._rates()
+        self.stepper = SimStepper(self.sim, lambda values: sim_config_from(values, self.spec),
+                                  set(SIM_FIELDS) - set(AT_RESET), self._rate_values())
         # publishers
         self.pub_joint_states = self.create_publisher(JointState, "joint_states", SENSOR_STREAM)
         self.pub_wrench = self.create_publisher(WrenchStamped, "wrist_wrench", SENSOR_STREAM)
@@ -312,6 +317,8 @@ class PumaSim(Node):
         create_draining_subscription(self, JointTrajectory, "joint_trajectory", self._on_trajectory, COMMANDS)
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.create_service(SetBool, "~/set_paused", self._on_set_paused)
+        # the state as data (sim time, paused, queue, resets, guard), published when it changes
+        self.pub_status = self.create_publisher(DiagnosticArray, "~/status", LATCHED)
         self._build_messages()
         self.steps_done = 0
         self._logged_trip: tuple[float, float] | None = None
@@ -346,11 +353,17 @@ class PumaSim(Node):
     def _on_param(self, name: str, value: Any) -> None:
         self._inbox.append(("param", name, value))
 
-    def _rates(self) -> None:
-        physics = self.sim.config.physics_rate
-        self._dec_pub = int(round(physics / self.params["publish_rate"]))
-        self._dec_js = int(round(physics / self.params["joint_state_rate"]))
-        self._dec_clock = int(round(physics / self.params["clock_rate"]))
+    def _rate_values(self) -> tuple[float, float, float]:
+        return tuple(float(self.params[name]) for name in ("publish_rate", "joint_state_rate", "clock_rate"))
+
+    def _publish_status(self) -> None:
+        status = self.stepper.status(self._paused)
+        msg = DiagnosticArray(status=[DiagnosticStatus(
+            level=DiagnosticStatus.OK, name="puma_sim", hardware_id=self.spec.name,
+            message=f"{'paused' if status.paused else 'running'} at t = {status.sim_time:.6f} s",
+            values=[KeyValue(key=k, value=v) for k, v in status.key_values()])])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.pub_status.publish(msg)
 
     # ------------------------------------------------------------------ callbacks (executor thread)
 
@@ -419,6 +432,7 @@ class PumaSim(Node):
 
     def _drain(self) -> None:
         sim = self.sim
+        commands = False
         while self._inbox:
             item = self._inbox.popleft()
             kind = item[0]
@@ -429,15 +443,14 @@ class PumaSim(Node):
                 except ValueError as error:
                     result[0], result[1] = False, str(error)
                 finally:
+                    self._publish_status()   # before the answer: a client waiting on it finds the state
                     done.set()
                 continue
+            commands = commands or kind in ("velocity", "trajectory")
             try:
                 if kind == "velocity":
                     _, lin, ang, stamp = item
-                    if stamp <= 0.0:
-                        # "Now" overrides a queued plan (a driver reacting to contact, say).
-                        sim.clear_commands()
-                    if sim.set_tool_velocity(lin, ang, start_time=stamp if stamp > 0.0 else None):
+                    if self.stepper.command_twist(lin, ang, stamp):
                         text = (f"cmd_vel {lin!r} {ang!r} above max_tool_speed {sim.config.max_tool_speed:g} m/s "
                                 f"or max_tool_angular_speed {sim.config.max_tool_angular_speed:g} rad/s: "
                                 "clamped to the limits")
@@ -445,7 +458,7 @@ class PumaSim(Node):
                         self.get_logger().warning(text, throttle_duration_sec=1.0)
                 elif kind == "trajectory":
                     _, names, positions, times, stamp = item
-                    if sim.set_joint_targets(positions, times, names, start_time=stamp if stamp > 0.0 else None):
+                    if self.stepper.command_trajectory(names, positions, times, stamp):
                         self.get_logger().warning("joint_trajectory faster than the joint velocity limits: "
                                                   "executed at the limits", throttle_duration_sec=1.0)
                 elif kind == "stop":
@@ -458,30 +471,19 @@ class PumaSim(Node):
                                  from_callback=False)
                 else:
                     self.get_logger().warning(f"{kind}: {error}", throttle_duration_sec=1.0)
+        if commands and self._paused:
+            self._publish_status()   # the queue while paused: a client sees its plan has all arrived
 
     def _reset(self) -> tuple[bool, str]:
-        sim = self.sim
-        config = sim_config_from(self.params.values, self.spec)
-        seed_changed = config.seed != sim.config.seed
-        previous = sim.config
-        sim.config = config
-        sim.reset(seed=config.seed if seed_changed else None, keep_time=True)
+        ok, text = self.stepper.reset(self.params.values)
         self._anchor = None
-        overlaps = sim.fixture_overlaps()
-        if overlaps:
-            # A world built into the arm pushes it through its joint limits: refuse, keep the old world.
-            fixture, link = overlaps[0]
-            sim.config = previous
-            sim.reset(seed=previous.seed if seed_changed else None, keep_time=True)
-            text = (f"reset refused: fixture {fixture!r} would intersect link {link!r} of the arm at home; "
-                    f"the previous world is kept: move it ({fixture}_position, table_height) or disable it "
-                    f"({fixture}_enabled:=false)")
+        if not ok:
             self.get_logger().error(text)
-            return False, text
-        return True, f"reset at t = {sim.time:.6f} s"
+        return ok, text
 
     def _pause(self, paused: bool) -> tuple[bool, str]:
         self._paused = paused
+        self.stepper.requests += 1
         self._anchor = None
         # the queue's length: a client that queued a plan while paused sees it has all arrived
         return True, (("paused" if paused else "running") + f" at t = {self.sim.time:.6f} s, "
@@ -489,30 +491,27 @@ class PumaSim(Node):
 
     def _apply_param(self, name: str, value: Any) -> None:
         if name in ("publish_rate", "joint_state_rate", "clock_rate"):
-            self._rates()
+            self.stepper.set_rates(*self._rate_values())
         elif name == "real_time_factor":
             self._anchor = None
-        elif name in SIM_FIELDS and name not in AT_RESET:
-            self.sim.configure(**{name: value})
+        else:
+            self.stepper.configure(name, value)
 
     def _run(self) -> None:
         sim = self.sim
         self._anchor: tuple[float, float] | None = None
         try:
-            self._publish(True, True, True)
+            self._publish(self.stepper.now())
+            self._publish_status()
             while not self._stop.is_set():
                 if self._inbox:
                     self._drain()
                 if self._paused:
                     time.sleep(0.002)
                     continue
-                now = sim.step_count
-                dec_pub, dec_js, dec_clock = self._dec_pub, self._dec_js, self._dec_clock
-                target = min(now + dec_pub - now % dec_pub, now + dec_js - now % dec_js,
-                             now + dec_clock - now % dec_clock)
-                sim.step(target - now)
-                self.steps_done += target - now
-                self._publish(target % dec_pub == 0, target % dec_js == 0, target % dec_clock == 0)
+                tick = self.stepper.advance()
+                self.steps_done += tick.steps
+                self._publish(tick)
                 rtf = self.params["real_time_factor"]
                 if rtf > 0.0:
                     wall = time.perf_counter()
@@ -579,20 +578,22 @@ class PumaSim(Node):
             self._cov_key = key
         return self._raw_pose
 
-    def _publish(self, pub: bool, js: bool, clock: bool) -> None:
+    def _publish(self, tick: Tick) -> None:
         sim = self.sim
         out = self._out
-        sec, nsec = stamp_parts(sim.time)
-        if clock:
+        pub, js = tick.pub, tick.js
+        sec, nsec = stamp_parts(tick.time)
+        if tick.clock:
             out["pub_clock"](self._raw_clock.pack(sec, nsec, ()))
         if not (pub or js):
             return
-        m, truth = sim.measure_lists(guard=pub)
+        m, truth = tick.measured, tick.truth
         if sim.guard_trip is not None and sim.guard_trip is not self._logged_trip:
             self._logged_trip = sim.guard_trip
             self.get_logger().info(f"guard tripped at t = {sim.guard_trip[0]:.6f} s: force.z "
                                    f"{sim.guard_trip[1]:.3f} N > {sim.guard_threshold:.6g} N (bias "
                                    f"{sim.guard_bias:.6g} + guard_force {sim.config.guard_force:g})")
+            self._publish_status()
         if js:
             out["pub_joint_states"](self._raw_js.pack_runs(sec, nsec, m[:3]))
             out["pub_true_joint_states"](self._raw_true_js.pack_runs(sec, nsec, truth[:3]))

@@ -22,17 +22,19 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import stats
 
+from puma_uncertainty.protocols.agreement import agrees, binomial_p_value
+from puma_uncertainty.protocols.simulator import Simulator
 from puma_uncertainty.uncertainty.control import ControlModel
 from puma_uncertainty.velocity_profile.impact import ImpactModel
 from puma_uncertainty.velocity_profile.model import ApproachModel, VelocityProfile
 
-__all__ = ["TrialProtocol", "TrialRecord", "TrialSummary", "impact_profile", "simulate_trials", "summarize",
-           "SIGMA_LEVEL"]
+__all__ = ["GuardedApproach", "REACTION_DELAY", "TrialProtocol", "TrialRecord", "TrialSummary", "impact_profile",
+           "run_trial", "simulate_trials", "summarize"]
 
-# Two-sided tail of 3 standard errors of a normal law.
-SIGMA_LEVEL = float(2.0 * stats.norm.sf(3.0))
+REACTION_DELAY = 0.02
+"""The robot's reaction delay [s sim] from the wrench sample that shows the contact to the hold
+command taking effect (the paper's "internal delays"): puma_sim's guard_delay."""
 
 
 @dataclass(frozen=True)
@@ -94,7 +96,7 @@ class TrialSummary:
     @property
     def agrees(self) -> bool:
         """Measured rate within 3 standard errors of the prediction (exact binomial test)."""
-        return self.p_value >= SIGMA_LEVEL
+        return agrees(self.p_value)
 
     @property
     def z(self) -> float:
@@ -109,7 +111,7 @@ def summarize(records: list[TrialRecord], predicted: float) -> TrialSummary:
     k = int(sum(bool(r.success) for r in records))
     p = float(np.clip(predicted, 0.0, 1.0))
     se = math.sqrt(p * (1.0 - p) / n)
-    p_value = float(stats.binomtest(k, n, p).pvalue) if 0.0 < p < 1.0 else float(k == round(p * n))
+    p_value = binomial_p_value(k, n, p)
     return TrialSummary(n, k, k / n, p, se, p_value)
 
 
@@ -149,6 +151,115 @@ def simulate_trials(model: ApproachModel, profile: VelocityProfile, impact: Impa
         else:
             records.append(TrialRecord(False, math.nan, math.nan, 0.0, 0.0, False))
     return records
+
+
+# --------------------------------------------------------------------------- on a simulator
+
+
+@dataclass(frozen=True)
+class GuardedApproach:
+    """How a trial drives the simulator: ``admittance`` [m/(N s)] (the simulator's), ``lead`` [s sim]:
+    rest after the baseline before the profile starts, ``baseline_samples``: wrench readings
+    averaged at rest (the guard's bias), ``reaction_delay`` [s sim]: the guard's."""
+
+    admittance: float
+    lead: float = 0.02
+    baseline_samples: int = 10
+    reaction_delay: float = REACTION_DELAY
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.lead) and self.lead > 0):
+            raise ValueError(f"lead={self.lead!r}: must be > 0 [s]")
+        if self.baseline_samples < 1:
+            raise ValueError(f"baseline_samples={self.baseline_samples!r}: must be >= 1")
+        if not (math.isfinite(self.reaction_delay) and self.reaction_delay >= 0):
+            raise ValueError(f"reaction_delay={self.reaction_delay!r}: must be >= 0 [s]")
+
+    def guard_parameters(self, protocol: TrialProtocol, direction: np.ndarray) -> dict:
+        """puma_sim's guarded move for the unit ``direction``: bias on the first ``baseline_samples``
+        readings, trip ``contact_threshold`` above it, react ``reaction_delay`` later with the
+        target force's admittance velocity along the approach."""
+        return {"guard_enabled": True, "guard_force": float(protocol.contact_threshold),
+                "guard_bias_samples": int(self.baseline_samples), "guard_delay": float(self.reaction_delay),
+                "guard_velocity": [float(x) for x in self.admittance * protocol.target_force * direction]}
+
+
+def run_trial(sim: Simulator, profile: VelocityProfile, direction: np.ndarray, protocol: TrialProtocol,
+              approach: GuardedApproach, wrench_period: float, seed: int | None = None) -> TrialRecord:
+    """One trial of ``profile`` along the unit ``direction`` on ``sim`` (guard armed with
+    :meth:`GuardedApproach.guard_parameters`; ``wrench_period`` [s]: 1 / its publish_rate):
+
+    1. reset, paused (``seed``: the simulator's for this trial; None: its streams continue): the
+       surface re-drawn, the guard re-armed, at sim time t_r;
+    2. the whole profile queued at once, future-stamped: node i's command, stamped t0 + t_i with
+       t0 = t_r + ``baseline_samples`` wrench periods + ``lead``, is the cell's mean speed along
+       the approach (the commanded path passes every node at its planned time); resume once the
+       simulator holds all of it;
+    3. the baseline: the mean of the first ``baseline_samples`` wrenches after t_r (the guard's bias,
+       summed in the same order);
+    4. contact: the first later wrench whose force along the approach (F_z of ft_sensor) exceeds the
+       baseline by ``contact_threshold``: the reading that trips the guard, so the simulator
+       itself drops the rest of the profile and holds the target force ``reaction_delay`` later;
+    5. the force watched for ``hold_time`` after contact: the peak is its largest value; pause.
+
+    A trial succeeds when contact happens within tau_max and the peak stays <= f_max.  Traces:
+    the force minus the baseline and the measured position along the approach up to the last
+    reading, stamps from t0.
+    """
+    d = np.asarray(direction, dtype=float) / np.linalg.norm(direction)
+    n = approach.baseline_samples
+    t_reset = sim.reset(seed)
+    t0 = t_reset + n * wrench_period + approach.lead
+    finite = np.isfinite(profile.t)
+    t_nodes, s_nodes = profile.t[finite], profile.s[finite]
+    cell_v = np.diff(s_nodes) / np.diff(t_nodes)
+    for i, speed in enumerate(cell_v):
+        sim.send_twist(speed * d, t0 + t_nodes[i])
+    sim.send_twist(np.zeros(3), t0 + t_nodes[-1])     # the end of the path: hold still
+    sim.deliver(len(cell_v) + 1)
+    sim.set_paused(False)
+    end = t0 + float(t_nodes[-1])
+    baseline = trip = math.nan
+    contact_t, peak, stamp = math.nan, 0.0, t_reset
+    rest: list[tuple[float, float]] = []
+    times, forces = [], []
+    for k, sample in enumerate(sim.samples("wrist_wrench")):
+        stamp, fz = sample.stamp, float(sample.values[2])
+        if k < n:
+            rest.append((stamp, fz))
+            if k < n - 1:
+                continue
+            # the guard's bias, in its arithmetic: a sum in reading order over n
+            baseline = sum(f for _, f in rest) / n
+            trip = baseline + protocol.contact_threshold
+            if stamp >= t0:
+                raise RuntimeError(f"the baseline's {n} wrenches ended at t = {stamp} s, after the profile's "
+                                   f"start {t0} s: the simulator publishes slower than publish_rate")
+            times += [s - t0 for s, _ in rest]
+            forces += [f - baseline for _, f in rest]
+            continue
+        f = fz - baseline
+        times.append(stamp - t0)
+        forces.append(f)
+        if math.isnan(contact_t) and fz > trip:  # the reading that trips the guard
+            contact_t = stamp - t0
+        if not math.isnan(contact_t):
+            peak = max(peak, f)
+            if stamp - t0 - contact_t >= protocol.hold_time:
+                break
+        elif stamp > end + 0.2:
+            break
+    sim.set_paused(True)
+    pos = [s for s in sim.collected("tool_pose") if s.stamp <= stamp]
+    pt = np.array([s.stamp - t0 for s in pos])
+    px = np.array([(np.array(s.values[:3]) - np.array(pos[0].values[:3])) @ d for s in pos]) if pos else np.zeros(0)
+    traces = dict(trace_time=np.array(times), trace_force=np.array(forces), trace_position_time=pt,
+                  trace_position=px)
+    if math.isnan(contact_t):
+        return TrialRecord(False, math.nan, math.nan, 0.0, 0.0, False, **traces)
+    s_c = float(np.interp(contact_t, t_nodes, s_nodes))
+    ok = bool(contact_t <= protocol.tau_max and peak <= protocol.f_max)
+    return TrialRecord(True, contact_t, s_c, float(profile.velocity_at(s_c)), peak, ok, **traces)
 
 
 # --------------------------------------------------------------------------- pybullet (ROS-free)

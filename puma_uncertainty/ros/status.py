@@ -43,3 +43,8 @@ def status_counts(message: Any) -> dict[str, int]:
     if message is None:
         return {}
     return {kv.key: int(kv.value) for st in message.status for kv in st.values if kv.value.isdigit()}
+
+
+def key_values(message: Any) -> dict[str, str]:
+    """Every key and value of a DiagnosticArray (a typed ``~/status``, e.g. puma_sim's, reads them)."""
+    return {kv.key: kv.value for st in message.status for kv in st.values}

@@ -1,0 +1,1 @@
+"""Transports of the protocols: the ROS-free stepping both share, and the in-process simulator."""
