@@ -90,4 +90,4 @@ def test_pybullet_trials_agree_with_the_predicted_success(ros_nodes):
     for r in records:
         if r.success:
             assert r.stuck and scene.on_goal(np.array([r.final]), 0.05)[0]
-    assert result.p_value > pc.AGREEMENT_ALPHA, result.as_dict()
+    assert result.agrees, result.as_dict()

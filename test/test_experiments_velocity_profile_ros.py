@@ -22,7 +22,7 @@ from scipy import stats
 pytest.importorskip("rclpy")
 pytest.importorskip("pybullet")
 from puma_uncertainty.suite.processes import node_params_file, read_params_file  # noqa: E402
-from puma_uncertainty.suite.step_api import set_parameters  # noqa: E402
+from puma_uncertainty.ros.parameter_client import set_remote_parameters  # noqa: E402
 from puma_uncertainty.protocols.velocity_profile import TrialProtocol  # noqa: E402
 from puma_uncertainty.clients.velocity_profile import (VelocityProfileClient, measure_impacts,  # noqa: E402
                                                                   run_trials)
@@ -61,7 +61,7 @@ def test_calibrated_impact_model_predicts_held_out_speeds(session):
     model = yaml_model()
     assert min(CALIBRATION_SPEEDS) < min(HELD_OUT) and max(HELD_OUT) < max(CALIBRATION_SPEEDS)
     # a 1 mm table scatter: the contact at every phase of the control and publishing loops
-    set_parameters(session.node, "/puma_sim", {"sigma_w0": 0.001})
+    set_remote_parameters(session.node, "/puma_sim", {"sigma_w0": 0.001})
     client = VelocityProfileClient(session.node, CALIBRATION, ADMITTANCE)
     try:
         data = measure_impacts(client, HELD_OUT, HELD_OUT_REPS, DISTANCE)
@@ -82,7 +82,7 @@ def test_calibrated_impact_model_predicts_held_out_speeds(session):
 
 
 def test_trials_through_ros_agree_with_predicted_success(session):
-    set_parameters(session.node, "/puma_sim", {"sigma_w0": SIGMA_W0})
+    set_remote_parameters(session.node, "/puma_sim", {"sigma_w0": SIGMA_W0})
     client = VelocityProfileClient(session.node, PROTOCOL, ADMITTANCE)
     try:
         start = client.home_pose()

@@ -1,4 +1,4 @@
-"""The ROS driver of the velocity-profile experiment (the trial: :func:`puma_uncertainty.protocols.velocity_profile.run_trial`).
+"""The ROS driver of the velocity-profile experiment (its trial: ``protocols.velocity_profile.run_trial``).
 
 Per series: ask the planner (``/planner/plan_velocity_profile``, nav_msgs/GetPlan) for the profile
 from the tool's start pose (``tool_pose``) to the nominal contact point; its latched

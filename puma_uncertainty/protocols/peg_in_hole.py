@@ -6,12 +6,54 @@ over the model with one seed, measure it over ``n_trials`` independent 2-D trial
 and do the same for the baseline that heads straight for the goal's midpoint.  The agreement
 test is |predicted - measured| <= 3 sqrt(se_p^2 + se_m^2); the comparison with the baseline is a
 two-proportion z statistic.
+
+On a simulator (pybullet, through ROS or in process):
+
+**The 2-D plan on the fixture.**  :class:`PlaneMap` maps the plan's C-space onto a horizontal
+plane of the sim: ``xy = origin + scale q`` [m] (q in plan units; default (0.6, 0.25) + 0.05 q).
+The fixture (``hole_polygon``, ``hole_position = origin``, ``hole_yaw = 0``) is the plan's single
+obstacle shrunk by the tool's radius (``puma560.TOOL.radius`` = 10 mm, a mitred inward offset)
+and scaled, so that the C-obstacle of the tool's axis is the plan's obstacle (exactly along edges
+and at concave corners; convex corners are rounded with the tool radius, 0.2 plan units).  It is
+extruded ``hole_height`` = 0.1 m up from the table top and the tool tip moves at
+``tip_height`` = 0.05 m above the table: its side touches the walls, its tip clears the table,
+and the wider F/T sensor above the tool clears the fixture's top, each by 5 cm (the control
+noise also acts along z).  The model maps as lengths do: ``sigma_0 -> scale sigma_0`` [m],
+``v -> scale v`` [m/s], ``dt`` unchanged, and ``sigma_m -> sqrt(scale) sigma_m`` [m^(1/2)]
+(variance per metre of path: ``(sqrt(s) sigma_m)^2 (s L) = s^2 sigma_m^2 L``).
+
+**Strategy: the plan's directions, open loop.**  The planner's plan (``~/plan_peg_in_hole``
+from the nominal start A) is executed as its direction sequence, each direction at ``v`` for
+``dt``, the last one held for ``hold_moves`` more moves, as future-stamped ``cmd_vel``: exactly
+the strategy whose success :func:`~puma_uncertainty.peg_in_hole.optimiser.predict_plan_success`
+computes, so the predicted Psi refers to what runs.  Why not the closed loop (the planner's
+``peg_in_hole/cmd_vel`` from a ``peg_in_hole/belief`` made of ``tool_pose``): its success is a
+different number (each decision sees the sensor's sigma_c, 0.004 plan units, not the plan's
+open-loop sigma_t), no cheap prediction of it exists to compare with, and a decision per move
+would tie the simulation clock to the client's wall clock instead of the timing contract.
+
+**A trial** (:class:`PegTrial`).  Pause the sim, reset it (at sim time t_r), draw the start
+offset from N(0, sigma_0^2 I) with the client's seeded RNG (the paper's start drawn from
+N(q_t, sigma_t^2)), queue a joint move (IK, tool pointing down) through a point
+12 cm above the start to the start, ``settle`` s to come to rest there (the arm lags the
+linear joint-space path by up to ~0.1 s: 0.1 s left 2 of 300 starts more than 1 mm off, 0.2 s
+none more than 1 um), then the moves' ``cmd_vel`` (each re-sent every
+``resend`` s of sim time, shorter than ``cmd_vel_timeout``), all stamped after t_r; resume.  The
+trial ends at the first *stick*, the guarded move's termination predicate of the 2-D model:
+the ground-truth tool axis stays within ``stuck_eps`` plan units for ``stuck_window`` s of sim
+time; or after the last move.  It **succeeds when it ended stuck on the goal edge** (within
+``goal_tol`` plan units of it, judged from ``ground_truth/tool_pose`` mapped back to the plan).
+What follows the first stick is dropped (``cmd_vel`` stamped zero clears the queue).  Nothing
+depends on the driver's timing, and the simulator's ``seed`` is set per trial
+(:func:`~puma_uncertainty.protocols.simulator.trial_seed`), so a run is reproducible whatever the
+latencies, through ROS at any real_time_factor or in process.
 """
 from __future__ import annotations
 
+import bisect
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +63,12 @@ from puma_uncertainty.peg_in_hole import optimiser as op
 from puma_uncertainty.peg_in_hole import paper_setting as ps
 from puma_uncertainty.peg_in_hole.geometry import Scene
 from puma_uncertainty.peg_in_hole.trials import PegModel, simulate_trials
+from puma_uncertainty.protocols.agreement import agrees, binomial_p_value
+from puma_uncertainty.protocols.simulator import Simulator
+from puma_uncertainty.robot import puma560
+
+TOOL_DOWN = np.diag([-1.0, 1.0, -1.0])
+"""tool0 pointing straight down (base frame), as puma_sim's home."""
 
 
 @dataclass
@@ -72,6 +120,215 @@ def run_all(n_trials: int = 2000, n_predict: int = 20_000, n_samples: int = 10_0
         out_dir.mkdir(parents=True, exist_ok=True)
         (out_dir / "peg_in_hole.json").write_text(json.dumps([r.as_dict() for r in results], indent=2))
     return results
+
+
+# --------------------------------------------------------------------------- on a simulator
+
+
+@dataclass(frozen=True)
+class PlaneMap:
+    """Plan units <-> the fixture plane [m]; see the module docstring."""
+
+    origin: tuple[float, float] = (0.6, 0.25)
+    scale: float = 0.05
+    tool_radius: float = puma560.TOOL.radius
+    table_height: float = 0.3679
+    hole_height: float = 0.1
+    tip_height: float = 0.05
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.scale) and self.scale > 0):
+            raise ValueError(f"scale={self.scale!r}: must be > 0")
+        if not (math.isfinite(self.tool_radius) and self.tool_radius >= 0):
+            raise ValueError(f"tool_radius={self.tool_radius!r}: must be >= 0")
+        if not (0 < self.tip_height < self.hole_height):
+            raise ValueError(f"tip_height={self.tip_height!r}: must lie in (0, hole_height={self.hole_height!r})")
+
+    @property
+    def z(self) -> float:
+        """Height of the tool tip during the task [m]."""
+        return self.table_height + self.tip_height
+
+    def to_sim(self, q: np.ndarray) -> np.ndarray:
+        return np.asarray(self.origin) + self.scale * np.asarray(q, dtype=float)
+
+    def to_plan(self, xy: np.ndarray) -> np.ndarray:
+        return (np.asarray(xy, dtype=float)[..., :2] - np.asarray(self.origin)) / self.scale
+
+    def sim_model(self, model: PegModel) -> dict[str, float]:
+        return {"sigma_0": self.scale * model.sigma_0, "sigma_m": math.sqrt(self.scale) * model.sigma_m,
+                "v": self.scale * model.v, "dt": model.dt}
+
+    def fixture_polygon(self, scene: Scene) -> list[float]:
+        """``hole_polygon`` (x0, y0, x1, y1, ... [m], in the frame at ``origin``) of the single obstacle."""
+        if len(scene.obstacles) != 1:
+            raise ValueError(f"geometry {scene.name!r}: the sim's fixture is one polygon, got {len(scene.obstacles)}")
+        v = scene.obstacles[0].vertices
+        if self.tool_radius > 0:
+            from shapely.geometry import Polygon as ShapelyPolygon
+
+            shrunk = ShapelyPolygon(v).buffer(-self.tool_radius / self.scale, join_style="mitre")
+            if shrunk.is_empty or shrunk.geom_type != "Polygon":
+                raise ValueError(f"tool_radius={self.tool_radius}: the fixture vanishes or splits when shrunk")
+            v = np.asarray(shrunk.exterior.coords)[:-1]
+        return [float(c) for c in (self.scale * v).ravel()]
+
+    def sim_parameters(self, scene: Scene, model: PegModel) -> dict[str, Any]:
+        """puma_sim parameters of the task (the fixture at the next ~/reset, the rest at once).
+
+        The fixtures stay where they are put (no environment noise): the 2-D model's uncertainty
+        is the start's and the control's only, and a fixture scattered by another step's sigma_w0
+        (1 cm in the suite's velocity-profile world, 0.2 plan units) is a task it does not plan for.
+        """
+        return {"compliant": True, "friction_coefficient": float(model.mu),
+                "sigma_m": float(self.sim_model(model)["sigma_m"]), "table_height": float(self.table_height),
+                "sigma_w0": 0.0, "sigma_w": 0.0, "sigma_w_slope": 0.0,
+                "hole_enabled": True, "hole_polygon": self.fixture_polygon(scene),
+                "hole_position": [float(c) for c in self.origin], "hole_height": float(self.hole_height),
+                "hole_yaw": 0.0}
+
+
+@dataclass
+class TrialRecord:
+    """One pybullet trial (plan units unless ``_sim``: metres, base frame; times: sim s after the first move)."""
+
+    index: int
+    start: list[float]            # drawn start q_0 ~ N(A, sigma_0^2 I)
+    start_sim: list[float]        # where the tool was at the first move [m] (x, y, z)
+    final: list[float]            # where the trial ended
+    final_sim: list[float]
+    stuck: bool                   # ended by sticking (else: all moves done, still moving)
+    success: bool                 # stuck on the goal edge
+    end_time: float
+    moves: int                    # moves begun before the end
+    start_in_obstacle: bool = False
+
+
+@dataclass
+class SimTrials:
+    """N trials of one plan in puma_sim against the plan's predicted success (Monte Carlo, 2-D model)."""
+
+    successes: int
+    trials: int
+    finals: list[list[float]]
+    records: list[TrialRecord] = field(default_factory=list)
+    predicted: float = float("nan")
+    predicted_se: float = float("nan")
+    directions: list[float] = field(default_factory=list)
+    waypoints: list[list[float]] = field(default_factory=list)
+
+    @property
+    def rate(self) -> float:
+        return self.successes / self.trials if self.trials else float("nan")
+
+    @property
+    def se(self) -> float:
+        p = self.rate
+        return math.sqrt(max(p * (1 - p), 1.0 / self.trials) / self.trials)
+
+    @property
+    def p_value(self) -> float:
+        """Exact two-sided binomial test of the successes against ``predicted``."""
+        return binomial_p_value(self.successes, self.trials, self.predicted)
+
+    @property
+    def agrees(self) -> bool:
+        """Within 3 standard errors (:func:`~puma_uncertainty.protocols.agreement.agrees`)."""
+        return agrees(self.p_value)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"successes": self.successes, "trials": self.trials, "rate": self.rate, "se": self.se,
+                "predicted": self.predicted, "predicted_se": self.predicted_se, "p_value": self.p_value,
+                "agrees": self.agrees, "directions": self.directions, "waypoints": self.waypoints,
+                "finals": self.finals, "records": [asdict(r) for r in self.records]}
+
+
+@dataclass(frozen=True)
+class PegTrial:
+    """How a pybullet trial runs the plan's directions open loop on a simulator (times in s of sim
+    time): a ``joint_trajectory`` ``lead`` after the reset through a point 12 cm above the start to
+    the start, reached ``approach_time`` later, ``settle`` to come to rest, then each direction at
+    ``v`` for ``dt`` (re-sent every ``resend``, shorter than ``cmd_vel_timeout``), the last held
+    ``hold_moves`` more moves.  The trial ends at the first stick (the ground-truth tool axis within
+    ``stuck_eps`` plan units for ``stuck_window``) or after the last move; it succeeds when stuck
+    within ``goal_tol`` plan units of the goal edge."""
+
+    plane: PlaneMap = field(default_factory=PlaneMap)
+    hold_moves: int = 10
+    stuck_window: float = 0.2
+    stuck_eps: float = 0.01
+    goal_tol: float = 0.05
+    lead: float = 0.2
+    approach_time: float = 1.0
+    settle: float = 0.25
+    resend: float = 0.25
+
+    def run(self, sim: Simulator, index: int, scene: Scene, model: PegModel, q0: np.ndarray,
+            directions: np.ndarray, seed: int | None = None) -> TrialRecord:
+        """One trial from the drawn start ``q0`` (plan units) on ``sim`` (``seed``: the simulator's
+        for this trial); the simulator is configured with :meth:`PlaneMap.sim_parameters`."""
+        from puma_uncertainty.robot.kinematics import inverse_kinematics
+        from puma_uncertainty.sim.simulation import HOME, JOINT_NAMES
+
+        plane = self.plane
+        if bool(scene.inside(q0[None])[0]):  # the 2-D model counts it a failure without moving
+            return TrialRecord(index, q0.tolist(), [], q0.tolist(), [], False, False, 0.0, 0, True)
+        xy = plane.to_sim(q0)
+        p_start = np.array([xy[0], xy[1], plane.z])
+        q_start = inverse_kinematics(p_start, TOOL_DOWN, q0=np.array(HOME), restarts=0)
+        q_via = inverse_kinematics(p_start + np.array([0.0, 0.0, 0.12]), TOOL_DOWN, q0=np.array(HOME), restarts=0)
+        if not (q_start.success and q_via.success):
+            raise RuntimeError(f"start {p_start.round(4).tolist()} m not reachable with the tool pointing down")
+        t_r = sim.reset(seed)
+        sim.send_joint_move(JOINT_NAMES, [(q_via.q, 0.6 * self.approach_time), (q_start.q, self.approach_time)],
+                            t_r + self.lead)
+        t0 = t_r + self.lead + self.approach_time + self.settle
+        schedule = list(directions) + [directions[-1]] * self.hold_moves
+        v, dt = plane.sim_model(model)["v"], model.dt
+        per_move = max(1, math.ceil(dt / self.resend - 1e-9))
+        for k, phi in enumerate(schedule):
+            for j in range(per_move):
+                sim.send_twist((v * math.cos(phi), v * math.sin(phi), 0.0), t0 + k * dt + j * dt / per_move)
+        t_end = t0 + len(schedule) * dt
+        sim.send_twist((0.0, 0.0, 0.0), t_end)
+        sim.deliver(2 + len(schedule) * per_move)
+        sim.set_paused(False)
+        stuck, end = self.watch(sim, t0, t_end)
+        sim.send_twist((0.0, 0.0, 0.0), 0.0)  # now: drop what is still queued
+        t_s, (x, y, z) = end.stamp, end.values[:3]
+        # where the tool was when the moves began: the last pose at or before t0 (the next one may
+        # lie up to a publishing period into the first move)
+        first = next((s for s in reversed(sim.collected("ground_truth/tool_pose")) if s.stamp <= t0 + 1e-9), None)
+        if first is None or np.hypot(first.values[0] - p_start[0], first.values[1] - p_start[1]) > 1e-3:
+            got = None if first is None else np.round(first.values[:3], 4).tolist()
+            raise RuntimeError(f"trial {index}: the tool was not at the start {p_start.round(4).tolist()} m when the "
+                               f"moves began (got {got}): commands arrived late, or the approach had not settled?")
+        q_end = plane.to_plan(np.array([x, y]))
+        success = stuck and bool(scene.on_goal(q_end[None], self.goal_tol)[0])
+        moves = min(len(schedule), int((t_s - t0) // dt) + 1)
+        return TrialRecord(index, q0.tolist(), list(first.values[:3]), q_end.tolist(), [x, y, z], stuck, success,
+                           t_s - t0, moves)
+
+    def watch(self, sim: Simulator, t0: float, t_end: float) -> tuple[bool, Any]:
+        """The first stick after ``t0`` (or ``t_end`` + window): (stuck, the ground-truth pose sample that ended it)."""
+        window, eps = self.stuck_window, self.stuck_eps * self.plane.scale
+        seen: list[Any] = []
+        stamps: list[float] = []
+        for pose in sim.samples("ground_truth/tool_pose"):
+            seen.append(pose)
+            stamps.append(pose.stamp)
+            # the window ending at this pose: every pose within it stays within eps of it
+            start = pose.stamp - window
+            if start < t0 - 1e-9:
+                continue
+            inside = seen[bisect.bisect_left(stamps, start - 1e-9):]
+            covered = inside and inside[0].stamp <= start + 0.05 * window + 1e-9
+            x, y = pose.values[:2]
+            if covered and all(math.hypot(p.values[0] - x, p.values[1] - y) <= eps for p in inside):
+                return True, pose
+            if pose.stamp >= t_end + window - 1e-9:
+                return False, pose
+        raise RuntimeError("ground_truth/tool_pose ended")  # samples() does not end: it raises when none comes
 
 
 def main() -> None:  # pragma: no cover - a convenience for `python -m`

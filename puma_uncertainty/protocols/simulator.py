@@ -17,7 +17,7 @@ from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, fields
 from typing import Any, Protocol
 
-__all__ = ["STREAMS", "Sample", "SimStatus", "Simulator", "stamp_seconds"]
+__all__ = ["STREAMS", "Sample", "SimStatus", "Simulator", "stamp_seconds", "trial_seed"]
 
 STREAMS = ("wrist_wrench", "tool_pose", "ground_truth/tool_pose", "clock")
 """What a simulator streams: the measured wrench (force x, y, z [N], torque x, y, z [N m], sensor
@@ -30,6 +30,11 @@ def stamp_seconds(seconds: float) -> float:
     sec = int(math.floor(seconds))
     nanosec = int(round((seconds - sec) * 1e9))
     return sec + nanosec * 1e-9
+
+
+def trial_seed(campaign_seed: int, index: int) -> int:
+    """A simulator seed for trial ``index`` of a campaign: independent of the order trials run in."""
+    return int((1_000_003 * int(campaign_seed) + 7919 * int(index) + 1) % (2 ** 31 - 1))
 
 
 @dataclass(frozen=True)

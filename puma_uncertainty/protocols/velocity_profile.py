@@ -32,6 +32,9 @@ from puma_uncertainty.velocity_profile.model import ApproachModel, VelocityProfi
 __all__ = ["GuardedApproach", "REACTION_DELAY", "TrialProtocol", "TrialRecord", "TrialSummary", "impact_profile",
            "run_trial", "simulate_trials", "summarize"]
 
+STAMP_EPS = 1e-9
+"""[s] times of the simulation are compared to within a stamp's resolution: differences of stamps
+round differently at different absolute times, and a trial must not depend on when it ran."""
 REACTION_DELAY = 0.02
 """The robot's reaction delay [s sim] from the wrench sample that shows the contact to the hold
 command taking effect (the paper's "internal delays"): puma_sim's guard_delay."""
@@ -245,9 +248,9 @@ def run_trial(sim: Simulator, profile: VelocityProfile, direction: np.ndarray, p
             contact_t = stamp - t0
         if not math.isnan(contact_t):
             peak = max(peak, f)
-            if stamp - t0 - contact_t >= protocol.hold_time:
+            if stamp - t0 - contact_t >= protocol.hold_time - STAMP_EPS:
                 break
-        elif stamp > end + 0.2:
+        elif stamp - end > 0.2 + STAMP_EPS:
             break
     sim.set_paused(True)
     pos = [s for s in sim.collected("tool_pose") if s.stamp <= stamp]

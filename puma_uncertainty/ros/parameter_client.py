@@ -10,9 +10,12 @@ from collections.abc import Mapping
 from typing import Any
 
 from rcl_interfaces.srv import SetParameters
+from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-__all__ = ["refusals", "set_parameters_request"]
+from puma_uncertainty.ros.service_call import call_service
+
+__all__ = ["refusals", "set_parameters_request", "set_remote_parameters"]
 
 
 def set_parameters_request(values: Mapping[str, Any]) -> SetParameters.Request:
@@ -23,3 +26,15 @@ def set_parameters_request(values: Mapping[str, Any]) -> SetParameters.Request:
 def refusals(values: Mapping[str, Any], response: SetParameters.Response) -> list[str]:
     """``name: reason`` of each value of ``values`` the answer ``response`` refused."""
     return [f"{name}: {result.reason}" for name, result in zip(values, response.results) if not result.successful]
+
+
+def set_remote_parameters(node: Node, target: str, values: Mapping[str, Any], timeout: float = 30.0) -> None:
+    """Set parameters of node ``target`` (e.g. ``/planner``) from ``node`` (spun by another thread),
+    through a client of its own; RuntimeError naming what was refused."""
+    client = node.create_client(SetParameters, f"{target}/set_parameters")
+    try:
+        refused = refusals(values, call_service(client, set_parameters_request(values), timeout))
+    finally:
+        node.destroy_client(client)
+    if refused:
+        raise RuntimeError(f"{target} refused parameters {dict(values)}: {refused}")

@@ -54,8 +54,7 @@ from puma_uncertainty.suite.processes import (NodeProcess, namespaced, namespace
                                               read_params_file)
 from puma_uncertainty.suite.results import (choose_domain_id, finish_out_dir, jsonable, prepare_out_dir,
                                             software_versions)
-from puma_uncertainty.suite.step_api import (Context, LatestMessage, OwnNode, Progress, Step, SuiteError,
-                                             set_parameters, set_paused)
+from puma_uncertainty.suite.step_api import Context, LatestMessage, OwnNode, Progress, Step, SuiteError
 from puma_uncertainty.suite.steps.control import ControlStep
 from puma_uncertainty.suite.steps.peg_in_hole import PegInHoleStep
 from puma_uncertainty.suite.steps.velocity_profile import VelocityProfileStep
@@ -485,27 +484,31 @@ class Suite:
                     self._stop_process(own.name)
 
     def _pace(self, step: Step, node: Any) -> None:
-        """puma_sim's real_time_factor for ``step``: the run's (0 = as fast as possible), capped by the
-        step's ``max_real_time_factor`` (None: any pace works for its client)."""
+        """puma_sim's real_time_factor for ``step``: the run's (0 = as fast as possible)."""
         if "puma_sim" not in self.processes or "puma_sim" not in step.nodes:
             return
+        from puma_uncertainty.clients.puma_sim import PumaSimClient
+
         wanted = float(self.config.options.get("real_time_factor", 0.0))
-        cap = getattr(step, "max_real_time_factor", None)
-        if cap is not None and float(cap) > 0.0:
-            wanted = float(cap) if wanted <= 0.0 else min(wanted, float(cap))
         current = self.data["nodes"]["puma_sim"]["parameters"].get("real_time_factor")
         same = current is not None and float(current) == wanted
         if same and not self._root_paused:
             return
         # paused while the pace changes: puma_sim re-anchors its clock on (un)pause, and a new
         # factor read against the old anchor can make its simulation thread sleep for minutes
-        set_paused(node, "/puma_sim", True)
+        sim = PumaSimClient(node, "/puma_sim", timeout=30.0)
         try:
-            if not same:
-                set_parameters(node, "/puma_sim", {"real_time_factor": wanted})
+            sim.set_paused(True)
+            try:
+                if not same:
+                    sim.set_parameters({"real_time_factor": wanted})
+            finally:
+                sim.set_paused(False)
+                self._root_paused = False
+        except RuntimeError as error:
+            raise SuiteError(str(error)) from None
         finally:
-            set_paused(node, "/puma_sim", False)
-            self._root_paused = False
+            sim.close()
         self.data["nodes"]["puma_sim"]["parameters"]["real_time_factor"] = wanted
         self.data["experiments"][step.name]["real_time_factor"] = wanted
         self.log(f"puma_sim real_time_factor = {wanted:g} for {step.name}")

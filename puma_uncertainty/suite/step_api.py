@@ -128,27 +128,6 @@ class ClientStep:
         raise NotImplementedError
 
 
-def _call(node: Any, srv_type: Any, service: str, request: Any, timeout: float) -> Any:
-    """One call of ``service`` through a client of its own on ``node`` (spun by another thread)."""
-    from puma_uncertainty.ros.service_call import ServiceCallError, call_service
-
-    client = node.create_client(srv_type, service)
-    try:
-        return call_service(client, request, timeout)
-    except ServiceCallError as error:
-        raise SuiteError(str(error)) from None
-    finally:
-        node.destroy_client(client)
-
-
-def call_trigger(node: Any, service: str, timeout: float = 60.0) -> tuple[bool, str]:
-    """Call a std_srvs/Trigger service from ``node`` (spun by another thread): (success, message)."""
-    from std_srvs.srv import Trigger
-
-    response = _call(node, Trigger, service, Trigger.Request(), timeout)
-    return bool(response.success), str(response.message)
-
-
 class LatestMessage:
     """Keeps the latest message of a topic (a subscription on the suite's node)."""
 
@@ -182,27 +161,6 @@ class LatestMessage:
 def sim_parameters(options: Mapping[str, Any]) -> dict[str, Any]:
     """puma_sim's overrides of a run: its seed and pace."""
     return {"seed": int(options["seed"]), "real_time_factor": float(options.get("real_time_factor", 1.0))}
-
-
-def set_paused(node: Any, sim: str, paused: bool, timeout: float = 30.0) -> None:
-    """puma_sim's ``~/set_paused`` (std_srvs/SetBool)."""
-    from std_srvs.srv import SetBool
-
-    response = _call(node, SetBool, f"{sim}/set_paused", SetBool.Request(data=paused), timeout)
-    if not response.success:
-        raise SuiteError(f"{sim}/set_paused({paused}) failed: {response.message}")
-
-
-def set_parameters(node: Any, target: str, values: Mapping[str, Any], timeout: float = 30.0) -> None:
-    """Set parameters of node ``target`` (e.g. ``/planner``) through its set_parameters service."""
-    from rcl_interfaces.srv import SetParameters
-
-    from puma_uncertainty.ros.parameter_client import refusals, set_parameters_request
-
-    response = _call(node, SetParameters, f"{target}/set_parameters", set_parameters_request(values), timeout)
-    refused = refusals(values, response)
-    if refused:
-        raise SuiteError(f"{target} refused parameters {dict(values)}: {refused}")
 
 
 @dataclass(frozen=True)

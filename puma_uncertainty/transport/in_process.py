@@ -6,7 +6,8 @@ overridden by ``parameters``) and drives it with the node's own stepping
 take effect as the node applies them, and the streams are the readings the node would publish,
 stamped as ROS stamps carry them.  A protocol, a seed and a world draw give the same outcome here
 as through puma_sim.  Cheap to make (one pybullet DIRECT world, no threads) and seedable per trial
-(:meth:`reset` with a seed, e.g. :func:`trial_seed` of a campaign seed and a trial index).
+(:meth:`reset` with a seed, e.g. :func:`~puma_uncertainty.protocols.simulator.trial_seed` of a
+campaign seed and a trial index).
 """
 from __future__ import annotations
 
@@ -17,14 +18,9 @@ from puma_uncertainty.protocols.simulator import STREAMS, Sample, SimStatus, sta
 from puma_uncertainty.sim.simulation import PumaSimulation
 from puma_uncertainty.transport.stepping import SimStepper, Tick
 
-__all__ = ["InProcessSim", "trial_seed"]
+__all__ = ["InProcessSim"]
 
 RATES = ("publish_rate", "joint_state_rate", "clock_rate")
-
-
-def trial_seed(campaign_seed: int, index: int) -> int:
-    """A simulator seed for trial ``index`` of a campaign: independent of the order trials run in."""
-    return int((1_000_003 * int(campaign_seed) + 7919 * int(index) + 1) % (2 ** 31 - 1))
 
 
 class InProcessSim:

@@ -1,9 +1,9 @@
 """What puma_sim does to its simulation between ticks, ROS-free: the node and the in-process transport.
 
 :class:`SimStepper` holds a :class:`~puma_uncertainty.sim.simulation.PumaSimulation` and applies
-commands (a stamp <= 0 means now and drops the queue), parameter changes and resets exactly as
-``nodes/puma_sim.py`` does, and steps it from one publishing boundary to the next (the least
-common boundary of ``publish_rate``, ``joint_state_rate`` and ``clock_rate``), reading the
+commands (a stamp <= 0 means now and drops the queue), parameter changes and resets (on the grid
+of the control and reading ticks, :meth:`SimStepper.reset`) exactly as ``nodes/puma_sim.py``
+does, and steps it from one publishing boundary to the next (the least common boundary of ``publish_rate``, ``joint_state_rate`` and ``clock_rate``), reading the
 measured and true state at each publishing tick: the sensor and guard see the same readings,
 in the same order, whoever drives it.  So a protocol run through ROS and in process gives the
 same numbers by construction.
@@ -82,6 +82,7 @@ class SimStepper:
         sim = self.sim
         self.requests += 1
         config = self._config_from(values)
+        sim.step(-sim.step_count % self._reset_grid())
         seed_changed = config.seed != sim.config.seed
         previous = sim.config
         sim.config = config
@@ -98,6 +99,14 @@ class SimStepper:
         self.resets += 1
         self.reset_time = sim.time
         return True, f"reset at t = {sim.time:.6f} s"
+
+    def _reset_grid(self) -> int:
+        """Physics steps a reset falls on a multiple of: the same phase of the control ticks and of the
+        readings (pose and wrench; joint states when they come between them) whenever it comes,
+        so that a trial does not depend on when the node was paused (at any publishing tick)."""
+        control = int(round(self.sim.control_period / self.sim.dt))
+        dec_pub, dec_js, _ = self.decimations
+        return math.lcm(control, dec_pub, 1 if dec_js % dec_pub == 0 else dec_js)
 
     def status(self, paused: bool) -> SimStatus:
         sim = self.sim

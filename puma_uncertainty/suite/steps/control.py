@@ -197,7 +197,8 @@ class ControlStep(ClientStep):
 
     # ------------------------------------------------------------------ running
     def run(self, context: Context) -> StepResult:
-        from puma_uncertainty.clients.control import ControlUncertaintyClient, save_commanded
+        from puma_uncertainty.clients.control import ControlUncertaintyClient
+        from puma_uncertainty.protocols.control_lines import save_commanded
 
         protocol = self.protocol(context.options)
         lines = protocol.lines()
@@ -217,8 +218,7 @@ class ControlStep(ClientStep):
         # long-lived service clients: a response to a client created just before its call can be
         # lost while the server has not matched it yet
         clients = {ns: ControlUncertaintyClient(
-            context.node, sim_name=f"{ns}/puma_sim", cmd_vel_topic=f"/{ns}/cmd_vel",
-            trajectory_topic=f"/{ns}/joint_trajectory", clock_topic=f"/{ns}/clock", spin=time.sleep)
+            context.node, sim_name=f"{ns}/puma_sim", cmd_vel_topic=f"/{ns}/cmd_vel", spin=time.sleep)
             for ns in spaces}
         fitters = {ns: context.node.create_client(Trigger, f"/{ns}/uncertainty_estimator/fit") for ns in spaces}
         # a star's first poses reach only the readers the simulator has matched by then: the
@@ -331,14 +331,15 @@ class ControlStep(ClientStep):
         A ``~/fit`` saves them; its request can overtake poses still queued in a busy estimator, so
         the step asks again until the last pose of the last star is in.
         """
+        from puma_uncertainty.ros.service_call import ServiceCallError, call_service
+
         path = context.data_dir(self.name) / f"{ns}_samples.npz"
         deadline = time.monotonic() + timeout
         while True:
-            if fitter.wait_for_service(timeout_sec=10.0):
-                future = fitter.call_async(fitter.srv_type.Request())
-                answered = time.monotonic() + 20.0
-                while not future.done() and time.monotonic() < answered:
-                    time.sleep(0.02)  # not answered: asked again below (a lost response)
+            try:
+                call_service(fitter, fitter.srv_type.Request(), 20.0)
+            except ServiceCallError:
+                pass   # no answer (a lost response): asked again below
             if path.is_file():
                 arrays = self._load_samples(path)
                 if arrays[2].size and float(arrays[2].max()) >= t_last - 1e-6:

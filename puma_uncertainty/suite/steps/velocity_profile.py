@@ -10,8 +10,7 @@ import numpy as np
 
 from puma_uncertainty.figures.velocity_profile import figure_planned_trials
 from puma_uncertainty.suite.processes import node_params_file, read_params_file
-from puma_uncertainty.suite.step_api import (ClientStep, Context, LatestMessage, StepResult, SuiteError, call_trigger,
-                                             set_parameters, sim_parameters)
+from puma_uncertainty.suite.step_api import ClientStep, Context, LatestMessage, StepResult, sim_parameters
 from puma_uncertainty.velocity_profile.success_map import parse_frame_id
 
 
@@ -54,22 +53,19 @@ class VelocityProfileStep(ClientStep):
         from geometry_msgs.msg import PoseStamped
 
         from puma_uncertainty.ros.qos import SENSOR_STREAM
-        from puma_uncertainty.ros.sim_answers import answer_time
 
         truth = LatestMessage(context.node, PoseStamped, "/ground_truth/tool_pose", SENSOR_STREAM)
         try:
             truth.wait_newer(0, timeout)  # matched before the reset: its first pose after it is not missed
-            ok, message = call_trigger(context.node, "/puma_sim/reset")
-            if not ok:
-                raise SuiteError(f"/puma_sim/reset failed: {message}")
-            t_reset = answer_time(message)
+            t_reset = client.sim.reset()
+            client.sim.set_paused(False)
             deadline = time.monotonic() + timeout
             seen = truth.count
             while True:
                 msg = truth.wait_newer(seen, max(0.1, deadline - time.monotonic()))
                 seen = truth.count
                 t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-                if t_reset is None or t >= t_reset - 1e-9:
+                if t >= t_reset - 1e-9:
                     break
         finally:
             truth.close()
@@ -85,6 +81,7 @@ class VelocityProfileStep(ClientStep):
         from std_msgs.msg import Float64
 
         from puma_uncertainty.clients.velocity_profile import VelocityProfileClient
+        from puma_uncertainty.ros.parameter_client import set_remote_parameters
 
         from puma_uncertainty.protocols.velocity_profile import TrialProtocol, summarize
         from puma_uncertainty.ros.qos import LATCHED
@@ -107,7 +104,7 @@ class VelocityProfileStep(ClientStep):
             # the nominal contact point: straight down onto the nominal table top
             goal = np.array([p.x, p.y, float(sim.get("table_height", p.z - 0.1))])
             for method in self.methods:
-                set_parameters(context.node, "/planner", {VP + "method": method})
+                set_remote_parameters(context.node, "/planner", {VP + "method": method})
                 seen_psi, seen_map = psi.count, maps.count
                 profile, direction = client.plan(goal, start)
                 predicted = float(psi.wait_newer(seen_psi, 30.0).data)
@@ -150,7 +147,8 @@ class VelocityProfileStep(ClientStep):
 
 def success_map_image(smap: Any) -> tuple[np.ndarray, tuple[float, float, float, float]] | None:
     """The planner's ``~/success_map`` (sensor_msgs/Image, 32FC1, its frame_id naming the axes'
-    ranges, :func:`~puma_uncertainty.velocity_profile.success_map.parse_frame_id`) as (values, extent); None when it cannot be read."""
+    ranges, :func:`~puma_uncertainty.velocity_profile.success_map.parse_frame_id`) as (values, extent);
+    None when it cannot be read."""
     try:
         values = np.frombuffer(bytes(smap.data), dtype=np.float32).reshape(smap.height, smap.width)
         (s0, s1), (v0, v1) = parse_frame_id(smap.header.frame_id)
