@@ -94,14 +94,26 @@ class SimHarness:
         ones too; on a loaded machine the client's callbacks can lag the simulation a while)."""
         self.wait_for(lambda: self.sim_time >= t, timeout)
         time.sleep(0.05)
+        self.wait_received(lambda name: t, timeout)
 
+    def wait_received(self, due: Any, timeout: float = 60.0) -> None:
+        """Until each recorded topic that has delivered anything delivered its message stamped
+        ``due(topic)`` [s] (a reliable stream delivers in order: all earlier ones too)."""
         def latest(msg: Any) -> float:
             return to_seconds(msg.clock if isinstance(msg, Clock) else msg.header.stamp)
 
         def caught_up() -> bool:
             with self.lock:
-                return all(latest(msgs[-1]) >= t - 1e-9 for msgs in self.messages.values() if msgs)
+                return all(latest(msgs[-1]) >= due(name) - 1e-9 for name, msgs in self.messages.items() if msgs)
         self.wait_for(caught_up, timeout)
+
+    def last_published(self, name: str) -> float:
+        """The stamp [s] of the last message the (paused) node published on topic ``name``."""
+        rate = {"/clock": "clock_rate", "joint_states": "joint_state_rate",
+                "ground_truth/joint_states": "joint_state_rate"}.get(name, "publish_rate")
+        sim = self.node.sim
+        dec = int(round(sim.config.physics_rate / self.node.params[rate]))
+        return (sim.step_count // dec) * dec * sim.dt
 
     def call(self, client, request, timeout: float = 10.0):
         future = client.call_async(request)
@@ -109,8 +121,11 @@ class SimHarness:
         return future.result()
 
     def pause(self, paused: bool) -> None:
+        """Pause (then wait for the messages in flight when it paused) or resume."""
         result = self.call(self.pause_client, SetBool.Request(data=paused))
         assert result.success, result.message
+        if paused:
+            self.wait_received(self.last_published)
 
     def reset(self) -> None:
         result = self.call(self.reset_client, Trigger.Request())
