@@ -98,7 +98,7 @@ def _add_suite_options(parser: argparse.ArgumentParser) -> None:
                        help=f"Monte-Carlo points of eq. 13 (default {D['peg_in_hole_samples']})")
     parser.add_argument("--real-time-factor", type=_non_negative_float, default=None,
                         help=f"simulated seconds per wall second, 0 = as fast as possible (default "
-                        f"{D['real_time_factor']:g}; a step whose client needs a pace caps it)")
+                        f"{D['real_time_factor']:g})")
     parser.add_argument("--sims", type=_sims, default=D["sims"], metavar="N",
                         help=f"simulators (sim_0 ... sim_<N-1>) the control experiment's stars are spread over "
                         f"(default {D['sims']}); the numbers do not depend on N")

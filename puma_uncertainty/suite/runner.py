@@ -89,7 +89,7 @@ DEFAULT_OPTIONS: dict[str, Any] = {
     "peg_in_hole_trials": 1000,  # 2-D trials (core level, vectorised: a fraction of a second), per plan
     "peg_in_hole_samples": 200,
     "peg_in_hole_sim_trials": 30,  # on puma_sim
-    "real_time_factor": 0.0,  # as fast as possible (a step whose client needs a pace may cap it)
+    "real_time_factor": 0.0,  # as fast as possible
     "sims": 1,  # simulators the control experiment's stars are spread over (sim_0 ... sim_{N-1})
     "storage": "mcap",
     "record": True,
@@ -175,17 +175,7 @@ class Suite:
         env["ROS_DOMAIN_ID"] = str(choose_domain_id(env))
         os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID",)})
         apply_dds_profile()
-        self.data = {
-            "schema": RESULTS_SCHEMA,
-            "created_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-            "complete": False, "error": None, "wall_time_s": None,
-            "command": list(self.config.command), "options": dict(self.config.options),
-            "software": software_versions(),
-            "environment": {"ROS_DOMAIN_ID": env["ROS_DOMAIN_ID"], "PUMA_UNCERTAINTY_DDS": dds_mode,
-                            "host": platform.node()},
-            "nodes": {}, "bag": None,
-            "experiments": {s.name: {"status": "pending"} for s in self.config.steps},
-        }
+        self.data = self._new_data(env, dds_mode)
         error: str | None = None
         previous_term = signal.getsignal(signal.SIGTERM)
         restored_int = None
@@ -230,6 +220,25 @@ class Suite:
                 if main:
                     signal.signal(signal.SIGINT, previous_int if restored_int is None else restored_int)
                     signal.signal(signal.SIGTERM, previous_term)
+        return self._finish(error, start)
+
+    def _new_data(self, env: Mapping[str, str], dds_mode: str) -> dict[str, Any]:
+        """results.json before the run: what runs, where, with which software."""
+        return {
+            "schema": RESULTS_SCHEMA,
+            "created_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+            "complete": False, "error": None, "wall_time_s": None,
+            "command": list(self.config.command), "options": dict(self.config.options),
+            "software": software_versions(),
+            "environment": {"ROS_DOMAIN_ID": env["ROS_DOMAIN_ID"], "PUMA_UNCERTAINTY_DDS": dds_mode,
+                            "host": platform.node()},
+            "nodes": {}, "bag": None,
+            "experiments": {s.name: {"status": "pending"} for s in self.config.steps},
+        }
+
+    def _finish(self, error: str | None, start: float) -> tuple[Path, dict[str, Any]]:
+        """After the nodes stopped: the offline check, every step's status, results.json and the
+        report, the directory renamed to ``--out`` (or ``.incomplete``)."""
         self._offline_check()
         for entry in self.data["experiments"].values():
             if entry.get("status") == "pending":

@@ -197,13 +197,54 @@ class ControlStep(ClientStep):
 
     # ------------------------------------------------------------------ running
     def run(self, context: Context) -> StepResult:
-        from puma_uncertainty.clients.control import ControlUncertaintyClient
+        """The stars on the simulators (:meth:`_run_stars`), then one merged estimate, its results and figures."""
         from puma_uncertainty.protocols.control_lines import save_commanded
 
         protocol = self.protocol(context.options)
         lines = protocol.lines()
         spaces = namespaces(int(context.options.get("sims", 1)))
         context.progress.total(len(lines))
+        commanded, segments, samples, lines_wall = self._run_stars(context, protocol, lines, spaces)
+        commanded.sort(key=lambda c: c.line.index)
+        segments.sort(key=lambda s: s["keys"][0])
+        save_commanded(commanded, context.data_dir(self.name) / "commanded_lines.json")
+        missing = self.missing_poses(samples, segments, _stationary_window(protocol))
+        config = _estimator_config(context.node_parameters.get(f"{spaces[0]}/uncertainty_estimator", {}))
+        estimate, runs, data = self.merged_estimate(samples, segments, config)
+        from puma_uncertainty.ros.estimate_message import estimate_key_values
+
+        values = dict(estimate_key_values(estimate))
+        self._publish(context, estimate)
+        (context.data_dir(self.name) / "estimate.json").write_text(json.dumps(values, indent=1))
+        injected = self.injected(context.node_parameters.get(f"{spaces[0]}/puma_sim", {}))
+        results = estimate_results(values, injected)
+        # reproducible: each star's seed, lines and line starts relative to its reset [s]
+        results["stars"] = [{"seed": seg["seed"], "keys": list(seg["keys"]),
+                             "starts after reset [s]": [round(t - seg["t_base"], 9) for t in seg["starts"]],
+                             "duration [s]": round(seg["t_end"] - seg["t_base"], 9)} for seg in segments]
+        # bookkeeping, not results: wall-clock figures and the absolute simulation times of the stars
+        # (they depend on how long each simulator ran before, and --sims N on which one was free)
+        results["timing"] = {"lines wall time [s]": round(lines_wall, 3),
+                             "lines per second (wall)": round(len(lines) / max(lines_wall, 1e-9), 3),
+                             "segments": segments}
+        results["details"].update({
+            "lines": len(lines), "directions": protocol.n_directions, "places": [p[0] for p in protocol.places],
+            "runs": protocol.n_runs, "line length [m]": protocol.length, "speed [m/s]": protocol.speed,
+            "move time [s]": protocol.move_time, "settle [s]": protocol.settle, "hold [s]": protocol.hold,
+            "simulators": len(spaces), "poses missing": missing,
+            "injected quantization [m]": injected["quantization"],
+            "injected sigma_c without quantization [m]": injected["sigma_c (without quantization)"]})
+        figures = self.figures(context, values, results, runs, data, estimate)
+        c, m = results["sigma_c"]["estimate"], results["sigma_m"]["estimate"]
+        headline = (f"sigma_c={c:.3g} m, sigma_m={m:.3g} m^0.5 from {len(lines)} lines on {len(spaces)} "
+                    f"simulator{'s' if len(spaces) > 1 else ''}; model {values.get('model_accepted')}")
+        return StepResult(results=results, figures=figures, headline=headline)
+
+    def _run_stars(self, context: Context, protocol: Any, lines: Sequence[Any], spaces: Sequence[str]) -> tuple:
+        """Every star on whichever simulator of ``spaces`` is free, each from its reset and seed;
+        (commanded lines, segments, each simulator's samples from its estimator, wall time [s])."""
+        from puma_uncertainty.clients.control import ControlUncertaintyClient
+
         work: queue.Queue = queue.Queue()
         for star in stars(lines):
             work.put(star)
@@ -290,40 +331,7 @@ class ControlStep(ClientStep):
                 clients[ns].close()
                 context.node.destroy_client(fitters[ns])
                 statuses[ns].close()
-        commanded.sort(key=lambda c: c.line.index)
-        segments.sort(key=lambda s: s["keys"][0])
-        save_commanded(commanded, context.data_dir(self.name) / "commanded_lines.json")
-        missing = self.missing_poses(samples, segments, _stationary_window(protocol))
-        config = _estimator_config(context.node_parameters.get(f"{spaces[0]}/uncertainty_estimator", {}))
-        estimate, runs, data = self.merged_estimate(samples, segments, config)
-        from puma_uncertainty.ros.estimate_message import estimate_key_values
-
-        values = dict(estimate_key_values(estimate))
-        self._publish(context, estimate)
-        (context.data_dir(self.name) / "estimate.json").write_text(json.dumps(values, indent=1))
-        injected = self.injected(context.node_parameters.get(f"{spaces[0]}/puma_sim", {}))
-        results = estimate_results(values, injected)
-        # reproducible: each star's seed, lines and line starts relative to its reset [s]
-        results["stars"] = [{"seed": seg["seed"], "keys": list(seg["keys"]),
-                             "starts after reset [s]": [round(t - seg["t_base"], 9) for t in seg["starts"]],
-                             "duration [s]": round(seg["t_end"] - seg["t_base"], 9)} for seg in segments]
-        # bookkeeping, not results: wall-clock figures and the absolute simulation times of the stars
-        # (they depend on how long each simulator ran before, and --sims N on which one was free)
-        results["timing"] = {"lines wall time [s]": round(lines_wall, 3),
-                             "lines per second (wall)": round(len(lines) / max(lines_wall, 1e-9), 3),
-                             "segments": segments}
-        results["details"].update({
-            "lines": len(lines), "directions": protocol.n_directions, "places": [p[0] for p in protocol.places],
-            "runs": protocol.n_runs, "line length [m]": protocol.length, "speed [m/s]": protocol.speed,
-            "move time [s]": protocol.move_time, "settle [s]": protocol.settle, "hold [s]": protocol.hold,
-            "simulators": len(spaces), "poses missing": missing,
-            "injected quantization [m]": injected["quantization"],
-            "injected sigma_c without quantization [m]": injected["sigma_c (without quantization)"]})
-        figures = self.figures(context, values, results, runs, data, estimate)
-        c, m = results["sigma_c"]["estimate"], results["sigma_m"]["estimate"]
-        headline = (f"sigma_c={c:.3g} m, sigma_m={m:.3g} m^0.5 from {len(lines)} lines on {len(spaces)} "
-                    f"simulator{'s' if len(spaces) > 1 else ''}; model {values.get('model_accepted')}")
-        return StepResult(results=results, figures=figures, headline=headline)
+        return commanded, segments, samples, lines_wall
 
     def _collect(self, context: Context, fitter: Any, ns: str, t_last: float, timeout: float = 120.0) -> tuple:
         """The samples of ``ns``'s estimator once it has every pose up to ``t_last`` [s, that sim's clock].
