@@ -206,3 +206,30 @@ def test_topics_types_and_rates(harness):
     assert h.received("wrist_wrench")[-1].header.frame_id == "ft_sensor"
     js = h.received("joint_states")[-1]
     assert list(js.name) == [f"joint_{i}" for i in range(1, 7)] and len(js.effort) == 6
+
+
+def test_status_gives_the_state_as_data(harness):
+    """~/status (latched): paused, the queue while paused, each reset's time, the guard's trip."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    from puma_uncertainty.protocols.simulator import SimStatus
+    from puma_uncertainty.ros.qos import LATCHED
+    from puma_uncertainty.ros.status import key_values
+
+    h = harness(topics=("wrist_wrench",), real_time_factor=5.0, start_paused=True)
+    seen: list[SimStatus] = []
+    h.client.create_subscription(DiagnosticArray, "puma_sim/status",
+                                 lambda m: seen.append(SimStatus.from_key_values(key_values(m))), LATCHED)
+    h.wait_for(lambda: bool(seen), 10.0)
+    assert seen[-1].paused and seen[-1].queued == 0 and seen[-1].resets == 0
+    for k in range(3):
+        h.send_velocity([0.0, 0.0, 0.01], stamp=0.2 + 0.1 * k)
+    h.wait_for(lambda: seen[-1].queued == 3, 10.0)   # published as the commands arrive, paused
+    h.pause(False)
+    h.wait_for(lambda: not seen[-1].paused, 10.0)
+    h.wait_sim(0.3)
+    h.reset()
+    h.wait_for(lambda: seen[-1].resets == 1, 10.0)
+    status = seen[-1]
+    assert status.reset_time == status.sim_time and status.queued == 0 and not status.guard_tripped
+    assert status.reset_time == pytest.approx(h.sim_time, abs=0.2) and status.requests >= 2

@@ -263,6 +263,16 @@ class PegTrial:
     settle: float = 0.25
     resend: float = 0.25
 
+    def __post_init__(self) -> None:
+        for name in ("stuck_window", "stuck_eps", "goal_tol", "lead", "approach_time", "resend"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name}={value!r}: must be finite and > 0")
+        if not (math.isfinite(self.settle) and self.settle >= 0):
+            raise ValueError(f"settle={self.settle!r}: must be finite and >= 0 [s]")
+        if self.hold_moves < 0:
+            raise ValueError(f"hold_moves={self.hold_moves!r}: must be >= 0")
+
     def run(self, sim: Simulator, index: int, scene: Scene, model: PegModel, q0: np.ndarray,
             directions: np.ndarray, seed: int | None = None) -> TrialRecord:
         """One trial from the drawn start ``q0`` (plan units) on ``sim`` (``seed``: the simulator's
