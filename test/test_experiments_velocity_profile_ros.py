@@ -1,5 +1,5 @@
 """The velocity-profile experiment THROUGH ROS: puma_sim and planner as child processes, the
-client of :mod:`puma_uncertainty.experiments.velocity_profile_client`.
+client of :mod:`puma_uncertainty.clients.velocity_profile`.
 
 1. the impact model of config/planner.yaml (calibrated through the node, see its comment)
    predicts the peak wrist force at held-out speeds: the standardized peaks have mean 0 within
@@ -21,12 +21,12 @@ from scipy import stats
 
 pytest.importorskip("rclpy")
 pytest.importorskip("pybullet")
-from puma_uncertainty.experiments.processes import node_params_file, read_params_file  # noqa: E402
-from puma_uncertainty.experiments.suite import set_parameters  # noqa: E402
-from puma_uncertainty.experiments.velocity_profile import TrialProtocol  # noqa: E402
-from puma_uncertainty.experiments.velocity_profile_client import (VelocityProfileClient, measure_impacts,  # noqa: E402
+from puma_uncertainty.suite.processes import node_params_file, read_params_file  # noqa: E402
+from puma_uncertainty.ros.parameter_client import set_remote_parameters  # noqa: E402
+from puma_uncertainty.protocols.velocity_profile import TrialProtocol  # noqa: E402
+from puma_uncertainty.clients.velocity_profile import (VelocityProfileClient, measure_impacts,  # noqa: E402
                                                                   run_trials)
-from puma_uncertainty.experiments.velocity_profile_ros import (CALIBRATION, CALIBRATION_SPEEDS, DISTANCE,  # noqa: E402
+from puma_uncertainty.suite.calibrate_impact import (CALIBRATION, CALIBRATION_SPEEDS, DISTANCE,  # noqa: E402
                                                                ros_session)
 from puma_uncertainty.velocity_profile.impact import ImpactModel  # noqa: E402
 
@@ -61,7 +61,7 @@ def test_calibrated_impact_model_predicts_held_out_speeds(session):
     model = yaml_model()
     assert min(CALIBRATION_SPEEDS) < min(HELD_OUT) and max(HELD_OUT) < max(CALIBRATION_SPEEDS)
     # a 1 mm table scatter: the contact at every phase of the control and publishing loops
-    set_parameters(session.node, "/puma_sim", {"sigma_w0": 0.001})
+    set_remote_parameters(session.node, "/puma_sim", {"sigma_w0": 0.001})
     client = VelocityProfileClient(session.node, CALIBRATION, ADMITTANCE)
     try:
         data = measure_impacts(client, HELD_OUT, HELD_OUT_REPS, DISTANCE)
@@ -82,7 +82,7 @@ def test_calibrated_impact_model_predicts_held_out_speeds(session):
 
 
 def test_trials_through_ros_agree_with_predicted_success(session):
-    set_parameters(session.node, "/puma_sim", {"sigma_w0": SIGMA_W0})
+    set_remote_parameters(session.node, "/puma_sim", {"sigma_w0": SIGMA_W0})
     client = VelocityProfileClient(session.node, PROTOCOL, ADMITTANCE)
     try:
         start = client.home_pose()

@@ -94,14 +94,26 @@ class SimHarness:
         ones too; on a loaded machine the client's callbacks can lag the simulation a while)."""
         self.wait_for(lambda: self.sim_time >= t, timeout)
         time.sleep(0.05)
+        self.wait_received(lambda name: t, timeout)
 
+    def wait_received(self, due: Any, timeout: float = 60.0) -> None:
+        """Until each recorded topic that has delivered anything delivered its message stamped
+        ``due(topic)`` [s] (a reliable stream delivers in order: all earlier ones too)."""
         def latest(msg: Any) -> float:
             return to_seconds(msg.clock if isinstance(msg, Clock) else msg.header.stamp)
 
         def caught_up() -> bool:
             with self.lock:
-                return all(latest(msgs[-1]) >= t - 1e-9 for msgs in self.messages.values() if msgs)
+                return all(latest(msgs[-1]) >= due(name) - 1e-9 for name, msgs in self.messages.items() if msgs)
         self.wait_for(caught_up, timeout)
+
+    def last_published(self, name: str) -> float:
+        """The stamp [s] of the last message the (paused) node published on topic ``name``."""
+        rate = {"/clock": "clock_rate", "joint_states": "joint_state_rate",
+                "ground_truth/joint_states": "joint_state_rate"}.get(name, "publish_rate")
+        sim = self.node.sim
+        dec = int(round(sim.config.physics_rate / self.node.params[rate]))
+        return (sim.step_count // dec) * dec * sim.dt
 
     def call(self, client, request, timeout: float = 10.0):
         future = client.call_async(request)
@@ -109,8 +121,11 @@ class SimHarness:
         return future.result()
 
     def pause(self, paused: bool) -> None:
+        """Pause (then wait for the messages in flight when it paused) or resume."""
         result = self.call(self.pause_client, SetBool.Request(data=paused))
         assert result.success, result.message
+        if paused:
+            self.wait_received(self.last_published)
 
     def reset(self) -> None:
         result = self.call(self.reset_client, Trigger.Request())
@@ -191,3 +206,30 @@ def test_topics_types_and_rates(harness):
     assert h.received("wrist_wrench")[-1].header.frame_id == "ft_sensor"
     js = h.received("joint_states")[-1]
     assert list(js.name) == [f"joint_{i}" for i in range(1, 7)] and len(js.effort) == 6
+
+
+def test_status_gives_the_state_as_data(harness):
+    """~/status (latched): paused, the queue while paused, each reset's time, the guard's trip."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    from puma_uncertainty.protocols.simulator import SimStatus
+    from puma_uncertainty.ros.qos import LATCHED
+    from puma_uncertainty.ros.status import key_values
+
+    h = harness(topics=("wrist_wrench",), real_time_factor=5.0, start_paused=True)
+    seen: list[SimStatus] = []
+    h.client.create_subscription(DiagnosticArray, "puma_sim/status",
+                                 lambda m: seen.append(SimStatus.from_key_values(key_values(m))), LATCHED)
+    h.wait_for(lambda: bool(seen), 10.0)
+    assert seen[-1].paused and seen[-1].queued == 0 and seen[-1].resets == 0
+    for k in range(3):
+        h.send_velocity([0.0, 0.0, 0.01], stamp=0.2 + 0.1 * k)
+    h.wait_for(lambda: seen[-1].queued == 3, 10.0)   # published as the commands arrive, paused
+    h.pause(False)
+    h.wait_for(lambda: not seen[-1].paused, 10.0)
+    h.wait_sim(0.3)
+    h.reset()
+    h.wait_for(lambda: seen[-1].resets == 1, 10.0)
+    status = seen[-1]
+    assert status.reset_time == status.sim_time and status.queued == 0 and not status.guard_tripped
+    assert status.reset_time == pytest.approx(h.sim_time, abs=0.2) and status.requests >= 2

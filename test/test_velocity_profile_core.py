@@ -187,7 +187,7 @@ def test_heteroscedastic_calibration_scatter_ratio_is_one_and_holds_on_held_out_
 
 
 def test_core_trials_count_a_start_in_contact_as_no_success():
-    from puma_uncertainty.experiments.velocity_profile import simulate_trials
+    from puma_uncertainty.protocols.velocity_profile import simulate_trials
     h = 1e-3
     s = h * np.arange(301)
     v = np.minimum.reduce([np.sqrt(2.0 * s), np.full_like(s, 0.01), np.sqrt(2.0 * (s[-1] - s))])
