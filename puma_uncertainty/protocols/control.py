@@ -7,21 +7,22 @@ of three places of the workspace (near its inner boundary, in the middle, near i
 boundary), ``n_runs`` times each: 16 x 3 x 15 = 720 lines by default.  Every count, the length and
 the speed are parameters.
 
-Any arm: ``arm`` (an :class:`~puma_uncertainty.robot.arms.ArmSpec`, None = the PUMA-560 with its DH
-model) chooses the joints; :meth:`ControlUncertaintyProtocol.for_arm` takes the arm's own three start
+Any arm: ``arm`` (an :class:`~puma_uncertainty.robot.arm_spec.ArmSpec`, None = the PUMA-560)
+chooses the joints; :meth:`ControlUncertaintyProtocol.for_arm` takes the arm's own three start
 positions (:attr:`ArmSpec.start_positions`: on the plane of its home tool tip, inside its tool-down
-workspace) and its tool-down orientation, and the start configurations come from
-:class:`~puma_uncertainty.robot.arm_kinematics.ArmKinematics` (IK continued from the arm's home, so
-every line of a place starts on home's branch); :func:`check_reachable` then uses
+workspace) and its tool-down orientation.  The start configurations and :func:`check_reachable`
+go through one kinematics interface (:func:`~puma_uncertainty.robot.arm_kinematics.kinematics_for`:
+the DH model for the PUMA-560, pybullet for any other arm; IK continued from the arm's home, so
+every line of a place starts on home's branch), and :func:`check_reachable` uses
 :func:`~puma_uncertainty.robot.arm_kinematics.check_lines` (smallest singular value of the tool
-Jacobian, valid for 7 joints too, instead of |det J|).
+Jacobian, valid for 7 joints too).
 
 The PUMA's places are tool0 positions reached with the tool pointing straight down (tool z = -base z),
-at 0.5 m above the mounting surface (puma_sim's home has tool0 at about (0.596, -0.150, 0.468) m), on the line y = -0.15005 m (the shoulder offset): 0.50, 0.60
-and 0.70 m out.  Over the whole star of lines around each of them the arm stays inside its joint
-limits and away from singularities (|det J| >= 0.02, above the kinematics' damping threshold), so
-a resolved-rate controller tracks the commanded lines; :func:`check_reachable` verifies it with
-the IK.
+at 0.5 m above the mounting surface (puma_sim's home has tool0 at about (0.596, -0.150, 0.468) m), on
+the line y = -0.15005 m (the shoulder offset): 0.50, 0.60 and 0.70 m out.  Over the whole star of
+lines around each of them the arm stays inside its joint limits and away from singularities, so a
+resolved-rate controller tracks the commanded lines (smallest singular values 0.205, 0.176, 0.090
+against the check's 0.02).
 
 Timeline of one line (sim time, s): move to the start pose (``move_time``), wait ``settle``,
 hold still for ``hold`` (the stationary measurements averaged into the start point), move at
@@ -42,11 +43,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from puma_uncertainty.estimation.crossings import INCH, CrossingResult, crossings_from_paths
-from puma_uncertainty.robot.arms import START_LABELS, ArmSpec
+from puma_uncertainty.robot import puma560
+from puma_uncertainty.robot.arm_kinematics import check_lines, kinematics_for
+from puma_uncertainty.robot.arm_spec import START_LABELS, ArmSpec
 from puma_uncertainty.uncertainty.control import ControlModel, UniformConeModel
 from puma_uncertainty.uncertainty.sensor import SensorModel
 
-TOOL_DOWN = np.diag([-1.0, 1.0, -1.0])
+TOOL_DOWN = np.array(puma560.TOOL_DOWN)
 """tool0 orientation with the tool pointing straight down (base frame): Ry(pi), as puma_sim's home."""
 
 DEFAULT_PLACES: tuple[tuple[str, tuple[float, float, float]], ...] = (
@@ -74,15 +77,10 @@ def _spec(arm: ArmSpec | str | None) -> ArmSpec | None:
         from puma_uncertainty.robot.arms import resolve_arm
 
         arm = resolve_arm(arm)
-    if arm.catalogued and arm.name == "puma560" and arm.home == _puma_home():
+    if arm.catalogued and arm.name == "puma560" and arm.home == puma560.HOME:
         return None
     return arm
 
-
-def _puma_home() -> tuple[float, ...]:
-    from puma_uncertainty.robot.arms import KNOWN_ARMS
-
-    return tuple(KNOWN_ARMS["puma560"].home)
 
 NOISE_MODELS = ("sde", "uniform_cone")
 
@@ -189,30 +187,13 @@ class ControlUncertaintyProtocol:
 
     def start_configurations(self) -> list[np.ndarray]:
         """IK of each place with the tool pointing down (ValueError if one is unreachable)."""
-        if self.arm is not None:
-            return self._arm_start_configurations()
-        from puma_uncertainty.robot.kinematics import inverse_kinematics
-
         out = []
-        for name, p in self.places:
-            result = inverse_kinematics(np.asarray(p, dtype=float), TOOL_DOWN)
-            if not result.success:
-                raise ValueError(f"place {name!r} at {p} m is not reachable with the tool pointing down "
-                                 f"(IK position error {result.position_error:.3g} m)")
-            out.append(result.q)
-        return out
-
-    def _arm_start_configurations(self) -> list[np.ndarray]:
-        from puma_uncertainty.robot.arm_kinematics import ArmKinematics
-
-        assert self.arm is not None
-        out = []
-        with ArmKinematics(self.arm) as kin:
+        with kinematics_for(self.arm) as kin:
             for name, p in self.places:
                 result = kin.start_configuration(np.asarray(p, dtype=float), self.tool_down)
                 if not (result.success and kin.within_limits(result.q)):
-                    raise ValueError(f"place {name!r} at {p} m is not reachable by {self.arm.name} with the tool "
-                                     f"pointing down (IK position error {result.position_error:.3g} m)")
+                    raise ValueError(f"place {name!r} at {p} m is not reachable with the tool pointing down "
+                                     f"(IK position error {result.position_error:.3g} m)")
                 out.append(result.q)
         return out
 
@@ -230,45 +211,12 @@ class ControlUncertaintyProtocol:
         return out
 
 
-def check_reachable(protocol: ControlUncertaintyProtocol, n_points: int = 4,
-                    min_manipulability: float = 0.01) -> list[str]:
-    """Problems (empty when none) with reaching every line with the tool pointing down.
-
-    Samples ``n_points`` points along each direction of each place and solves the IK from the
-    place's start configuration; reports unreachable points, jumps of the solution (another arm
-    posture) and near-singular configurations.
-    """
-    if protocol.arm is not None:
-        return _check_arm_reachable(protocol)
-    from puma_uncertainty.robot.kinematics import inverse_kinematics, jacobian, manipulability
-
+def check_reachable(protocol: ControlUncertaintyProtocol) -> list[str]:
+    """Problems (empty when none) with reaching every line with the tool pointing down: each star
+    of lines checked by :func:`~puma_uncertainty.robot.arm_kinematics.check_lines` (reachable
+    points, no posture jump, smallest singular value of the tool Jacobian above its threshold)."""
     problems = []
-    for (name, start), q0 in zip(protocol.places, protocol.start_configurations()):
-        for angle in protocol.angles:
-            u = np.array([math.cos(angle), math.sin(angle), 0.0])
-            q = q0
-            for f in np.linspace(0.0, 1.0, n_points + 1)[1:]:
-                p = np.asarray(start) + f * protocol.length * u
-                result = inverse_kinematics(p, TOOL_DOWN, q0=q, restarts=0)
-                if not result.success:
-                    problems.append(f"{name}: {p.round(4).tolist()} unreachable pointing down")
-                    break
-                if np.max(np.abs(result.q - q)) > 0.5:
-                    problems.append(f"{name}: posture jump near {p.round(4).tolist()}")
-                w = manipulability(jacobian(result.q))
-                if w < min_manipulability:
-                    problems.append(f"{name}: near-singular (|det J| = {w:.3g}) at {p.round(4).tolist()}")
-                q = result.q
-    return problems
-
-
-def _check_arm_reachable(protocol: ControlUncertaintyProtocol) -> list[str]:
-    """check_reachable for an arm spec: every star of lines by ``arm_kinematics.check_lines``."""
-    from puma_uncertainty.robot.arm_kinematics import ArmKinematics, check_lines
-
-    assert protocol.arm is not None
-    problems = []
-    with ArmKinematics(protocol.arm) as kin:
+    with kinematics_for(protocol.arm) as kin:
         for name, start in protocol.places:
             result = check_lines(kin, start, protocol.tool_down, length=protocol.length,
                                  directions=protocol.n_directions)

@@ -57,8 +57,7 @@ import numpy as np
 
 from puma_uncertainty.paths import urdf_file
 from puma_uncertainty.robot.arm_kinematics import complete_spec
-# START_LABELS: for importers of robot.arms until they import it from robot.arm_spec.
-from puma_uncertainty.robot.arm_spec import START_LABELS, ArmSpec  # noqa: F401
+from puma_uncertainty.robot.arm_spec import ArmSpec
 from puma_uncertainty.robot import puma560 as P
 
 SENSOR_JOINT = "ft_sensor_joint"
