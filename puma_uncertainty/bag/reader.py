@@ -1,6 +1,9 @@
-"""Reading rosbag2 bags (MCAP or sqlite3, a bag directory or a bare .mcap/.db3 file).
+"""Reading bags: rosbag2 (MCAP or sqlite3, a bag directory or a bare .mcap/.db3 file) and ROS 1
+(``.bag``, through ``rosbags.rosbag1``).  ROS-free: rclpy is imported only by :func:`read_messages`.
 
-Messages are decoded with rclpy's own deserializer (``rclpy.serialization.deserialize_message``
+:func:`decode` gives rosbags' own message objects (the typestore of ROS 2 Jazzy, or ROS 1 Noetic
+for a ``.bag``; same field names as rclpy's classes), which is what the offline estimator reads.
+:func:`read_messages` gives rclpy messages, decoded with rclpy's own deserializer (``rclpy.serialization.deserialize_message``
 and the generated message classes), not with rosbags' decoder: rosbags rejects some valid
 messages that rclpy/Fast DDS produce (for instance a JointState with an empty array, where
 Fast DDS pads 4 bytes and rosbags allows 3).  rosbags is used only to read the raw records.
@@ -17,17 +20,32 @@ from collections.abc import Collection, Iterator
 from pathlib import Path
 from typing import Any
 
+from rosbags.rosbag1 import Reader as Reader1
+from rosbags.rosbag1 import ReaderError as ReaderError1
 from rosbags.rosbag2 import Reader, ReaderError
+from rosbags.typesys import Stores, get_typestore
 
 
 class BagReadError(ValueError):
     """The path is not a readable bag, or the bag lacks what was asked for."""
 
 
-def _open(path: str | os.PathLike[str]) -> Reader:
+def is_ros1(path: str | os.PathLike[str]) -> bool:
+    """A ROS 1 bag (a ``.bag`` file) rather than a rosbag2 one."""
+    return Path(path).suffix == ".bag" and Path(path).is_file()
+
+
+def _open(path: str | os.PathLike[str]) -> Any:
     bag = Path(path)
     if not bag.exists():
         raise FileNotFoundError(f"bag {str(bag)!r} does not exist")
+    if is_ros1(bag):
+        try:
+            reader1 = Reader1(bag)
+            reader1.open()
+        except (ReaderError1, OSError, KeyError, ValueError) as error:
+            raise BagReadError(f"bag {str(bag)!r} is not a readable ROS 1 bag: {error}") from None
+        return reader1
     if bag.is_dir() and not (bag / "metadata.yaml").is_file():
         raise BagReadError(f"bag {str(bag)!r} is not a rosbag2 bag: no metadata.yaml "
                            f"(not a bag, or a recording that was not finished)")
@@ -35,11 +53,12 @@ def _open(path: str | os.PathLike[str]) -> Reader:
         reader = Reader(bag)
         reader.open()
     except (ReaderError, FileNotFoundError, OSError, KeyError, ValueError) as error:
-        raise BagReadError(f"bag {str(bag)!r} is not a readable rosbag2 bag: {error}") from None
+        raise BagReadError(f"bag {str(bag)!r} is not a readable rosbag2 bag (nor a ROS 1 .bag): "
+                           f"{error}") from None
     return reader
 
 
-def _topic_table(reader: Reader) -> dict[str, tuple[str, int]]:
+def _topic_table(reader: Any) -> dict[str, tuple[str, int]]:
     table: dict[str, tuple[str, int]] = {}
     for connection in reader.connections:
         known = table.get(connection.topic)
@@ -92,7 +111,7 @@ def _check_topics(table: dict[str, tuple[str, int]], wanted: Collection[str] | N
     return set(wanted)
 
 
-def _prepare(path: str | os.PathLike[str], wanted: Collection[str] | None) -> tuple[Reader, list[Any]]:
+def _prepare(path: str | os.PathLike[str], wanted: Collection[str] | None) -> tuple[Any, list[Any]]:
     """The open reader and the connections to read, after checking ``wanted`` against the bag."""
     reader = _open(path)
     try:
@@ -103,7 +122,7 @@ def _prepare(path: str | os.PathLike[str], wanted: Collection[str] | None) -> tu
     return reader, [c for c in reader.connections if chosen is None or c.topic in chosen]
 
 
-def _raw_records(reader: Reader, connections: list[Any]) -> Iterator[tuple[str, str, int, bytes]]:
+def _raw_records(reader: Any, connections: list[Any]) -> Iterator[tuple[str, str, int, bytes]]:
     try:
         if not connections:
             return
@@ -145,6 +164,34 @@ def read_messages(path: str | os.PathLike[str], topics: Collection[str] | None =
             try:
                 msg = deserialize_message(data, classes[type_name])
             except Exception as error:  # rclpy raises plain exceptions from C
+                raise BagReadError(f"bag {str(path)!r}: topic {topic} at {t_ns} ns: cannot "
+                                   f"deserialize {type_name}: {error}") from None
+            yield topic, type_name, t_ns, msg
+
+    return generate()
+
+
+def decode(path: str | os.PathLike[str], topics: Collection[str] | None = None
+           ) -> Iterator[tuple[str, str, int, Any]]:
+    """``(topic, type name, t_ns, message)`` with rosbags' message objects, in the bag's time order.
+
+    ROS-free.  Same checks as :func:`read_raw`; a type the typestore does not know fails at the call.
+    """
+    ros1 = is_ros1(path)
+    store = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_JAZZY)
+    reader, connections = _prepare(path, topics)
+    unknown = sorted({c.msgtype for c in connections} - set(store.fielddefs))
+    if unknown:
+        reader.close()
+        raise BagReadError(f"bag {str(path)!r}: message type(s) {', '.join(unknown)} unknown to rosbags' "
+                           f"{'ROS 1' if ros1 else 'ROS 2 Jazzy'} typestore")
+    deserialize = store.deserialize_ros1 if ros1 else store.deserialize_cdr
+
+    def generate() -> Iterator[tuple[str, str, int, Any]]:
+        for topic, type_name, t_ns, data in _raw_records(reader, connections):
+            try:
+                msg = deserialize(data, type_name)
+            except Exception as error:  # rosbags raises assorted errors on a malformed record
                 raise BagReadError(f"bag {str(path)!r}: topic {topic} at {t_ns} ns: cannot "
                                    f"deserialize {type_name}: {error}") from None
             yield topic, type_name, t_ns, msg

@@ -1,49 +1,35 @@
-"""Estimate sigma_c and sigma_m from a rosbag2 bag (MCAP or sqlite3) recorded during the experiment.
+"""Estimate sigma_c and sigma_m from a bag (rosbag2 MCAP or sqlite3, or ROS 1), ROS-free.
 
-The bag's command topic (``geometry_msgs/TwistStamped``) and pose topic
-(``geometry_msgs/PoseWithCovarianceStamped`` as puma_sim's ``tool_pose``, or ``PoseStamped``) are
-fed to an :class:`~puma_uncertainty.estimation.estimator.UncertaintyEstimator` exactly as the live
-``uncertainty_estimator`` node feeds it: header stamps as times (a zero *command* stamp, "now",
-replaced by the bag's record time), messages in the bag's order.  Same samples, same estimate.
+The bag's commands (``TwistStamped`` or ``Twist``) and measured tool positions (``PoseWithCovarianceStamped``
+as puma_sim's ``tool_pose``, ``PoseStamped``, ``Odometry``, a transform in ``/tf`` with ``/tf_static``
+composed in, or ``JointState`` through a URDF; :mod:`.inputs`) are fed to an
+:class:`~puma_uncertainty.estimation.estimator.UncertaintyEstimator` as the live ``uncertainty_estimator``
+node feeds it: header stamps as times (a zero or missing *command* stamp, "now", replaced by the bag's
+record time), messages in the bag's order.  Same samples, same estimate.  Messages are decoded by
+rosbags (:func:`puma_uncertainty.bag.reader.decode`) and added in one block per stream.
+
+Topics not named are found by type (:func:`.inputs.choose_topic`): direct poses before /tf before
+joint states; two candidates of one kind are an error listing them.  A ``frame`` other than empty
+keeps only the messages in that frame (or with none) and is the root of the /tf chain.
 
 Errors (all ``ValueError`` but the first): :class:`FileNotFoundError` for a missing bag; a path that
 is not a bag; a topic not in it or of an unsupported type; no messages; a NaN/inf pose (unless
-``skip_invalid``); too few samples for a fit.
+``skip_invalid``); too few samples for a fit (:class:`EstimationError`).
 """
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+
+import numpy as np
 
 from puma_uncertainty.estimation.estimator import EstimationError, Estimate, EstimatorConfig, UncertaintyEstimator
+from puma_uncertainty.estimation.inputs import (COMMAND_TYPES, DERIVED_POSE_TYPES, JOINT_STATE, POSE_TYPES, TF,
+                                                TF_STATIC_TOPIC, JointForwardKinematics, TransformChain,
+                                                choose_topic, command_numbers, frame_of, pose_numbers)
 
-TWIST_TYPES = ("geometry_msgs/msg/TwistStamped",)
-POSE_TYPES = ("geometry_msgs/msg/PoseWithCovarianceStamped", "geometry_msgs/msg/PoseStamped")
-
-
-def _stamp(msg) -> float:
-    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-
-
-def command_numbers(msg, t_ns: int) -> tuple[float, tuple[float, float, float]]:
-    """(t, linear velocity) of a TwistStamped, as the node reads it.
-
-    A zero stamp means "now" (the timing contract): ``t_ns``, the receive time on the node's clock
-    (run the node with use_sim_time for simulation time) or the bag's record time.
-    """
-    v = msg.twist.linear
-    t = _stamp(msg)
-    return (t if t != 0.0 else t_ns * 1e-9), (v.x, v.y, v.z)
-
-
-def pose_numbers(msg, t_ns: int) -> tuple[float, tuple[float, float, float]]:  # noqa: ARG001
-    """(t, position) of a PoseWithCovarianceStamped or PoseStamped, as the node reads it.
-
-    The stamp is the measurement time, taken as it is: zero is simulation time 0, not "now".
-    """
-    pose = msg.pose.pose if hasattr(msg.pose, "pose") else msg.pose
-    p = pose.position
-    return _stamp(msg), (p.x, p.y, p.z)
+__all__ = ["BagSamples", "OfflineResult", "command_numbers", "estimate_from_bag", "load_bag", "pose_numbers",
+           "run_bag"]
 
 
 @dataclass(frozen=True)
@@ -51,63 +37,166 @@ class BagSamples:
     n_commands: int
     n_poses: int
     n_invalid: int
+    command_topic: str = ""
+    pose_topic: str = ""
+    command_type: str = ""
+    pose_type: str = ""
+    skipped: dict[str, int] = field(default_factory=dict)
+    """messages left out, by reason (another frame, a /tf transform off the chain, joints missing)"""
 
 
-def load_bag(estimator: UncertaintyEstimator, path: str | os.PathLike, command_topic: str = "cmd_vel",
-             pose_topic: str = "tool_pose", skip_invalid: bool = False) -> BagSamples:
-    """Feed ``estimator`` with the bag's commands and poses; see the module docstring for errors."""
-    from puma_uncertainty.bag.reader import topics as bag_topics
-    from puma_uncertainty.bag.reader import read_messages
+@dataclass(frozen=True)
+class InputOptions:
+    """How the measured positions are read (module docstring)."""
 
-    names = {"command_topic": _absolute(command_topic), "pose_topic": _absolute(pose_topic)}
-    table = bag_topics(path)  # FileNotFoundError / BagReadError (ValueError) for a missing or bad bag
-    resolved = {}
-    for role, name in names.items():
+    frame: str = ""
+    tool_frame: str = "tool0"
+    urdf: str = ""
+
+
+def _resolve(table: dict[str, tuple[str, int]], role: str, name: str | None, allowed: tuple[str, ...],
+             where: str, tiers: list[tuple[str, ...]]) -> str:
+    if not name:
+        match = choose_topic(role, table, tiers, where)
+    else:
+        name = _absolute(name)
         match = name if name in table else next((t for t in table if t.lstrip("/") == name.lstrip("/")), None)
         if match is None:
             have = ", ".join(sorted(table)) or "no topics"
-            raise ValueError(f"{role}={name!r} is not in bag {str(path)!r} (it has: {have})")
-        type_name, count = table[match]
-        allowed = TWIST_TYPES if role == "command_topic" else POSE_TYPES
-        if type_name not in allowed:
-            raise ValueError(f"{role}={match!r} in bag {str(path)!r} has type {type_name}, expected "
-                             f"{' or '.join(allowed)}")
-        if count == 0:
-            raise ValueError(f"{role}={match!r} in bag {str(path)!r} has no messages")
-        resolved[role] = match
-    n_c = n_p = n_bad = 0
-    for topic, _, t_ns, msg in read_messages(path, sorted(set(resolved.values()))):
-        if topic == resolved["command_topic"]:
+            raise ValueError(f"{role}={name!r} is not in {where} (it has: {have})")
+    type_name, count = table[match]
+    if type_name not in allowed:
+        raise ValueError(f"{role}={match!r} in {where} has type {type_name}, expected {' or '.join(allowed)}")
+    if count == 0:
+        raise ValueError(f"{role}={match!r} in {where} has no messages")
+    return match
+
+
+class _Stream:
+    """Rows of one stream collected from the bag, with the record time of each for error messages."""
+
+    def __init__(self) -> None:
+        self.t: list[float] = []
+        self.x: list[tuple[float, float, float]] = []
+        self.t_ns: list[int] = []
+
+    def add(self, t: float, x: tuple[float, float, float], t_ns: int) -> None:
+        self.t.append(t)
+        self.x.append(x)
+        self.t_ns.append(t_ns)
+
+    def arrays(self, what: str, topic: str, where: str, skip_invalid: bool, hint: str) -> tuple[np.ndarray, np.ndarray, int]:
+        t = np.asarray(self.t, dtype=float)
+        x = np.asarray(self.x, dtype=float).reshape(-1, 3)
+        good = np.isfinite(t) & np.all(np.isfinite(x), axis=1)
+        if good.all():
+            return t, x, 0
+        if not skip_invalid:
+            i = int(np.flatnonzero(~good)[0])
+            raise ValueError(f"{where}: {topic} at {self.t_ns[i]} ns: {what}={x[i].tolist()!r} at t={t[i]!r}: "
+                             f"must be finite (NaN or inf refused){hint}")
+        return t[good], x[good], int(np.count_nonzero(~good))
+
+
+def load_bag(estimator: UncertaintyEstimator, path: str | os.PathLike, command_topic: str | None = None,
+             pose_topic: str | None = None, skip_invalid: bool = False,
+             inputs: InputOptions | None = None) -> BagSamples:
+    """Feed ``estimator`` with the bag's commands and poses; see the module docstring for errors."""
+    from puma_uncertainty.bag.reader import decode
+    from puma_uncertainty.bag.reader import topics as bag_topics
+
+    opts = inputs or InputOptions()
+    where = f"bag {str(path)!r}"
+    table = bag_topics(path)  # FileNotFoundError / BagReadError (ValueError) for a missing or bad bag
+    pose_tiers = [POSE_TYPES, (TF,)] + ([(JOINT_STATE,)] if opts.urdf else [])
+    command = _resolve(table, "command_topic", command_topic, COMMAND_TYPES, where, [COMMAND_TYPES])
+    pose = _resolve(table, "pose_topic", pose_topic, POSE_TYPES + DERIVED_POSE_TYPES, where, pose_tiers)
+    pose_type = table[pose][0]
+    reader = _pose_reader(pose_type, opts, path, table, decode)
+    frame = reader.frame if hasattr(reader, "frame") else opts.frame.lstrip("/")
+    skipped: dict[str, int] = {}
+    commands, poses = _Stream(), _Stream()
+    for topic, _, t_ns, msg in decode(path, sorted({command, pose})):
+        framed = topic == command or pose_type not in DERIVED_POSE_TYPES  # /tf, joints: frame is the root
+        if framed and frame and frame_of(msg) not in ("", frame):
+            skipped[f"frame other than {frame}"] = skipped.get(f"frame other than {frame}", 0) + 1
+            continue
+        if topic == command:
             t, v = command_numbers(msg, t_ns)
-            try:
-                estimator.add_command(t, v)
-                n_c += 1
-            except ValueError as error:
-                if not skip_invalid:
-                    raise ValueError(f"bag {str(path)!r}: {topic} at {t_ns} ns: {error}") from None
-                n_bad += 1
-        if topic == resolved["pose_topic"]:
-            t, p = pose_numbers(msg, t_ns)
-            try:
-                estimator.add_pose(t, p)
-                n_p += 1
-            except ValueError as error:
-                if not skip_invalid:
-                    raise ValueError(f"bag {str(path)!r}: {topic} at {t_ns} ns: {error} "
-                                     f"(pass skip_invalid=True to leave such poses out)") from None
-                n_bad += 1
-    return BagSamples(n_commands=n_c, n_poses=n_p, n_invalid=n_bad)
+            commands.add(t, v, t_ns)
+        if topic == pose:
+            for t, p in _pose_rows(reader, msg, t_ns):
+                poses.add(t, p, t_ns)
+    _count_reader_skips(reader, skipped)
+    ct, cv, bad_c = commands.arrays("command velocity", command, where, skip_invalid, "")
+    pt, pp, bad_p = poses.arrays("pose position", pose, where, skip_invalid,
+                                 " (pass skip_invalid=True to leave such poses out)")
+    estimator.add_commands(ct, cv)
+    estimator.add_poses(pt, pp)
+    estimator.n_invalid += bad_c + bad_p
+    return BagSamples(n_commands=ct.size, n_poses=pt.size, n_invalid=bad_c + bad_p, command_topic=command,
+                      pose_topic=pose, command_type=table[command][0], pose_type=pose_type, skipped=skipped)
 
 
-def estimate_from_bag(path: str | os.PathLike, command_topic: str = "cmd_vel", pose_topic: str = "tool_pose",
-                      config: EstimatorConfig | None = None, skip_invalid: bool = False) -> Estimate:
-    """The estimate of the bag's samples (module docstring).  Raises ``EstimationError`` if no fit."""
+def _pose_reader(pose_type: str, opts: InputOptions, path, table, decode):
+    """None for direct poses; a TransformChain fed with /tf_static; JointForwardKinematics."""
+    if pose_type == TF:
+        chain = TransformChain(opts.frame or "base_link", opts.tool_frame)
+        if TF_STATIC_TOPIC in table:
+            for _, _, _, msg in decode(path, [TF_STATIC_TOPIC]):
+                chain.add_static(msg)
+        return chain
+    if pose_type == JOINT_STATE:
+        if not opts.urdf:
+            raise ValueError("pose_topic of type sensor_msgs/msg/JointState needs urdf= (and tool_frame=)")
+        return JointForwardKinematics(opts.urdf, opts.tool_frame, opts.frame or None)
+    return None
+
+
+def _pose_rows(reader, msg, t_ns: int) -> list[tuple[float, tuple[float, float, float]]]:
+    if reader is None:
+        return [pose_numbers(msg, t_ns)]
+    if isinstance(reader, TransformChain):
+        return reader.positions(msg)
+    row = reader.position(msg)
+    return [] if row is None else [row]
+
+
+def _count_reader_skips(reader, skipped: dict[str, int]) -> None:
+    if isinstance(reader, TransformChain) and reader.n_unlinked:
+        skipped[f"/tf transforms off the chain {reader.frame} -> {reader.tool_frame}"] = reader.n_unlinked
+    if isinstance(reader, JointForwardKinematics):
+        if reader.n_incomplete:
+            skipped["joint states without every joint of the chain"] = reader.n_incomplete
+        reader.close()
+
+
+@dataclass(frozen=True)
+class OfflineResult:
+    estimate: Estimate
+    estimator: UncertaintyEstimator
+    """holding the bag's samples (its runs and crossings draw the figures)"""
+    samples: BagSamples
+
+
+def run_bag(path: str | os.PathLike, command_topic: str | None = None, pose_topic: str | None = None,
+            config: EstimatorConfig | None = None, skip_invalid: bool = False,
+            inputs: InputOptions | None = None) -> OfflineResult:
+    """Load the bag and fit (module docstring).  Raises ``EstimationError`` if no fit."""
     estimator = UncertaintyEstimator(config)
-    load_bag(estimator, path, command_topic, pose_topic, skip_invalid=skip_invalid)
+    samples = load_bag(estimator, path, command_topic, pose_topic, skip_invalid=skip_invalid, inputs=inputs)
     try:
-        return estimator.fit()
+        estimate = estimator.fit()
     except EstimationError as error:
         raise EstimationError(f"bag {str(path)!r}: {error}") from None
+    return OfflineResult(estimate, estimator, samples)
+
+
+def estimate_from_bag(path: str | os.PathLike, command_topic: str | None = None, pose_topic: str | None = None,
+                      config: EstimatorConfig | None = None, skip_invalid: bool = False,
+                      inputs: InputOptions | None = None) -> Estimate:
+    """The estimate of the bag's samples (:func:`run_bag`)."""
+    return run_bag(path, command_topic, pose_topic, config, skip_invalid, inputs).estimate
 
 
 def _absolute(topic: str) -> str:
