@@ -23,7 +23,7 @@ from typing import Any
 from rosbags.rosbag1 import Reader as Reader1
 from rosbags.rosbag1 import ReaderError as ReaderError1
 from rosbags.rosbag2 import Reader, ReaderError
-from rosbags.typesys import Stores, get_typestore
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 
 class BagReadError(ValueError):
@@ -180,6 +180,10 @@ def decode(path: str | os.PathLike[str], topics: Collection[str] | None = None
     ros1 = is_ros1(path)
     store = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_JAZZY)
     reader, connections = _prepare(path, topics)
+    if ros1:  # a ROS 1 bag carries each type's definition: types beyond Noetic's (tf2_msgs) decode too
+        for c in connections:
+            if c.msgtype not in store.fielddefs and c.msgdef.data:
+                store.register(get_types_from_msg(c.msgdef.data, c.msgtype))
     unknown = sorted({c.msgtype for c in connections} - set(store.fielddefs))
     if unknown:
         reader.close()
