@@ -134,12 +134,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     est = sub.add_parser("estimate", help="estimate sigma_c and sigma_m from a bag",
                          description="Offline estimation of sigma_c [m] and sigma_m [m^(1/2)] from the "
-                         "commands and measured poses in any rosbag2 bag.")
-    est.add_argument("--bag", type=Path, required=True, help="bag directory (or .mcap / .db3 file)")
-    est.add_argument("--command-topic", default="/cmd_vel", help="TwistStamped commands (default /cmd_vel)")
-    est.add_argument("--pose-topic", default="/tool_pose",
-                     help="measured poses, PoseWithCovarianceStamped or PoseStamped (default /tool_pose)")
-    est.add_argument("--json", action="store_true", help="print the estimate as JSON")
+                         "commands and measured tool positions of a rosbag2 (MCAP, sqlite3) or ROS 1 bag.")
+    _add_estimate_options(est)
 
     rec = sub.add_parser("record", help="record topics into a bag until stopped",
                          description="Record topics (all discovered ones by default) into a new rosbag2 "
@@ -199,41 +195,93 @@ def _run_suite(args: argparse.Namespace, names: Sequence[str], argv: Sequence[st
     return EXIT_INTERRUPTED if data["error"] and data["error"].startswith("interrupted") else EXIT_FAILED
 
 
-def _absolute(topic: str) -> str:
-    return topic if topic.startswith("/") else "/" + topic
+# (flag, EstimatorConfig field, argparse type, help): every estimator setting on the command line
+_ESTIMATOR_OPTIONS = (
+    ("--settle-time", "settle_time", _non_negative_float, "poses this soon after a motion are not at rest [s]"),
+    ("--stationary-window", "stationary_window", _positive_float, "window before a run whose poses give its "
+     "start point [s]"),
+    ("--circle-spacing", "circle_spacing", _positive_float, "radius step of the circles [m] (paper: 1 in)"),
+    ("--max-radius", "max_radius", _non_negative_float, "largest circle [m]; 0 = up to the longest run"),
+    ("--min-samples", "min_samples", _positive_int, "circles with fewer displacements are left out"),
+    ("--interval-level", "interval_level", _number(float, "a number", lambda v: 0 < v < 1, "must lie in (0, 1)"),
+     "level of the reported intervals"),
+    ("--confidence", "confidence", _number(float, "a number", lambda v: 0 < v < 1, "must lie in (0, 1)"),
+     "chi-square test: reject at a distance above this confidence level"),
+    ("--ml-interval", "ml_interval", str, "maximum-likelihood intervals: profile or fisher"),
+    ("--chi2-bins", "chi2_bins", _number(int, "an integer", lambda v: v == 0 or v >= 3, "must be 0 or >= 3"),
+     "chi-square bins; 0 = 2 n^(2/5)"),
+    ("--command-timeout", "command_timeout", _positive_float, "a command stops acting this long after its "
+     "stamp [s] (default: never)"),
+    ("--direction-tolerance", "direction_tolerance", _positive_float, "contiguous commands within this angle "
+     "form one run [rad]"),
+    ("--rest-detection", "rest_detection", str, "stamps: rest and motion from the stamps alone; data: from the "
+     "measured positions too (robust to stamp jitter, drops and late commands)"),
+    ("--stamp-jitter", "stamp_jitter", _non_negative_float, "largest stamp error --rest-detection data allows "
+     "for [s]"),
+)
+ESTIMATE_REST_DETECTION = "data"
+"""A robot's bag: rest and motion found from the data (the suite's own streams keep the config's default)."""
+
+
+def _add_estimate_options(est: argparse.ArgumentParser) -> None:
+    from puma_uncertainty.estimation.estimator import EstimatorConfig
+
+    defaults = EstimatorConfig(rest_detection=ESTIMATE_REST_DETECTION)
+    est.add_argument("--bag", type=Path, required=True, help="bag directory, .mcap / .db3 file or ROS 1 .bag")
+    est.add_argument("--command-topic", default=None, help="commands, TwistStamped or Twist (default: the one "
+                     "topic of such a type)")
+    est.add_argument("--pose-topic", default=None, help="measured tool positions: PoseWithCovarianceStamped, "
+                     "PoseStamped, Odometry, /tf (TFMessage) or JointState with --urdf (default: found by type)")
+    est.add_argument("--frame", default="", help="frame of the commands and poses (others are left out), the "
+                     "root of the /tf chain (default: any; base_link for /tf)")
+    est.add_argument("--tool-frame", default="tool0", help="tool frame in /tf, tool link for --urdf (default tool0)")
+    est.add_argument("--urdf", default="", help="URDF (or known arm name) for JointState poses")
+    for flag, name, kind, text in _ESTIMATOR_OPTIONS:
+        value = getattr(defaults, name)
+        est.add_argument(flag, dest=name, type=kind, default=value, help=f"{text} (default {value})")
+    est.add_argument("--skip-invalid", action="store_true", help="leave NaN/inf samples out instead of failing")
+    est.add_argument("--figures", type=Path, default=None, metavar="DIR",
+                     help="write the paper's Figs 2-5 for these data into DIR")
+    est.add_argument("--report", type=Path, default=None, metavar="FILE", help="write a short report (Markdown)")
+    est.add_argument("--json", action="store_true", help="print the estimate as JSON")
 
 
 def _estimate(args: argparse.Namespace) -> int:
     from puma_uncertainty.bag.reader import BagReadError, topics
 
     try:
-        available = topics(args.bag)
+        topics(args.bag)
     except (FileNotFoundError, BagReadError) as error:
         raise UsageError(str(error)) from None
-    missing = [t for t in (args.command_topic, args.pose_topic) if _absolute(t) not in available]
-    if missing:
-        have = ", ".join(sorted(available)) or "no topics"
-        raise UsageError(f"topic(s) {', '.join(missing)} not in bag {str(args.bag)!r} (it has: {have})")
     try:
         from puma_uncertainty.estimation import offline
-        from puma_uncertainty.estimation.estimator import EstimationError
+        from puma_uncertainty.estimation.estimator import EstimationError, EstimatorConfig
     except ModuleNotFoundError as error:
         print(f"{PROG}: error: offline estimation is not available ({error})", file=sys.stderr)
         return EXIT_FAILED
     try:
-        result = offline.estimate_from_bag(args.bag, command_topic=_absolute(args.command_topic),
-                                           pose_topic=_absolute(args.pose_topic))
+        config = EstimatorConfig(**{name: getattr(args, name) for _, name, _, _ in _ESTIMATOR_OPTIONS})
+        inputs = offline.InputOptions(frame=args.frame, tool_frame=args.tool_frame, urdf=args.urdf)
+        result = offline.run_bag(args.bag, command_topic=args.command_topic, pose_topic=args.pose_topic,
+                                 config=config, skip_invalid=args.skip_invalid, inputs=inputs)
     except EstimationError as error:  # the data do not allow a fit
         print(f"{PROG}: error: cannot estimate: {error}", file=sys.stderr)
         return EXIT_FAILED
     except (FileNotFoundError, ValueError) as error:  # wrong types, empty topics, bad numbers
         raise UsageError(str(error)) from None
-    if args.json:
-        from puma_uncertainty.experiments.suite import _jsonable
+    if args.figures is not None:
+        from puma_uncertainty.figures.control import control_figures
 
-        print(json.dumps(_jsonable(result.to_dict()), indent=2))
+        runs = result.estimator.runs()
+        control_figures(runs.runs, result.estimator.crossing_data(runs)[0], result.estimate, args.figures)
+    if args.report is not None:
+        args.report.write_text(offline.report_text(args.bag, result))
+    if args.json:
+        from puma_uncertainty.experiments.results import _jsonable
+
+        print(json.dumps(_jsonable(result.estimate.to_dict()), indent=2))
     else:
-        print(result.summary())
+        print(result.estimate.summary())
     return 0
 
 

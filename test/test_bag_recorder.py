@@ -23,7 +23,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from puma_uncertainty.bag.reader import read_messages, topics
-from puma_uncertainty.bag.recorder import TopicRecorder, subscription_qos
+from puma_uncertainty.nodes.recorder import TopicRecorder, subscription_qos
 from puma_uncertainty.bag.writer import BagWriter
 from puma_uncertainty.ros.qos import LATCHED, SENSOR_STREAM
 from puma_uncertainty.ros.spinning import spin_in_thread

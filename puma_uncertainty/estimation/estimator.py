@@ -74,6 +74,10 @@ class EstimatorConfig:
     settle_time: float = 0.0
     direction_tolerance: float = 0.01
     plane_normal: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    rest_detection: str = "stamps"
+    """'stamps' or 'data' (rest and motion onset from the poses, :mod:`.rest`)"""
+    stamp_jitter: float = 0.02
+    """[s] largest stamp error 'data' allows for"""
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.circle_spacing) and self.circle_spacing > 0):
@@ -95,7 +99,8 @@ class EstimatorConfig:
     def segmentation(self) -> SegmentationConfig:
         return SegmentationConfig(command_timeout=self.command_timeout, direction_tolerance=self.direction_tolerance,
                                   stationary_window=self.stationary_window, settle_time=self.settle_time,
-                                  plane_normal=tuple(float(x) for x in self.plane_normal))
+                                  plane_normal=tuple(float(x) for x in self.plane_normal),
+                                  rest_detection=self.rest_detection, stamp_jitter=self.stamp_jitter)
 
 
 @dataclass(frozen=True)
@@ -467,7 +472,8 @@ def _rows(times, vectors, name: str) -> np.ndarray | None:
 def _reason_kind(reason: str) -> str:
     """A short key for counting rejection reasons (the text up to the first number-free phrase)."""
     for key in ("too short for the first circle", "stationary measurements", "no measurements during",
-                "not in the measurement plane", "too sparse", "crossed no circle", "not finished"):
+                "not in the measurement plane", "too sparse", "crossed no circle", "not finished",
+                "no rest before the run", "motion onset not found"):
         if key in reason:
             return key
     return reason

@@ -170,6 +170,53 @@ class JointForwardKinematics:
         self._kinematics.close()
 
 
+class PoseReader:
+    """Measured tool positions from messages of one ``pose_type`` (module docstring), for a bag or a node.
+
+    ``frame``: the root of the /tf chain (default base_link), the arm's base for JointState (default
+    the URDF's); ``tool_frame``: the tool frame or link; ``urdf``: for JointState.
+    """
+
+    def __init__(self, pose_type: str, frame: str = "", tool_frame: str = "tool0", urdf: str = "") -> None:
+        if pose_type not in POSE_TYPES + DERIVED_POSE_TYPES:
+            raise ValueError(f"pose type {pose_type!r}: expected one of {', '.join(POSE_TYPES + DERIVED_POSE_TYPES)}")
+        self.pose_type = pose_type
+        self.chain = TransformChain(frame or "base_link", tool_frame) if pose_type == TF else None
+        if pose_type == JOINT_STATE and not urdf:
+            raise ValueError("poses of type sensor_msgs/msg/JointState need a urdf (and the tool link)")
+        self.joints = JointForwardKinematics(urdf, tool_frame, frame or None) if pose_type == JOINT_STATE else None
+        self.frame = (self.chain.frame if self.chain else self.joints.frame if self.joints else frame.lstrip("/"))
+
+    @property
+    def derived(self) -> bool:
+        """The frame is the chain's root, not the messages' frame_id."""
+        return self.pose_type in DERIVED_POSE_TYPES
+
+    def add_static(self, msg) -> None:
+        if self.chain is not None:
+            self.chain.add_static(msg)
+
+    def rows(self, msg, t_ns: int) -> list[tuple[float, tuple[float, float, float]]]:
+        if self.chain is not None:
+            return self.chain.positions(msg)
+        if self.joints is not None:
+            row = self.joints.position(msg)
+            return [] if row is None else [row]
+        return [pose_numbers(msg, t_ns)]
+
+    def skipped(self) -> dict[str, int]:
+        """Messages (transforms) left out, by reason."""
+        if self.chain is not None and self.chain.n_unlinked:
+            return {f"/tf transforms off the chain {self.chain.frame} -> {self.chain.tool_frame}": self.chain.n_unlinked}
+        if self.joints is not None and self.joints.n_incomplete:
+            return {"joint states without every joint of the chain": self.joints.n_incomplete}
+        return {}
+
+    def close(self) -> None:
+        if self.joints is not None:
+            self.joints.close()
+
+
 def choose_topic(role: str, table: dict[str, tuple[str, int]], tiers: Iterable[Sequence[str]],
                  where: str) -> str:
     """The one topic of ``table`` ({topic: (type, count)}) of the first tier of types present.

@@ -25,11 +25,11 @@ import numpy as np
 
 from puma_uncertainty.estimation.estimator import EstimationError, Estimate, EstimatorConfig, UncertaintyEstimator
 from puma_uncertainty.estimation.inputs import (COMMAND_TYPES, DERIVED_POSE_TYPES, JOINT_STATE, POSE_TYPES, TF,
-                                                TF_STATIC_TOPIC, JointForwardKinematics, TransformChain,
-                                                choose_topic, command_numbers, frame_of, pose_numbers)
+                                                TF_STATIC_TOPIC, PoseReader, choose_topic, command_numbers, frame_of,
+                                                pose_numbers)
 
-__all__ = ["BagSamples", "OfflineResult", "command_numbers", "estimate_from_bag", "load_bag", "pose_numbers",
-           "run_bag"]
+__all__ = ["BagSamples", "InputOptions", "OfflineResult", "command_numbers", "estimate_from_bag", "load_bag",
+           "pose_numbers", "report_text", "run_bag"]
 
 
 @dataclass(frozen=True)
@@ -112,22 +112,28 @@ def load_bag(estimator: UncertaintyEstimator, path: str | os.PathLike, command_t
     command = _resolve(table, "command_topic", command_topic, COMMAND_TYPES, where, [COMMAND_TYPES])
     pose = _resolve(table, "pose_topic", pose_topic, POSE_TYPES + DERIVED_POSE_TYPES, where, pose_tiers)
     pose_type = table[pose][0]
-    reader = _pose_reader(pose_type, opts, path, table, decode)
-    frame = reader.frame if hasattr(reader, "frame") else opts.frame.lstrip("/")
+    reader = PoseReader(pose_type, opts.frame, opts.tool_frame, opts.urdf)
+    if pose_type == TF and TF_STATIC_TOPIC in table:
+        for _, _, _, msg in decode(path, [TF_STATIC_TOPIC]):
+            reader.add_static(msg)
+    frame = reader.frame
     skipped: dict[str, int] = {}
     commands, poses = _Stream(), _Stream()
-    for topic, _, t_ns, msg in decode(path, sorted({command, pose})):
-        framed = topic == command or pose_type not in DERIVED_POSE_TYPES  # /tf, joints: frame is the root
-        if framed and frame and frame_of(msg) not in ("", frame):
-            skipped[f"frame other than {frame}"] = skipped.get(f"frame other than {frame}", 0) + 1
-            continue
-        if topic == command:
-            t, v = command_numbers(msg, t_ns)
-            commands.add(t, v, t_ns)
-        if topic == pose:
-            for t, p in _pose_rows(reader, msg, t_ns):
-                poses.add(t, p, t_ns)
-    _count_reader_skips(reader, skipped)
+    try:
+        for topic, _, t_ns, msg in decode(path, sorted({command, pose})):
+            framed = topic == command or not reader.derived  # /tf, joints: the frame is the chain's root
+            if framed and frame and frame_of(msg) not in ("", frame):
+                skipped[f"frame other than {frame}"] = skipped.get(f"frame other than {frame}", 0) + 1
+                continue
+            if topic == command:
+                t, v = command_numbers(msg, t_ns)
+                commands.add(t, v, t_ns)
+            else:
+                for t, p in reader.rows(msg, t_ns):
+                    poses.add(t, p, t_ns)
+    finally:
+        reader.close()
+    skipped.update(reader.skipped())
     ct, cv, bad_c = commands.arrays("command velocity", command, where, skip_invalid, "")
     pt, pp, bad_p = poses.arrays("pose position", pose, where, skip_invalid,
                                  " (pass skip_invalid=True to leave such poses out)")
@@ -136,39 +142,6 @@ def load_bag(estimator: UncertaintyEstimator, path: str | os.PathLike, command_t
     estimator.n_invalid += bad_c + bad_p
     return BagSamples(n_commands=ct.size, n_poses=pt.size, n_invalid=bad_c + bad_p, command_topic=command,
                       pose_topic=pose, command_type=table[command][0], pose_type=pose_type, skipped=skipped)
-
-
-def _pose_reader(pose_type: str, opts: InputOptions, path, table, decode):
-    """None for direct poses; a TransformChain fed with /tf_static; JointForwardKinematics."""
-    if pose_type == TF:
-        chain = TransformChain(opts.frame or "base_link", opts.tool_frame)
-        if TF_STATIC_TOPIC in table:
-            for _, _, _, msg in decode(path, [TF_STATIC_TOPIC]):
-                chain.add_static(msg)
-        return chain
-    if pose_type == JOINT_STATE:
-        if not opts.urdf:
-            raise ValueError("pose_topic of type sensor_msgs/msg/JointState needs urdf= (and tool_frame=)")
-        return JointForwardKinematics(opts.urdf, opts.tool_frame, opts.frame or None)
-    return None
-
-
-def _pose_rows(reader, msg, t_ns: int) -> list[tuple[float, tuple[float, float, float]]]:
-    if reader is None:
-        return [pose_numbers(msg, t_ns)]
-    if isinstance(reader, TransformChain):
-        return reader.positions(msg)
-    row = reader.position(msg)
-    return [] if row is None else [row]
-
-
-def _count_reader_skips(reader, skipped: dict[str, int]) -> None:
-    if isinstance(reader, TransformChain) and reader.n_unlinked:
-        skipped[f"/tf transforms off the chain {reader.frame} -> {reader.tool_frame}"] = reader.n_unlinked
-    if isinstance(reader, JointForwardKinematics):
-        if reader.n_incomplete:
-            skipped["joint states without every joint of the chain"] = reader.n_incomplete
-        reader.close()
 
 
 @dataclass(frozen=True)
@@ -203,3 +176,30 @@ def _absolute(topic: str) -> str:
     if not topic or not topic.strip("/"):
         raise ValueError(f"topic name {topic!r}: must not be empty")
     return topic if topic.startswith("/") else "/" + topic
+
+
+def report_text(path: str | os.PathLike, result: OfflineResult) -> str:
+    """A short Markdown report of an offline estimate: inputs, estimate, runs kept and rejected by rule."""
+    e, s, cfg = result.estimate, result.samples, result.estimator.config
+    lines = [f"# Control uncertainty of {str(path)!r}", "",
+             f"- commands: {s.command_topic} ({s.command_type}), {s.n_commands} messages",
+             f"- poses: {s.pose_topic} ({s.pose_type}), {s.n_poses} positions; {s.n_invalid} invalid samples left out",
+             *(f"- left out: {n} x {why}" for why, n in s.skipped.items()),
+             f"- rest and motion from the {cfg.rest_detection}; stationary window {cfg.stationary_window} s, settle "
+             f"{cfg.settle_time} s, stamp jitter allowed {cfg.stamp_jitter} s, circles every {cfg.circle_spacing} m",
+             "", "## Estimate", "", e.summary(), "",
+             f"| method | sigma_c [m] | {e.level:g} interval | sigma_m [m^0.5] | {e.level:g} interval |",
+             "|---|---|---|---|---|"]
+    for name, fit in (("maximum likelihood", e.ml), ("least squares (paper)", e.ols), ("weighted least squares", e.wls)):
+        lines.append(f"| {name} | {fit.sigma_c:.4g} | [{fit.sigma_c_interval[0]:.4g}, {fit.sigma_c_interval[1]:.4g}] "
+                     f"| {fit.sigma_m:.4g} | [{fit.sigma_m_interval[0]:.4g}, {fit.sigma_m_interval[1]:.4g}] |")
+    lines += ["", "## Runs", "", f"{e.n_runs} runs used, {e.n_rejected_runs} rejected"
+              + ("; by rule:" if e.rejected_reasons else "."), ""]
+    lines += [f"- {why}: {n}" for why, n in sorted(e.rejected_reasons.items())]
+    lines += ["", "## Circles (Figs. 4 and 5)", "", "| radius [m] | n | variance [m^2] | eq. 4 (ML) [m^2] | "
+              "chi-square confidence | verdict |", "|---|---|---|---|---|---|"]
+    for d in e.distances:
+        conf = "" if d.confidence_level is None else f"{d.confidence_level:.3f}"
+        lines.append(f"| {d.radius:.4g} | {d.count} | {d.variance:.4g} | {d.predicted_variance:.4g} | {conf} | "
+                     f"{d.verdict or 'untested'} |")
+    return "\n".join(lines) + "\n"

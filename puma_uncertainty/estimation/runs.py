@@ -13,6 +13,9 @@ motion has ended and ``settle_time`` has passed): averaging N samples shrinks th
 sensor error to a variance ``sigma_c^2 / N`` per axis (see :mod:`.crossings` for what that does to
 eq. 4).
 
+With ``rest_detection='data'`` the poses decide which of them are at rest and when the motion began
+(:mod:`.rest`), so stamp jitter, drops and late commands do not move the start points.
+
 Streams may restart their clock (a simulation reset without ``keep_time``): each stream is split into
 *epochs* where its time falls back by more than ``epoch_backstep``, and command epoch k is paired with
 pose epoch k.
@@ -23,6 +26,8 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from puma_uncertainty.estimation.rest import sensor_sigma, split_run
 
 DEFAULT_PLANE_NORMAL = (0.0, 0.0, 1.0)
 
@@ -56,6 +61,10 @@ class SegmentationConfig:
     """A run whose unit direction has a component larger than this along the normal is rejected."""
     epoch_backstep: float = 1.0
     """A stream's time falling back by more than this [s] is a clock restart (a new epoch)."""
+    rest_detection: str = "stamps"
+    """'stamps': rest before ``t0``, motion after, by the stamps; 'data': from the poses (:mod:`.rest`)."""
+    stamp_jitter: float = 0.02
+    """[s] Largest stamp error 'data' allows for (poses this close to an onset are told apart by position)."""
 
     def __post_init__(self) -> None:
         for name in ("direction_tolerance", "min_speed", "stationary_window", "plane_tolerance", "epoch_backstep"):
@@ -64,8 +73,11 @@ class SegmentationConfig:
                 raise ValueError(f"{name}={value!r}: must be finite and positive")
         if not (self.command_timeout > 0):  # inf allowed
             raise ValueError(f"command_timeout={self.command_timeout!r}: must be positive (inf = none)")
-        if not (math.isfinite(self.settle_time) and self.settle_time >= 0):
-            raise ValueError(f"settle_time={self.settle_time!r}: must be finite and >= 0")
+        for name in ("settle_time", "stamp_jitter"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
+                raise ValueError(f"{name}={getattr(self, name)!r}: must be finite and >= 0")
+        if self.rest_detection not in ("stamps", "data"):
+            raise ValueError(f"rest_detection={self.rest_detection!r}: expected 'stamps' or 'data'")
         if self.min_stationary < 1:
             raise ValueError(f"min_stationary={self.min_stationary!r}: must be >= 1")
         n = np.asarray(self.plane_normal, dtype=float)
@@ -192,14 +204,19 @@ def _group(segments: list[_Segment], cfg: SegmentationConfig) -> list[list[_Segm
     return groups
 
 
-def _path_length(group: list[_Segment], times: np.ndarray) -> np.ndarray:
-    """Commanded path length at ``times`` (piecewise linear in time)."""
+def _knots(group: list[_Segment]) -> tuple[np.ndarray, np.ndarray]:
+    """Commanded path length (piecewise linear in time) at the segments' ends: (times, lengths)."""
     knots_t = [group[0].t0]
     knots_s = [0.0]
     for seg in group:
         knots_t.append(seg.t1)
         knots_s.append(knots_s[-1] + float(np.linalg.norm(seg.velocity)) * (seg.t1 - seg.t0))
-    return np.interp(times, knots_t, knots_s)
+    return np.array(knots_t), np.array(knots_s)
+
+
+def _path_length(group: list[_Segment], times: np.ndarray) -> np.ndarray:
+    """Commanded path length at ``times``."""
+    return np.interp(times, *_knots(group))
 
 
 @dataclass(frozen=True)
@@ -234,13 +251,47 @@ def _windows(ct: np.ndarray, cv: np.ndarray, cfg: SegmentationConfig, normal: np
     return out
 
 
-def _indices(et: np.ndarray, w: _Window) -> tuple[int, int, int]:
-    """(first stationary, first moving, past the last moving) index of a window in sorted times."""
+def _indices(et: np.ndarray, w: _Window, cfg: SegmentationConfig) -> tuple[int, int, int]:
+    """(first stationary, first moving, past the last moving) index of a window in sorted times.
+
+    With rest_detection 'data' the last is past every pose the run may read (an onset lag up to
+    the stationary window, plus the stamp jitter)."""
     # Boundaries widened by STAMP_TOLERANCE: a sample on one is in, whatever its rounding.
+    late = cfg.stationary_window + cfg.stamp_jitter if cfg.rest_detection == "data" else 0.0
     i0 = int(np.searchsorted(et, w.window_start - STAMP_TOLERANCE, side="left"))
     i1 = int(np.searchsorted(et, w.t0 + STAMP_TOLERANCE, side="right"))
-    i2 = int(np.searchsorted(et, w.t1 + STAMP_TOLERANCE, side="right")) if math.isfinite(w.t1) else et.size
+    i2 = (int(np.searchsorted(et, w.t1 + late + STAMP_TOLERANCE, side="right")) if math.isfinite(w.t1)
+          else et.size)
     return i0, i1, i2
+
+
+def _sensor_sigma(epoch_data: list[tuple[np.ndarray, np.ndarray, list[_Window]]], jitter: float) -> float:
+    """The sensor's sigma from every finished window's poses stamped ``jitter`` before its command."""
+    windows = []
+    for et, ep_, ws in epoch_data:
+        for w in ws:
+            if w.direction is not None:
+                lo, hi = np.searchsorted(et, [w.window_start - STAMP_TOLERANCE, w.t0 - jitter + STAMP_TOLERANCE])
+                windows.append(ep_[lo:hi])
+    return sensor_sigma(windows)
+
+
+def _data_run(epoch: int, et: np.ndarray, ep_: np.ndarray, w: _Window, i0: int, i2: int, sigma: float,
+              cfg: SegmentationConfig) -> Run | RejectedRun:
+    """The run of window ``w`` with rest and onset from the poses (:mod:`.rest`)."""
+    knots_t, knots_s = _knots(w.group)
+    t, x = et[i0:i2], ep_[i0:i2]
+    out = split_run(t, x, w.window_start, w.t0, w.t1, w.direction, knots_t, knots_s, sigma, cfg.stamp_jitter,
+                    cfg.stationary_window, cfg.min_stationary)
+    if isinstance(out, str):
+        return RejectedRun(epoch, w.t0, out)
+    rest, moving, lag = out
+    if not moving.any():
+        return RejectedRun(epoch, w.t0, "no measurements during the run")
+    times, still = t[moving], x[rest]
+    return Run(epoch=epoch, t_start=w.t0 + lag, t_end=w.t1 + lag, direction=w.direction, length=w.length,
+               origin=still.mean(axis=0), n_stationary=still.shape[0], times=times, positions=x[moving],
+               path_length=np.interp(times - lag, knots_t, knots_s), stationary=still)
 
 
 def cut_runs(command_times: np.ndarray, command_velocities: np.ndarray,
@@ -260,13 +311,15 @@ def cut_runs(command_times: np.ndarray, command_velocities: np.ndarray,
     normal = cfg.normal
     runs: list[Run] = []
     rejected: list[RejectedRun] = []
+    epoch_data = []
     for epoch in range(int(cep.max()) + 1 if ct.size else 0):
-        cm = cep == epoch
         pm = pep == epoch
         et, ep_ = pt[pm], pp[pm]
         order = np.argsort(et, kind="stable")
-        et, ep_ = et[order], ep_[order]
-        for w in _windows(ct[cm], cv[cm], cfg, normal):
+        epoch_data.append((et[order], ep_[order], _windows(ct[cep == epoch], cv[cep == epoch], cfg, normal)))
+    sigma = _sensor_sigma(epoch_data, cfg.stamp_jitter) if cfg.rest_detection == "data" else 0.0
+    for epoch, (et, ep_, windows) in enumerate(epoch_data):
+        for w in windows:
             if w.direction is None:
                 # the last command has no successor and no timeout: the motion is not over yet
                 rejected.append(RejectedRun(epoch, w.t0, "run not finished (no stop command yet)"))
@@ -275,7 +328,11 @@ def cut_runs(command_times: np.ndarray, command_velocities: np.ndarray,
                 rejected.append(RejectedRun(epoch, w.t0, f"direction {np.round(w.direction, 3).tolist()} is not in "
                                             f"the measurement plane (normal {normal.tolist()})"))
                 continue
-            i0, i1, i2 = _indices(et, w)
+            i0, i1, i2 = _indices(et, w, cfg)
+            if cfg.rest_detection == "data":
+                run = _data_run(epoch, et, ep_, w, i0, i2, sigma, cfg)
+                (runs if isinstance(run, Run) else rejected).append(run)
+                continue
             n_still = i1 - i0
             if n_still < cfg.min_stationary:
                 rejected.append(RejectedRun(epoch, w.t0, f"{n_still} stationary measurements before the run "
@@ -324,8 +381,10 @@ def usable_poses(command_times: np.ndarray, command_velocities: np.ndarray, pose
         if epoch == last:
             mark[et >= et[-1] - tail] = True
         for w in _windows(ct[cep == epoch], cv[cep == epoch], cfg, cfg.normal):
-            i0, i1, i2 = _indices(et, w)
-            usable = w.direction is None or (w.in_plane and i1 - i0 >= cfg.min_stationary)
+            i0, i1, i2 = _indices(et, w, cfg)
+            # 'data' counts the rest poses itself: keep every finished in-plane run's
+            usable = w.direction is None or (w.in_plane and (i1 - i0 >= cfg.min_stationary
+                                                             or cfg.rest_detection == "data"))
             end = i1 if not usable else (min(i1 + 1, i2) if w.length < min_length else i2)
             mark[i0:end] = True
         keep[sorted_index[mark]] = True
