@@ -138,7 +138,7 @@ def test_estimate_input_errors(capsys, tmp_path: Path) -> None:
     bag = _bag(tmp_path / "bag")
     code, _, err = _run(capsys, "estimate", "--bag", str(bag), "--pose-topic", "/pose")
     assert code == 2
-    _one_line_error(err, "/cmd_vel", "/pose", "not in bag", "/chatter")
+    _one_line_error(err, "geometry_msgs/msg/TwistStamped", "/pose", "not in bag", "/chatter")
 
 
 def test_report_errors_and_rebuild(capsys, tmp_path: Path) -> None:
@@ -211,6 +211,22 @@ def test_estimate_from_a_synthetic_bag(capsys, tmp_path: Path) -> None:
         assert interval[0] <= injected <= interval[1], (key, interval)
     code, out, _ = _run(capsys, "estimate", "--bag", str(tmp_path / "bag"), "--command-topic", "cmd_vel")
     assert code == 0 and out.startswith("sigma_c=")
+    # every estimator setting reaches the estimate; figures and report for the user's data
+    code, out, err = _run(capsys, "estimate", "--bag", str(tmp_path / "bag"), "--json", "--interval-level", "0.9",
+                          "--confidence", "0.95", "--circle-spacing", "0.02", "--settle-time", "0.05",
+                          "--stationary-window", "0.4", "--rest-detection", "stamps", "--figures",
+                          str(tmp_path / "figs"), "--report", str(tmp_path / "report.md"))
+    assert code == 0, err
+    estimate = json.loads(out)
+    assert estimate["level"] == 0.9 and estimate["confidence"] == 0.95
+    assert estimate["distances"][0]["radius"] == pytest.approx(0.02)
+    assert sorted(p.name for p in (tmp_path / "figs").iterdir()) == [
+        "fig2_paths.png", "fig3_histogram.png", "fig4_variances.png", "fig5_confidence.png"]
+    report = (tmp_path / "report.md").read_text()
+    assert "32 runs used" in report and "/tool_pose (geometry_msgs/msg/PoseWithCovarianceStamped)" in report
+    code, _, err = _run(capsys, "estimate", "--bag", str(tmp_path / "bag"), "--rest-detection", "guess")
+    assert code == 2
+    _one_line_error(err, "rest_detection", "guess")
 
 
 def test_record_subcommand_records_until_sigint(tmp_path: Path) -> None:

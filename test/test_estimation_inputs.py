@@ -190,4 +190,7 @@ def test_topics_found_by_type_and_ambiguity_listed(tmp_path, streams, capsys):
                                                 b.T["std_msgs/msg/String"](data="x"))])
     assert main(["estimate", "--bag", str(nothing)]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "geometry_msgs/msg/TwistStamped" in err and "/chatter (std_msgs/msg/String)" in err
+    assert err.count("\n") == 1 and "/chatter (std_msgs/msg/String)" in err, err
+    for looked_for in ("geometry_msgs/msg/TwistStamped", "geometry_msgs/msg/Twist", "nav_msgs/msg/Odometry",
+                       "tf2_msgs/msg/TFMessage", "geometry_msgs/msg/PoseStamped"):
+        assert looked_for in err, err

@@ -109,8 +109,16 @@ def load_bag(estimator: UncertaintyEstimator, path: str | os.PathLike, command_t
     where = f"bag {str(path)!r}"
     table = bag_topics(path)  # FileNotFoundError / BagReadError (ValueError) for a missing or bad bag
     pose_tiers = [POSE_TYPES, (TF,)] + ([(JOINT_STATE,)] if opts.urdf else [])
-    command = _resolve(table, "command_topic", command_topic, COMMAND_TYPES, where, [COMMAND_TYPES])
-    pose = _resolve(table, "pose_topic", pose_topic, POSE_TYPES + DERIVED_POSE_TYPES, where, pose_tiers)
+    resolved, errors = [], []
+    for role, name, allowed, tiers in (("command_topic", command_topic, COMMAND_TYPES, [COMMAND_TYPES]),
+                                       ("pose_topic", pose_topic, POSE_TYPES + DERIVED_POSE_TYPES, pose_tiers)):
+        try:
+            resolved.append(_resolve(table, role, name, allowed, where, tiers))
+        except ValueError as error:
+            errors.append(str(error))
+    if errors:  # both roles in one line: what was looked for, what the bag has
+        raise ValueError("; ".join(errors))
+    command, pose = resolved
     pose_type = table[pose][0]
     reader = PoseReader(pose_type, opts.frame, opts.tool_frame, opts.urdf)
     if pose_type == TF and TF_STATIC_TOPIC in table:
