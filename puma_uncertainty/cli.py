@@ -247,12 +247,6 @@ def _add_estimate_options(est: argparse.ArgumentParser) -> None:
 
 
 def _estimate(args: argparse.Namespace) -> int:
-    from puma_uncertainty.bag.reader import BagReadError, topics
-
-    try:
-        topics(args.bag)
-    except (FileNotFoundError, BagReadError) as error:
-        raise UsageError(str(error)) from None
     try:
         from puma_uncertainty.estimation import offline
         from puma_uncertainty.estimation.estimator import EstimationError, EstimatorConfig

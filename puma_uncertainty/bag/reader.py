@@ -1,7 +1,7 @@
 """Reading bags: rosbag2 (MCAP or sqlite3, a bag directory or a bare .mcap/.db3 file) and ROS 1
 (``.bag``, through ``rosbags.rosbag1``).  ROS-free: rclpy is imported only by :func:`read_messages`.
 
-:func:`decode` gives rosbags' own message objects (the typestore of ROS 2 Jazzy, or ROS 1 Noetic
+:class:`OpenBag` gives rosbags' own message objects (the typestore of ROS 2 Jazzy, or ROS 1 Noetic
 for a ``.bag``; same field names as rclpy's classes), which is what the offline estimator reads.
 :func:`read_messages` gives rclpy messages, decoded with rclpy's own deserializer (``rclpy.serialization.deserialize_message``
 and the generated message classes), not with rosbags' decoder: rosbags rejects some valid
@@ -171,36 +171,58 @@ def read_messages(path: str | os.PathLike[str], topics: Collection[str] | None =
     return generate()
 
 
-def decode(path: str | os.PathLike[str], topics: Collection[str] | None = None
-           ) -> Iterator[tuple[str, str, int, Any]]:
-    """``(topic, type name, t_ns, message)`` with rosbags' message objects, in the bag's time order.
+class OpenBag:
+    """A bag opened once and read as often as needed (a suite bag's metadata.yaml takes 0.75 s to parse).
 
-    ROS-free.  Same checks as :func:`read_raw`; a type the typestore does not know fails at the call.
+    ROS-free: :meth:`decode` gives rosbags' message objects (module docstring).  Use as a context manager.
     """
-    ros1 = is_ros1(path)
-    store = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_JAZZY)
-    reader, connections = _prepare(path, topics)
-    if ros1:  # a ROS 1 bag carries each type's definition: types beyond Noetic's (tf2_msgs) decode too
-        for c in connections:
-            if c.msgtype not in store.fielddefs and c.msgdef.data:
-                store.register(get_types_from_msg(c.msgdef.data, c.msgtype))
-    unknown = sorted({c.msgtype for c in connections} - set(store.fielddefs))
-    if unknown:
-        reader.close()
-        raise BagReadError(f"bag {str(path)!r}: message type(s) {', '.join(unknown)} unknown to rosbags' "
-                           f"{'ROS 1' if ros1 else 'ROS 2 Jazzy'} typestore")
-    deserialize = store.deserialize_ros1 if ros1 else store.deserialize_cdr
 
-    def generate() -> Iterator[tuple[str, str, int, Any]]:
-        for topic, type_name, t_ns, data in _raw_records(reader, connections):
+    def __init__(self, path: str | os.PathLike[str]) -> None:
+        self.path = path
+        self._reader = _open(path)
+        self.topics = _topic_table(self._reader)
+        """``{topic: (type name, message count)}``"""
+        self.ros1 = is_ros1(path)
+        self._store = get_typestore(Stores.ROS1_NOETIC if self.ros1 else Stores.ROS2_JAZZY)
+
+    def decode(self, topics: Collection[str]) -> Iterator[tuple[str, str, int, Any]]:
+        """``(topic, type name, t_ns, message)`` of ``topics`` (each must be in the bag), in time order.
+
+        Checked at the call: a missing topic or a type the typestore does not know fails here.
+        """
+        chosen = _check_topics(self.topics, topics, self.path)
+        connections = [c for c in self._reader.connections if c.topic in chosen]
+        store = self._store
+        if self.ros1:  # a ROS 1 bag carries each type's definition: types beyond Noetic's (tf2_msgs) decode too
+            for c in connections:
+                if c.msgtype not in store.fielddefs and c.msgdef.data:
+                    store.register(get_types_from_msg(c.msgdef.data, c.msgtype))
+        unknown = sorted({c.msgtype for c in connections} - set(store.fielddefs))
+        if unknown:
+            raise BagReadError(f"bag {str(self.path)!r}: message type(s) {', '.join(unknown)} unknown to rosbags' "
+                               f"{'ROS 1' if self.ros1 else 'ROS 2 Jazzy'} typestore")
+        deserialize = store.deserialize_ros1 if self.ros1 else store.deserialize_cdr
+        return self._generate(connections, deserialize)
+
+    def _generate(self, connections: list[Any], deserialize: Any) -> Iterator[tuple[str, str, int, Any]]:
+        if not connections:
+            return
+        for connection, t_ns, data in self._reader.messages(connections=connections):
             try:
-                msg = deserialize(data, type_name)
+                msg = deserialize(data, connection.msgtype)
             except Exception as error:  # rosbags raises assorted errors on a malformed record
-                raise BagReadError(f"bag {str(path)!r}: topic {topic} at {t_ns} ns: cannot "
-                                   f"deserialize {type_name}: {error}") from None
-            yield topic, type_name, t_ns, msg
+                raise BagReadError(f"bag {str(self.path)!r}: topic {connection.topic} at {t_ns} ns: cannot "
+                                   f"deserialize {connection.msgtype}: {error}") from None
+            yield connection.topic, connection.msgtype, int(t_ns), msg
 
-    return generate()
+    def close(self) -> None:
+        self._reader.close()
+
+    def __enter__(self) -> OpenBag:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
 
 def bag_info(path: str | os.PathLike[str]) -> dict[str, Any]:

@@ -102,12 +102,16 @@ def load_bag(estimator: UncertaintyEstimator, path: str | os.PathLike, command_t
              pose_topic: str | None = None, skip_invalid: bool = False,
              inputs: InputOptions | None = None) -> BagSamples:
     """Feed ``estimator`` with the bag's commands and poses; see the module docstring for errors."""
-    from puma_uncertainty.bag.reader import decode
-    from puma_uncertainty.bag.reader import topics as bag_topics
+    from puma_uncertainty.bag.reader import OpenBag
 
-    opts = inputs or InputOptions()
+    with OpenBag(path) as bag:  # FileNotFoundError / BagReadError (ValueError) for a missing or bad bag
+        return _load(estimator, bag, command_topic, pose_topic, skip_invalid, inputs or InputOptions())
+
+
+def _load(estimator: UncertaintyEstimator, bag, command_topic: str | None, pose_topic: str | None,
+          skip_invalid: bool, opts: InputOptions) -> BagSamples:
+    path, table = bag.path, bag.topics
     where = f"bag {str(path)!r}"
-    table = bag_topics(path)  # FileNotFoundError / BagReadError (ValueError) for a missing or bad bag
     pose_tiers = [POSE_TYPES, (TF,)] + ([(JOINT_STATE,)] if opts.urdf else [])
     resolved, errors = [], []
     for role, name, allowed, tiers in (("command_topic", command_topic, COMMAND_TYPES, [COMMAND_TYPES]),
@@ -122,13 +126,13 @@ def load_bag(estimator: UncertaintyEstimator, path: str | os.PathLike, command_t
     pose_type = table[pose][0]
     reader = PoseReader(pose_type, opts.frame, opts.tool_frame, opts.urdf)
     if pose_type == TF and TF_STATIC_TOPIC in table:
-        for _, _, _, msg in decode(path, [TF_STATIC_TOPIC]):
+        for _, _, _, msg in bag.decode([TF_STATIC_TOPIC]):
             reader.add_static(msg)
     frame = reader.frame
     skipped: dict[str, int] = {}
     commands, poses = _Stream(), _Stream()
     try:
-        for topic, _, t_ns, msg in decode(path, sorted({command, pose})):
+        for topic, _, t_ns, msg in bag.decode(sorted({command, pose})):
             framed = topic == command or not reader.derived  # /tf, joints: the frame is the chain's root
             if framed and frame and frame_of(msg) not in ("", frame):
                 skipped[f"frame other than {frame}"] = skipped.get(f"frame other than {frame}", 0) + 1
