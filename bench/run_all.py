@@ -17,7 +17,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
-BENCHES = ["sim", "peg_in_hole", "velocity_profile", "topics", "suite"]
+BENCHES = ["sim", "peg_in_hole", "velocity_profile", "topics", "suite", "estimate"]
 # key: (comparison, goal, what)
 GOALS = {
     "sim_ratio": (">=", 0.7, "puma_sim steps/s with publishing over bare pybullet"),

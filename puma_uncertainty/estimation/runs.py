@@ -169,6 +169,11 @@ class _Segment:
     velocity: np.ndarray
 
 
+def _norm(v: np.ndarray) -> float:
+    """``np.linalg.norm`` of a 3-vector, bit for bit (it is ``sqrt(v.dot(v))``), without its overhead."""
+    return math.sqrt(float(v.dot(v)))
+
+
 def _motion_segments(t: np.ndarray, v: np.ndarray, cfg: SegmentationConfig) -> list[_Segment]:
     """Non-zero command intervals, time-ordered (one epoch)."""
     order = np.argsort(t, kind="stable")
@@ -177,31 +182,25 @@ def _motion_segments(t: np.ndarray, v: np.ndarray, cfg: SegmentationConfig) -> l
     keep = np.ones(t.size, dtype=bool)
     keep[:-1] = t[1:] != t[:-1]
     t, v = t[keep], v[keep]
-    segments: list[_Segment] = []
-    for i in range(t.size):
-        t1 = t[i] + cfg.command_timeout
-        if i + 1 < t.size:
-            t1 = min(t1, t[i + 1])
-        if t1 > t[i] and np.linalg.norm(v[i]) > cfg.min_speed:
-            segments.append(_Segment(float(t[i]), float(t1), v[i]))
-    return segments
-
-
-def _angle(a: np.ndarray, b: np.ndarray) -> float:
-    c = float(np.dot(a, b) / (np.linalg.norm(a) * np.linalg.norm(b)))
-    return math.acos(max(-1.0, min(1.0, c)))
+    t1 = t + cfg.command_timeout
+    t1[:-1] = np.minimum(t1[:-1], t[1:])
+    # vectorised: only a comparison depends on these norms, the numbers use _norm
+    moving = (t1 > t) & (np.sqrt(np.einsum("ij,ij->i", v, v)) > cfg.min_speed)
+    return [_Segment(float(a), float(b), c) for a, b, c in zip(t[moving], t1[moving], v[moving])]
 
 
 def _group(segments: list[_Segment], cfg: SegmentationConfig) -> list[list[_Segment]]:
-    groups: list[list[_Segment]] = []
-    for seg in segments:
-        if groups:
-            last = groups[-1][-1]
-            if abs(seg.t0 - last.t1) <= 1e-9 and _angle(seg.velocity, last.velocity) < cfg.direction_tolerance:
-                groups[-1].append(seg)
-                continue
-        groups.append([seg])
-    return groups
+    """Contiguous segments within ``direction_tolerance`` of the previous one's direction."""
+    if not segments:
+        return []
+    t0 = np.array([s.t0 for s in segments])
+    t1 = np.array([s.t1 for s in segments])
+    v = np.array([s.velocity for s in segments])
+    n = np.sqrt(np.einsum("ij,ij->i", v, v))
+    cos = np.einsum("ij,ij->i", v[1:], v[:-1]) / (n[1:] * n[:-1])
+    joined = (np.abs(t0[1:] - t1[:-1]) <= 1e-9) & (np.arccos(np.clip(cos, -1.0, 1.0)) < cfg.direction_tolerance)
+    starts = [0, *(np.flatnonzero(~joined) + 1).tolist(), len(segments)]
+    return [segments[a:b] for a, b in zip(starts[:-1], starts[1:])]
 
 
 def _knots(group: list[_Segment]) -> tuple[np.ndarray, np.ndarray]:
@@ -210,7 +209,7 @@ def _knots(group: list[_Segment]) -> tuple[np.ndarray, np.ndarray]:
     knots_s = [0.0]
     for seg in group:
         knots_t.append(seg.t1)
-        knots_s.append(knots_s[-1] + float(np.linalg.norm(seg.velocity)) * (seg.t1 - seg.t0))
+        knots_s.append(knots_s[-1] + _norm(seg.velocity) * (seg.t1 - seg.t0))
     return np.array(knots_t), np.array(knots_s)
 
 
@@ -243,8 +242,8 @@ def _windows(ct: np.ndarray, cv: np.ndarray, cfg: SegmentationConfig, normal: np
             out.append(_Window(group, t0, t1, window_start, None, math.inf, True))
             continue
         displacement = sum(((s.t1 - s.t0) * s.velocity for s in group), np.zeros(3))
-        length = float(sum(np.linalg.norm(s.velocity) * (s.t1 - s.t0) for s in group))
-        direction = displacement / np.linalg.norm(displacement)
+        length = float(sum(_norm(s.velocity) * (s.t1 - s.t0) for s in group))
+        direction = displacement / _norm(displacement)
         previous_end = t1
         out.append(_Window(group, t0, t1, window_start, direction, length,
                            abs(float(direction @ normal)) <= cfg.plane_tolerance))
