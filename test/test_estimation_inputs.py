@@ -149,30 +149,35 @@ def test_each_input_kind_gives_the_pose_with_covariance_estimate(tmp_path, strea
     _same(estimate_from_bag(bag, inputs=inputs), reference)
 
 
-def test_joint_states_through_the_urdf_give_the_estimate_of_their_positions(tmp_path, streams):
+def joint_messages(b: Build, pt, pp):
+    """JointState records of the PUMA reaching each position (Newton steps), and the positions reached."""
     from puma_uncertainty.robot.arm_kinematics import ArmKinematics
     from puma_uncertainty.robot.arms import resolve_arm
 
-    ct, cv, pt, pp = streams
     spec = resolve_arm("puma560")
-    q, qs, positions = np.array(spec.home, dtype=float), [], []
+    q, records, positions = np.array(spec.home, dtype=float), [], []
     with ArmKinematics(spec) as kin:
-        for p in pp:  # Newton steps on the position to each measured point
+        for t, p in zip(pt, pp):
             for _ in range(30):
                 error = p - kin.fk(q)[:3, 3]
                 if np.linalg.norm(error) < 1e-10:
                     break
                 q = q + np.linalg.lstsq(kin.jacobian(q)[:3], error, rcond=None)[0]
-            qs.append(q.copy())
             positions.append(kin.fk(q)[:3, 3])
+            records.append(("/joint_states", "sensor_msgs/msg/JointState", _ns(t), b.T["sensor_msgs/msg/JointState"](
+                header=b.header(_ns(t)), name=list(spec.joint_names)[::-1], position=np.array(q[::-1]),
+                velocity=np.zeros(0), effort=np.zeros(0))))
+    return records, np.array(positions)
+
+
+def test_joint_states_through_the_urdf_give_the_estimate_of_their_positions(tmp_path, streams):
+    ct, cv, pt, pp = streams
     b = Build(JAZZY)
-    joints = [("/joint_states", "sensor_msgs/msg/JointState", _ns(t), b.T["sensor_msgs/msg/JointState"](
-        header=b.header(_ns(t)), name=list(spec.joint_names)[::-1], position=np.array(qv[::-1]),
-        velocity=np.zeros(0), effort=np.zeros(0))) for t, qv in zip(pt, qs)]
+    joints, positions = joint_messages(b, pt, pp)
     commands = command_messages(b, True, ct, cv)
     from_joints = estimate_from_bag(write_bag(tmp_path / "joints", commands + joints),
                                     inputs=InputOptions(urdf="puma560", tool_frame="tool0"))
-    poses = pose_messages(b, "pose_cov", pt, np.array(positions))
+    poses = pose_messages(b, "pose_cov", pt, positions)
     _same(from_joints, estimate_from_bag(write_bag(tmp_path / "poses", commands + poses)))
 
 

@@ -386,3 +386,80 @@ def test_puma_sim_experiment_recovers_sigmas_and_the_bag_gives_the_same_estimate
         for a, b, (lo, hi) in ((offline.sigma_c, live.sigma_c, live.ml.sigma_c_interval),
                                (offline.sigma_m, live.sigma_m, live.ml.sigma_m_interval)):
             assert abs(a - b) <= 0.01 * (hi - lo)
+
+
+def _importable(type_name: str) -> bool:
+    from puma_uncertainty.bag.reader import BagReadError, message_class
+
+    try:
+        message_class(type_name)
+        return True
+    except BagReadError:
+        return False
+
+
+INPUT_KINDS = {  # name: (pose kind of test_estimation_inputs, stamped commands, parameters of the node)
+    "PoseStamped": ("pose", True, {"pose_type": "geometry_msgs/msg/PoseStamped"}),
+    "Odometry": ("odometry", True, {"pose_type": "nav_msgs/msg/Odometry", "pose_topic": "odom"}),
+    "JointState": ("joints", True, {"pose_type": "sensor_msgs/msg/JointState", "pose_topic": "joint_states",
+                                    "urdf": "puma560"}),
+    "TFMessage": ("tf", True, {"pose_type": "tf2_msgs/msg/TFMessage", "pose_topic": "/tf"}),
+    "Twist": ("pose_cov", False, {"command_type": "geometry_msgs/msg/Twist"}),
+}
+
+
+@pytest.mark.parametrize("kind", sorted(INPUT_KINDS))
+def test_each_importable_input_kind_gives_the_offline_numbers(ros, tmp_path, kind):
+    """The node fed an input kind publishes the estimate the offline path makes of the same messages' bag."""
+    from rosgraph_msgs.msg import Clock
+
+    from puma_uncertainty.bag.reader import message_class
+    from puma_uncertainty.estimation.offline import InputOptions, estimate_from_bag
+    from test_estimation_inputs import JAZZY, Build, command_messages, joint_messages, pose_messages, write_bag
+
+    pose_kind, stamped, params = INPUT_KINDS[kind]
+    needed = [params.get("pose_type", "geometry_msgs/msg/PoseWithCovarianceStamped")]
+    if not all(_importable(t) for t in needed):
+        pytest.skip(f"{needed} not importable here (tf2_msgs is not among this machine's wheels)")
+    ex = simulate(FEED, SIGMA_C, SIGMA_M, np.random.default_rng(7), rate=25.0, lines=FEED.lines(with_ik=False))
+    b = Build(JAZZY)
+    commands = command_messages(b, stamped, ex.command_times, ex.command_velocities)
+    poses = (joint_messages(b, ex.pose_times, ex.pose_positions)[0] if pose_kind == "joints"
+             else pose_messages(b, pose_kind, ex.pose_times, ex.pose_positions))
+    offline = estimate_from_bag(write_bag(tmp_path / "bag", commands + poses),
+                                inputs=InputOptions(frame="base_link", tool_frame="tool0", urdf=params.get("urdf", "")))
+    overrides = [Parameter(k, value=v) for k, v in params.items()]
+    if not stamped:  # a Twist is stamped on receipt: simulation time from /clock, as in a bag's record time
+        overrides.append(Parameter("use_sim_time", value=True))
+    est_node = ros.add(UncertaintyEstimatorNode(parameter_overrides=overrides))
+    peer = ros.add(rclpy.create_node("estimator_input_peer"))
+    est = est_node.estimator
+    publishers = {}
+    clock = peer.create_publisher(Clock, "/clock", 10) if not stamped else None
+    for topic, type_name, _, _ in commands[:1] + poses:
+        if topic not in publishers:
+            qos = LATCHED if topic == "/tf_static" else COMMANDS if topic == "/cmd_vel" else SENSOR_STREAM
+            publishers[topic] = peer.create_publisher(message_class(type_name), topic, qos)
+    wait_for(lambda: all(p.get_subscription_count() > 0 for p in publishers.values()), what="subscribers")
+    for k, (topic, type_name, t_ns, msg) in enumerate(commands):
+        if clock is not None:
+            stamp = Clock()
+            stamp.clock.sec, stamp.clock.nanosec = t_ns // 10**9, t_ns % 10**9
+            clock.publish(stamp)
+            wait_for(lambda: est_node.get_clock().now().nanoseconds == t_ns, what="the clock")
+        publishers[topic].publish(bytes(JAZZY.serialize_cdr(msg, type_name)))
+        if clock is not None:
+            wait_for(lambda: est.n_commands == k + 1, what="the command")
+    wait_for(lambda: est.n_commands == len(commands), what="the commands")
+    for i in range(0, len(poses), 90):
+        for topic, type_name, _, msg in poses[i:i + 90]:
+            publishers[topic].publish(bytes(JAZZY.serialize_cdr(msg, type_name)))
+        target = min(i + 90, len(poses)) - (1 if pose_kind == "tf" else 0)  # the static message adds no pose
+        wait_for(lambda: est.n_poses >= target, what="poses delivered")
+    answer = ros.call(peer.create_client(Trigger, "/uncertainty_estimator/fit"))
+    assert answer.success, answer.message
+    values = latest_estimate(ros, peer)
+    assert int(values["n_runs"]) == offline.n_runs == FEED.n_lines
+    assert float(values["sigma_c"]) == pytest.approx(offline.sigma_c, rel=1e-12)
+    assert float(values["sigma_m"]) == pytest.approx(offline.sigma_m, rel=1e-12)
+    assert float(values["ml.sigma_m.high"]) == pytest.approx(offline.ml.sigma_m_interval[1], rel=1e-12)

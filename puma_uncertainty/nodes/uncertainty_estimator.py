@@ -1,9 +1,12 @@
 """``uncertainty_estimator``: estimates sigma_c and sigma_m from commanded lines and measured poses.
 
 Subscribes ``cmd_vel`` (geometry_msgs/TwistStamped: the stamp is when the command takes effect, a
-zero stamp means "now" on the node's clock; the linear part is the tool velocity [m/s], base frame)
-and ``tool_pose`` (geometry_msgs/PoseWithCovarianceStamped, measured) — names set by the parameters
-``command_topic``/``pose_topic`` or by remapping.  Feeds an
+zero stamp means "now" on the node's clock; the linear part is the tool velocity [m/s], base frame;
+or ``command_type`` Twist, stamped on receipt) and ``tool_pose`` (geometry_msgs/PoseWithCovarianceStamped,
+measured; or by ``pose_type`` PoseStamped, nav_msgs/Odometry, tf2_msgs/TFMessage — the ``frame_id`` ->
+``tool_frame`` chain, with ``/tf_static`` composed in — or sensor_msgs/JointState through ``urdf`` to the
+``tool_frame`` link: the offline path's inputs, :mod:`puma_uncertainty.estimation.inputs`, where the type
+is importable) — names set by the parameters ``command_topic``/``pose_topic`` or by remapping.  Feeds an
 :class:`~puma_uncertainty.estimation.estimator.UncertaintyEstimator` and publishes each successful fit on
 ``uncertainty/estimate`` (diagnostic_msgs/DiagnosticArray, LATCHED).  Services ``~/fit`` (fit now)
 and ``~/reset`` (forget every sample and the estimate), both std_srvs/Trigger with a one-line summary.
@@ -52,14 +55,16 @@ import sys
 from pathlib import Path
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import PoseWithCovarianceStamped, TwistStamped
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from std_srvs.srv import Trigger
 
+from puma_uncertainty.bag.reader import message_class
 from puma_uncertainty.estimation.estimator import EstimationError, Estimate, EstimatorConfig, UncertaintyEstimator
-from puma_uncertainty.estimation.offline import command_numbers, pose_numbers
+from puma_uncertainty.estimation.inputs import (COMMAND_TYPES, DERIVED_POSE_TYPES, POSE_COV, POSE_TYPES, TF,
+                                                TF_STATIC_TOPIC, TWIST_STAMPED, PoseReader, command_numbers,
+                                                frame_of)
 from puma_uncertainty.ros.draining import create_draining_subscription
 from puma_uncertainty.ros.estimate_message import STATUS_NAME, estimate_key_values
 from puma_uncertainty.ros.node_main import run_node
@@ -103,6 +108,14 @@ PARAMS = [
     Param("state_file", "", "file keeping the samples across restarts (.npz); empty = none", read_only=True),
     Param("state_save_period", 10.0, "save the samples this often (wall clock) when new ones came [s]",
           low=0.1, high=3600.0),
+    Param("command_type", TWIST_STAMPED, "type of the command topic", choices=COMMAND_TYPES, read_only=True),
+    Param("pose_type", POSE_COV, "type of the pose topic (TFMessage: the frame_id -> tool_frame chain of /tf)",
+          choices=POSE_TYPES + DERIVED_POSE_TYPES, read_only=True),
+    Param("tool_frame", "tool0", "tool frame in /tf, or tool link of urdf for JointState", read_only=True),
+    Param("urdf", "", "URDF path or known arm name, for JointState poses", read_only=True),
+    Param("rest_detection", "stamps", "rest and motion from the stamps, or from the data too",
+          choices=("stamps", "data")),
+    Param("stamp_jitter", 0.02, "largest stamp error rest_detection data allows for [s]", low=0.0, high=1.0),
 ]
 
 
@@ -117,10 +130,15 @@ class UncertaintyEstimatorNode(Node):
         self._dirty = False
         self._closed = False
         self.publisher = self.create_publisher(DiagnosticArray, "uncertainty/estimate", LATCHED)
+        p = self.params
+        # the offline path's readers; a type not importable here fails the start with its name
+        self.poses = PoseReader(p["pose_type"], p["frame_id"], p["tool_frame"], p["urdf"])
         # fast streams arrive in bursts: taken in one callback each (ros.draining)
-        create_draining_subscription(self, TwistStamped, self.params["command_topic"], self._on_command, COMMANDS)
-        create_draining_subscription(self, PoseWithCovarianceStamped, self.params["pose_topic"], self._on_pose,
-                                     POSE_QOS)
+        create_draining_subscription(self, message_class(p["command_type"]), p["command_topic"], self._on_command,
+                                     COMMANDS)
+        create_draining_subscription(self, message_class(p["pose_type"]), p["pose_topic"], self._on_pose, POSE_QOS)
+        if p["pose_type"] == TF:
+            self.create_subscription(message_class(TF), TF_STATIC_TOPIC, self.poses.add_static, LATCHED)
         self.create_service(Trigger, "~/fit", self._on_fit)
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.status = CountsStatus(self, f"{self.get_fully_qualified_name()}: samples")
@@ -142,7 +160,8 @@ class UncertaintyEstimatorNode(Node):
                                interval_level=p["interval_level"], ml_interval=p["ml_interval"],
                                chi2_bins=p["chi2_bins"], command_timeout=p["command_timeout"] or math.inf,
                                stationary_window=p["stationary_window"], settle_time=p["settle_time"],
-                               direction_tolerance=p["direction_tolerance"])
+                               direction_tolerance=p["direction_tolerance"], rest_detection=p["rest_detection"],
+                               stamp_jitter=p["stamp_jitter"])
 
     def _on_change(self, name: str, value) -> None:
         if name == "auto_fit_period":
@@ -174,13 +193,13 @@ class UncertaintyEstimatorNode(Node):
         self.get_logger().warning(text, throttle_duration_sec=WARN_PERIOD)
 
     def _frame_ok(self, msg, what: str) -> bool:
-        frame = msg.header.frame_id
-        if frame in ("", self.params["frame_id"]):
+        frame = frame_of(msg)
+        if frame in ("", self.params["frame_id"].lstrip("/")) or (what == "pose" and self.poses.derived):
             return True
         self._warn(f"ignored a {what}: frame_id {frame!r}, expected {self.params['frame_id']!r}")
         return False
 
-    def _on_command(self, msg: TwistStamped) -> None:
+    def _on_command(self, msg) -> None:
         if not self._frame_ok(msg, "command"):
             return
         t, v = command_numbers(msg, self.get_clock().now().nanoseconds)
@@ -190,13 +209,13 @@ class UncertaintyEstimatorNode(Node):
         except ValueError as error:
             self._warn(f"ignored a command: {error}")
 
-    def _on_pose(self, msg: PoseWithCovarianceStamped) -> None:
+    def _on_pose(self, msg) -> None:
         if not self._frame_ok(msg, "pose"):
             return
-        t, p = pose_numbers(msg, self.get_clock().now().nanoseconds)
         try:
-            self.estimator.add_pose(t, p)
-            self._dirty = True
+            for t, p in self.poses.rows(msg, self.get_clock().now().nanoseconds):
+                self.estimator.add_pose(t, p)
+                self._dirty = True
         except ValueError as error:
             self._warn(f"ignored a pose: {error}")
 
@@ -272,6 +291,7 @@ class UncertaintyEstimatorNode(Node):
             return
         self._closed = True
         self._save_if_dirty()
+        self.poses.close()
 
 
 def main(args: list[str] | None = None) -> int:
