@@ -117,7 +117,7 @@ def write_bag(path, records, ros1=False):
         for topic, type_name, t_ns, msg in records:
             if not w.has_topic(topic):
                 w.add_topic(topic, type_name)
-            w.write(topic, bytes(JAZZY.serialize_cdr(msg, type_name)), t_ns)
+            w.write(topic, msg if isinstance(msg, bytes) else bytes(JAZZY.serialize_cdr(msg, type_name)), t_ns)
     return path
 
 
@@ -170,10 +170,25 @@ def joint_messages(b: Build, pt, pp):
     return records, np.array(positions)
 
 
+def _rclpy_header(m):
+    from std_msgs.msg import Header
+
+    header = Header(frame_id=m.header.frame_id)
+    header.stamp.sec, header.stamp.nanosec = m.header.stamp.sec, m.header.stamp.nanosec
+    return header
+
+
 def test_joint_states_through_the_urdf_give_the_estimate_of_their_positions(tmp_path, streams):
     ct, cv, pt, pp = streams
     b = Build(JAZZY)
     joints, positions = joint_messages(b, pt, pp)
+    # as a ROS 2 driver publishes them: serialized by rclpy (Fast DDS pads the empty arrays)
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+
+    joints = [(topic, kind, n, serialize_message(JointState(
+        header=_rclpy_header(m), name=list(m.name), position=[float(x) for x in m.position])))
+        for topic, kind, n, m in joints]
     commands = command_messages(b, True, ct, cv)
     from_joints = estimate_from_bag(write_bag(tmp_path / "joints", commands + joints),
                                     inputs=InputOptions(urdf="puma560", tool_frame="tool0"))

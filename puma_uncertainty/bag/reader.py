@@ -3,10 +3,11 @@
 
 :class:`OpenBag` gives rosbags' own message objects (the typestore of ROS 2 Jazzy, or ROS 1 Noetic
 for a ``.bag``; same field names as rclpy's classes), which is what the offline estimator reads.
-:func:`read_messages` gives rclpy messages, decoded with rclpy's own deserializer (``rclpy.serialization.deserialize_message``
-and the generated message classes), not with rosbags' decoder: rosbags rejects some valid
-messages that rclpy/Fast DDS produce (for instance a JointState with an empty array, where
-Fast DDS pads 4 bytes and rosbags allows 3).  rosbags is used only to read the raw records.
+:func:`read_messages` gives rclpy messages, decoded with rclpy's own deserializer
+(``rclpy.serialization.deserialize_message`` and the generated message classes), not with rosbags'
+decoder: rosbags rejects some valid messages that rclpy/Fast DDS produce (for instance a JointState
+with an empty array, where Fast DDS pads 4 bytes and rosbags allows 3); there rosbags only reads the
+raw records.
 
 Errors name the problem: :class:`FileNotFoundError` for a missing path, :class:`BagReadError`
 (a ``ValueError``) for a path that is not a readable bag, a topic that is not in it, or a
@@ -171,6 +172,20 @@ def read_messages(path: str | os.PathLike[str], topics: Collection[str] | None =
     return generate()
 
 
+def cdr_prefix(store: Any, data: bytes, type_name: str) -> Any:
+    """rosbags' CDR decoding of ``data`` without its final size check.
+
+    Fast DDS aligns an empty float64 array's (absent) elements, rosbags does not: the fields up to
+    the first empty array decode right, the later ones may not, and the message ends early (which
+    the size check refuses).  For a JointState whose names and positions are all that is read.
+    """
+    if len(data) < 4 or bytes(data[:2]) not in (b"\x00\x00", b"\x00\x01"):
+        raise ValueError("invalid or unsupported CDR encapsulation")
+    msgdef = store.get_msgdef(type_name)
+    decode = msgdef.deserialize_cdr_le if data[1] else msgdef.deserialize_cdr_be
+    return decode(data[4:], 0, msgdef.cls, store)[0]
+
+
 class OpenBag:
     """A bag opened once and read as often as needed (a suite bag's metadata.yaml takes 0.75 s to parse).
 
@@ -185,10 +200,12 @@ class OpenBag:
         self.ros1 = is_ros1(path)
         self._store = get_typestore(Stores.ROS1_NOETIC if self.ros1 else Stores.ROS2_JAZZY)
 
-    def decode(self, topics: Collection[str]) -> Iterator[tuple[str, str, int, Any]]:
+    def decode(self, topics: Collection[str], lenient: Collection[str] = ()
+               ) -> Iterator[tuple[str, str, int, Any]]:
         """``(topic, type name, t_ns, message)`` of ``topics`` (each must be in the bag), in time order.
 
         Checked at the call: a missing topic or a type the typestore does not know fails here.
+        ``lenient``: types decoded without rosbags' final size check (:func:`cdr_prefix`).
         """
         chosen = _check_topics(self.topics, topics, self.path)
         connections = [c for c in self._reader.connections if c.topic in chosen]
@@ -201,15 +218,17 @@ class OpenBag:
         if unknown:
             raise BagReadError(f"bag {str(self.path)!r}: message type(s) {', '.join(unknown)} unknown to rosbags' "
                                f"{'ROS 1' if self.ros1 else 'ROS 2 Jazzy'} typestore")
-        deserialize = store.deserialize_ros1 if self.ros1 else store.deserialize_cdr
-        return self._generate(connections, deserialize)
+        strict = store.deserialize_ros1 if self.ros1 else store.deserialize_cdr
+        decoders = {c.msgtype: (strict if self.ros1 or c.msgtype not in lenient
+                                else lambda data, name: cdr_prefix(store, data, name)) for c in connections}
+        return self._generate(connections, decoders)
 
-    def _generate(self, connections: list[Any], deserialize: Any) -> Iterator[tuple[str, str, int, Any]]:
+    def _generate(self, connections: list[Any], decoders: dict[str, Any]) -> Iterator[tuple[str, str, int, Any]]:
         if not connections:
             return
         for connection, t_ns, data in self._reader.messages(connections=connections):
             try:
-                msg = deserialize(data, connection.msgtype)
+                msg = decoders[connection.msgtype](data, connection.msgtype)
             except Exception as error:  # rosbags raises assorted errors on a malformed record
                 raise BagReadError(f"bag {str(self.path)!r}: topic {connection.topic} at {t_ns} ns: cannot "
                                    f"deserialize {connection.msgtype}: {error}") from None

@@ -132,7 +132,8 @@ def _load(estimator: UncertaintyEstimator, bag, command_topic: str | None, pose_
     skipped: dict[str, int] = {}
     commands, poses = _Stream(), _Stream()
     try:
-        for topic, _, t_ns, msg in bag.decode(sorted({command, pose})):
+        # JointState: names and positions are read, the (often empty, misaligned) rest is not checked
+        for topic, _, t_ns, msg in bag.decode(sorted({command, pose}), lenient=(JOINT_STATE,)):
             framed = topic == command or not reader.derived  # /tf, joints: the frame is the chain's root
             if framed and frame and frame_of(msg) not in ("", frame):
                 skipped[f"frame other than {frame}"] = skipped.get(f"frame other than {frame}", 0) + 1
