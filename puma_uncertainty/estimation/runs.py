@@ -153,8 +153,14 @@ def epochs(t: np.ndarray, backstep: float = 1.0) -> np.ndarray:
     """
     t = np.asarray(t, dtype=float)
     out = np.zeros(t.size, dtype=int)
-    epoch, latest = 0, -math.inf
-    for i, x in enumerate(t.tolist()):
+    # Up to the first sample below the running maximum minus backstep there is one epoch (the
+    # usual case, then the whole stream): the loop starts there.
+    below = np.flatnonzero(t < np.maximum.accumulate(t) - backstep) if t.size else np.empty(0, dtype=int)
+    if below.size == 0:
+        return out
+    start = int(below[0])
+    epoch, latest = 0, float(np.max(t[:start])) if start else -math.inf
+    for i, x in enumerate(t[start:].tolist(), start):
         if x < latest - backstep:
             epoch, latest = epoch + 1, x
         latest = max(latest, x)
