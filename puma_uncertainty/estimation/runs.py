@@ -247,8 +247,10 @@ def _windows(ct: np.ndarray, cv: np.ndarray, cfg: SegmentationConfig, normal: np
         if not math.isfinite(t1):
             out.append(_Window(group, t0, t1, window_start, None, math.inf, True))
             continue
-        displacement = sum(((s.t1 - s.t0) * s.velocity for s in group), np.zeros(3))
-        length = float(sum(_norm(s.velocity) * (s.t1 - s.t0) for s in group))
+        # sequential sums (np.add.accumulate), in the segments' order: the numbers of a Python sum
+        dt = np.array([s.t1 - s.t0 for s in group])
+        displacement = np.add.accumulate(dt[:, None] * np.array([s.velocity for s in group]), axis=0)[-1]
+        length = float(np.add.accumulate(np.array([_norm(s.velocity) for s in group]) * dt)[-1])
         direction = displacement / _norm(displacement)
         previous_end = t1
         out.append(_Window(group, t0, t1, window_start, direction, length,
