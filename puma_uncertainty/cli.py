@@ -276,6 +276,9 @@ def _estimate(args: argparse.Namespace) -> int:
         print(json.dumps(_jsonable(result.estimate.to_dict()), indent=2))
     else:
         print(result.estimate.summary())
+        rejected = result.estimate.rejected_reasons
+        if rejected:
+            print("runs rejected, by rule: " + ", ".join(f"{why}: {n}" for why, n in sorted(rejected.items())))
     return 0
 
 
