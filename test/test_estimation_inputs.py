@@ -205,6 +205,14 @@ def test_topics_found_by_type_and_ambiguity_listed(tmp_path, streams, capsys):
     with pytest.raises(ValueError, match="several candidates.*/other_pose.*/tool_pose"):
         estimate_from_bag(bag)
     assert estimate_from_bag(bag, pose_topic="other_pose").n_runs == PROTOCOL.n_lines
+    # a topic without messages is no candidate
+    with BagWriter(tmp_path / "one", "mcap") as w:
+        w.add_topic("/idle/cmd_vel", "geometry_msgs/msg/TwistStamped")
+        for topic, type_name, t_ns, msg in sorted(command_messages(b, True, ct, cv) + poses, key=lambda r: r[2]):
+            if not w.has_topic(topic):
+                w.add_topic(topic, type_name)
+            w.write(topic, bytes(JAZZY.serialize_cdr(msg, type_name)), t_ns)
+    assert estimate_from_bag(tmp_path / "one").n_runs == PROTOCOL.n_lines
     # neither usable commands nor poses: one line, exit code 2, the types looked for and found
     nothing = write_bag(tmp_path / "nothing", [("/chatter", "std_msgs/msg/String", 1,
                                                 b.T["std_msgs/msg/String"](data="x"))])

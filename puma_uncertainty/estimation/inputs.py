@@ -219,14 +219,14 @@ class PoseReader:
 
 def choose_topic(role: str, table: dict[str, tuple[str, int]], tiers: Iterable[Sequence[str]],
                  where: str) -> str:
-    """The one topic of ``table`` ({topic: (type, count)}) of the first tier of types present.
+    """The one topic of ``table`` ({topic: (type, count)}) with messages of the first tier of types present.
 
     No candidate, or several in that tier: ``ValueError`` naming the types looked for and what
     the bag has (one line).
     """
     tiers = [tuple(t) for t in tiers]
     for types in tiers:
-        found = sorted(t for t, (kind, _) in table.items() if kind in types and t != TF_STATIC_TOPIC)
+        found = sorted(t for t, (kind, n) in table.items() if kind in types and n > 0 and t != TF_STATIC_TOPIC)
         if len(found) == 1:
             return found[0]
         if len(found) > 1:
