@@ -233,5 +233,5 @@ def choose_topic(role: str, table: dict[str, tuple[str, int]], tiers: Iterable[S
             listed = ", ".join(f"{t} ({table[t][0]})" for t in found)
             raise ValueError(f"{role}: several candidates in {where}: {listed}; name one")
     looked = ", ".join(t for types in tiers for t in types)
-    have = ", ".join(f"{t} ({kind})" for t, (kind, _) in sorted(table.items())) or "no topics"
-    raise ValueError(f"{role}: no topic of type {looked} in {where} (it has: {have})")
+    have = ", ".join(f"{t} ({kind}{'' if n else ', no messages'})" for t, (kind, n) in sorted(table.items()))
+    raise ValueError(f"{role}: no topic with messages of type {looked} in {where} (it has: {have or 'no topics'})")

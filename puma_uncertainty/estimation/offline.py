@@ -120,6 +120,8 @@ def _load(estimator: UncertaintyEstimator, bag, command_topic: str | None, pose_
             resolved.append(_resolve(table, role, name, allowed, where, tiers))
         except ValueError as error:
             errors.append(str(error))
+    if errors and not opts.urdf and any(kind == JOINT_STATE for kind, _ in table.values()):
+        errors.append("joint states are read with urdf= (--urdf) and the tool link")
     if errors:  # both roles in one line: what was looked for, what the bag has
         raise ValueError("; ".join(errors))
     command, pose = resolved
