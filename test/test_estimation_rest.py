@@ -1,4 +1,5 @@
 """Rest and motion from the data: stamp jitter, drops and late commands leave the estimate's statistics alone."""
+import dataclasses
 import math
 
 import numpy as np
@@ -109,3 +110,22 @@ def test_sensor_sigma_is_robust_to_a_few_outliers():
     windows = [rng.normal(0, 1e-3, (50, 3)) for _ in range(40)]
     windows[0][:5] += 0.1
     assert sensor_sigma(windows) == pytest.approx(1e-3, rel=0.05)
+
+
+def test_late_motion_biases_the_stamp_rule_and_not_the_data_rule():
+    """Commands stamped 30-60 ms ahead of the motion they cause (a driver's latency): by the stamps the
+    path lengths are 6-12 mm long at the first circle and sigma_m comes out low; the onset from the poses
+    takes the lag out.  Against 3 standard errors: the data rule's mean ratio to the truth, and the
+    stamp rule's shortfall paired with it on the same logs."""
+    ratios = {"stamps": [], "data": []}
+    for seed in range(12):
+        rng = np.random.default_rng(100 + seed)
+        ex = simulate(PROTOCOL, SIGMA_C, SIGMA_M, rng, rate=RATE)
+        ex = dataclasses.replace(ex, command_times=ex.command_times - 0.03)
+        log = robot_log(ex, rng, jitter=0.01, drop=0.01, latency=0.03)
+        for mode, found in ratios.items():
+            found.append(_fit(log, mode).sigma_m / SIGMA_M)
+    data, gap = np.array(ratios["data"]), np.array(ratios["stamps"]) - np.array(ratios["data"])
+    n = data.size
+    assert abs(data.mean() - 1) < 3 * data.std(ddof=1) / math.sqrt(n), data
+    assert gap.mean() < -3 * gap.std(ddof=1) / math.sqrt(n), gap  # the bias this rule is for
