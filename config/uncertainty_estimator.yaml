@@ -3,9 +3,9 @@
 # Units SI; the sigma convention of docs/ARCHITECTURE.md. Descriptions and ranges: ros2 param describe /uncertainty_estimator <name>.
 uncertainty_estimator:
   ros__parameters:
-    # commanded tool velocity topic (TwistStamped)
+    # commanded tool velocity topic (of command_type)
     command_topic: "cmd_vel"
-    # measured tool pose topic (PoseWithCovarianceStamped)
+    # measured tool pose topic (of pose_type)
     pose_topic: "tool_pose"
     # frame of the commands and poses; others are ignored (empty: this one)
     frame_id: "base_link"
@@ -37,3 +37,15 @@ uncertainty_estimator:
     state_file: ""
     # save the samples this often (wall clock) when new ones came [s] [0.1 .. 3600.0]
     state_save_period: 10.0
+    # type of the command topic (one of: geometry_msgs/msg/TwistStamped, geometry_msgs/msg/Twist)
+    command_type: "geometry_msgs/msg/TwistStamped"
+    # type of the pose topic (TFMessage: the frame_id -> tool_frame chain of /tf) (one of: geometry_msgs/msg/PoseWithCovarianceStamped, geometry_msgs/msg/PoseStamped, nav_msgs/msg/Odometry, tf2_msgs/msg/TFMessage, sensor_msgs/msg/JointState)
+    pose_type: "geometry_msgs/msg/PoseWithCovarianceStamped"
+    # tool frame in /tf, or tool link of urdf for JointState
+    tool_frame: "tool0"
+    # URDF path or known arm name, for JointState poses
+    urdf: ""
+    # rest and motion from the stamps, or from the data too (one of: stamps, data)
+    rest_detection: "stamps"
+    # largest stamp error rest_detection data allows for [s] [0.0 .. 1.0]
+    stamp_jitter: 0.02

@@ -1,9 +1,13 @@
-"""Reading rosbag2 bags (MCAP or sqlite3, a bag directory or a bare .mcap/.db3 file).
+"""Reading bags: rosbag2 (MCAP or sqlite3, a bag directory or a bare .mcap/.db3 file) and ROS 1
+(``.bag``, through ``rosbags.rosbag1``).  ROS-free: rclpy is imported only by :func:`read_messages`.
 
-Messages are decoded with rclpy's own deserializer (``rclpy.serialization.deserialize_message``
-and the generated message classes), not with rosbags' decoder: rosbags rejects some valid
-messages that rclpy/Fast DDS produce (for instance a JointState with an empty array, where
-Fast DDS pads 4 bytes and rosbags allows 3).  rosbags is used only to read the raw records.
+:class:`OpenBag` gives rosbags' own message objects (the typestore of ROS 2 Jazzy, or ROS 1 Noetic
+for a ``.bag``; same field names as rclpy's classes), which is what the offline estimator reads.
+:func:`read_messages` gives rclpy messages, decoded with rclpy's own deserializer
+(``rclpy.serialization.deserialize_message`` and the generated message classes), not with rosbags'
+decoder: rosbags rejects some valid messages that rclpy/Fast DDS produce (for instance a JointState
+with an empty array, where Fast DDS pads 4 bytes and rosbags allows 3); there rosbags only reads the
+raw records.
 
 Errors name the problem: :class:`FileNotFoundError` for a missing path, :class:`BagReadError`
 (a ``ValueError``) for a path that is not a readable bag, a topic that is not in it, or a
@@ -17,17 +21,32 @@ from collections.abc import Collection, Iterator
 from pathlib import Path
 from typing import Any
 
+from rosbags.rosbag1 import Reader as Reader1
+from rosbags.rosbag1 import ReaderError as ReaderError1
 from rosbags.rosbag2 import Reader, ReaderError
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 
 class BagReadError(ValueError):
     """The path is not a readable bag, or the bag lacks what was asked for."""
 
 
-def _open(path: str | os.PathLike[str]) -> Reader:
+def is_ros1(path: str | os.PathLike[str]) -> bool:
+    """A ROS 1 bag (a ``.bag`` file) rather than a rosbag2 one."""
+    return Path(path).suffix == ".bag" and Path(path).is_file()
+
+
+def _open(path: str | os.PathLike[str]) -> Any:
     bag = Path(path)
     if not bag.exists():
         raise FileNotFoundError(f"bag {str(bag)!r} does not exist")
+    if is_ros1(bag):
+        try:
+            reader1 = Reader1(bag)
+            reader1.open()
+        except (ReaderError1, OSError, KeyError, ValueError) as error:
+            raise BagReadError(f"bag {str(bag)!r} is not a readable ROS 1 bag: {error}") from None
+        return reader1
     if bag.is_dir() and not (bag / "metadata.yaml").is_file():
         raise BagReadError(f"bag {str(bag)!r} is not a rosbag2 bag: no metadata.yaml "
                            f"(not a bag, or a recording that was not finished)")
@@ -35,11 +54,12 @@ def _open(path: str | os.PathLike[str]) -> Reader:
         reader = Reader(bag)
         reader.open()
     except (ReaderError, FileNotFoundError, OSError, KeyError, ValueError) as error:
-        raise BagReadError(f"bag {str(bag)!r} is not a readable rosbag2 bag: {error}") from None
+        raise BagReadError(f"bag {str(bag)!r} is not a readable rosbag2 bag (nor a ROS 1 .bag): "
+                           f"{error}") from None
     return reader
 
 
-def _topic_table(reader: Reader) -> dict[str, tuple[str, int]]:
+def _topic_table(reader: Any) -> dict[str, tuple[str, int]]:
     table: dict[str, tuple[str, int]] = {}
     for connection in reader.connections:
         known = table.get(connection.topic)
@@ -92,7 +112,7 @@ def _check_topics(table: dict[str, tuple[str, int]], wanted: Collection[str] | N
     return set(wanted)
 
 
-def _prepare(path: str | os.PathLike[str], wanted: Collection[str] | None) -> tuple[Reader, list[Any]]:
+def _prepare(path: str | os.PathLike[str], wanted: Collection[str] | None) -> tuple[Any, list[Any]]:
     """The open reader and the connections to read, after checking ``wanted`` against the bag."""
     reader = _open(path)
     try:
@@ -103,7 +123,7 @@ def _prepare(path: str | os.PathLike[str], wanted: Collection[str] | None) -> tu
     return reader, [c for c in reader.connections if chosen is None or c.topic in chosen]
 
 
-def _raw_records(reader: Reader, connections: list[Any]) -> Iterator[tuple[str, str, int, bytes]]:
+def _raw_records(reader: Any, connections: list[Any]) -> Iterator[tuple[str, str, int, bytes]]:
     try:
         if not connections:
             return
@@ -150,6 +170,78 @@ def read_messages(path: str | os.PathLike[str], topics: Collection[str] | None =
             yield topic, type_name, t_ns, msg
 
     return generate()
+
+
+def cdr_prefix(store: Any, data: bytes, type_name: str) -> Any:
+    """rosbags' CDR decoding of ``data`` without its final size check.
+
+    Fast DDS aligns an empty float64 array's (absent) elements, rosbags does not: the fields up to
+    the first empty array decode right, the later ones may not, and the message ends early (which
+    the size check refuses).  For a JointState whose names and positions are all that is read.
+    """
+    if len(data) < 4 or bytes(data[:2]) not in (b"\x00\x00", b"\x00\x01"):
+        raise ValueError("invalid or unsupported CDR encapsulation")
+    msgdef = store.get_msgdef(type_name)
+    decode = msgdef.deserialize_cdr_le if data[1] else msgdef.deserialize_cdr_be
+    return decode(data[4:], 0, msgdef.cls, store)[0]
+
+
+class OpenBag:
+    """A bag opened once and read as often as needed (a suite bag's metadata.yaml takes 0.75 s to parse).
+
+    ROS-free: :meth:`decode` gives rosbags' message objects (module docstring).  Use as a context manager.
+    """
+
+    def __init__(self, path: str | os.PathLike[str]) -> None:
+        self.path = path
+        self._reader = _open(path)
+        self.topics = _topic_table(self._reader)
+        """``{topic: (type name, message count)}``"""
+        self.ros1 = is_ros1(path)
+        self._store = get_typestore(Stores.ROS1_NOETIC if self.ros1 else Stores.ROS2_JAZZY)
+
+    def decode(self, topics: Collection[str], lenient: Collection[str] = ()
+               ) -> Iterator[tuple[str, str, int, Any]]:
+        """``(topic, type name, t_ns, message)`` of ``topics`` (each must be in the bag), in time order.
+
+        Checked at the call: a missing topic or a type the typestore does not know fails here.
+        ``lenient``: types decoded without rosbags' final size check (:func:`cdr_prefix`).
+        """
+        chosen = _check_topics(self.topics, topics, self.path)
+        connections = [c for c in self._reader.connections if c.topic in chosen]
+        store = self._store
+        if self.ros1:  # a ROS 1 bag carries each type's definition: types beyond Noetic's (tf2_msgs) decode too
+            for c in connections:
+                if c.msgtype not in store.fielddefs and c.msgdef.data:
+                    store.register(get_types_from_msg(c.msgdef.data, c.msgtype))
+        unknown = sorted({c.msgtype for c in connections} - set(store.fielddefs))
+        if unknown:
+            raise BagReadError(f"bag {str(self.path)!r}: message type(s) {', '.join(unknown)} unknown to rosbags' "
+                               f"{'ROS 1' if self.ros1 else 'ROS 2 Jazzy'} typestore")
+        strict = store.deserialize_ros1 if self.ros1 else store.deserialize_cdr
+        decoders = {c.msgtype: (strict if self.ros1 or c.msgtype not in lenient
+                                else lambda data, name: cdr_prefix(store, data, name)) for c in connections}
+        return self._generate(connections, decoders)
+
+    def _generate(self, connections: list[Any], decoders: dict[str, Any]) -> Iterator[tuple[str, str, int, Any]]:
+        if not connections:
+            return
+        for connection, t_ns, data in self._reader.messages(connections=connections):
+            try:
+                msg = decoders[connection.msgtype](data, connection.msgtype)
+            except Exception as error:  # rosbags raises assorted errors on a malformed record
+                raise BagReadError(f"bag {str(self.path)!r}: topic {connection.topic} at {t_ns} ns: cannot "
+                                   f"deserialize {connection.msgtype}: {error}") from None
+            yield connection.topic, connection.msgtype, int(t_ns), msg
+
+    def close(self) -> None:
+        self._reader.close()
+
+    def __enter__(self) -> OpenBag:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
 
 def bag_info(path: str | os.PathLike[str]) -> dict[str, Any]:
