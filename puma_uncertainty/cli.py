@@ -7,6 +7,7 @@ Subcommands (``--help`` on each):
   estimate --bag PATH  sigma_c, sigma_m from the commands and poses of any bag
   record --out PATH    record topics into a bag until Ctrl-C / SIGTERM
   report RESULTS_DIR   rebuild report.md / report.html from results.json
+  campaign SPEC        a validation campaign on Dask (config/campaigns/*.yaml)
 
 Exit codes: 0 success, 1 the work failed (an experiment, a node, the estimate), 2 bad input
 (usage, paths, topics), 130 interrupted.  Errors are one line on stderr.
@@ -153,6 +154,9 @@ def build_parser() -> argparse.ArgumentParser:
     rep = sub.add_parser("report", help="rebuild the report of a results directory",
                          description="Write report.md and report.html from RESULTS_DIR/results.json.")
     rep.add_argument("results_dir", type=Path, metavar="RESULTS_DIR")
+
+    from puma_uncertainty.campaigns.command import add_parser as add_campaign_parser
+    add_campaign_parser(sub, _positive_int, _positive_float)
     return parser
 
 
@@ -265,6 +269,16 @@ def _report(args: argparse.Namespace) -> int:
     return 0
 
 
+def _campaign(args: argparse.Namespace) -> int:
+    from puma_uncertainty.campaigns.command import run_command
+    from puma_uncertainty.campaigns.spec import SpecError
+
+    try:
+        return run_command(args)
+    except SpecError as error:
+        raise UsageError(str(error)) from None
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     arguments = list(sys.argv[1:] if argv is None else argv)
     if arguments and arguments[0] == "--ros-args":  # `ros2 run` with remappings only
@@ -284,6 +298,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _record(args)
         if args.command == "report":
             return _report(args)
+        if args.command == "campaign":
+            return _campaign(args)
     except UsageError as error:
         print(f"{PROG}: error: {error}", file=sys.stderr)
         return EXIT_USAGE

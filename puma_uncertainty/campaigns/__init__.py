@@ -1,0 +1,1 @@
+"""Validation campaigns (ROS-free): specs, an experiment registry and a Dask runner."""

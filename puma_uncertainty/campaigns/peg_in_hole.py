@@ -1,0 +1,71 @@
+"""The peg-in-hole experiment as a campaign adapter: a plan's predicted success against 2-D trials.
+
+A cell takes a geometry of :mod:`puma_uncertainty.peg_in_hole.paper_setting` (``notch``: the
+paper's, ``pocket``: ours), a belief and motion model (:class:`~.trials.PegModel`: ``sigma_0``,
+``sigma_m``, ``v``, ``dt``, ``mu``; defaults the paper's) and a ``plan``: ``optimised``
+(``optimiser.plan_path``, the paper's per-step criterion) or ``straight`` (the baseline, straight at
+the goal's midpoint).  The prediction is the plan's Monte Carlo success over the model
+(``optimiser.predict_plan_success`` with ``n_predict`` samples and its own fixed seed, so its
+standard error, reported in ``info``, stays well below a campaign's); each trial is one
+``trials.simulate_trials`` run with its own seed.
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import fields
+from typing import Any
+
+import numpy as np
+
+from puma_uncertainty.campaigns.experiment import Experiment, Outcome, Prepared, choice
+from puma_uncertainty.peg_in_hole import optimiser as op
+from puma_uncertainty.peg_in_hole import paper_setting as ps
+from puma_uncertainty.peg_in_hole.success import ESTIMATORS
+from puma_uncertainty.peg_in_hole.trials import PegModel, simulate_trials
+
+PLANS = ("optimised", "straight")
+_MODEL_KEYS = tuple(f.name for f in fields(PegModel))
+DEFAULTS: dict[str, Any] = {"geometry": "notch", "plan": "optimised", "estimator": "ring", "n_samples": 10_000,
+                            "max_steps": 6, "n_grid": 72, "hold_moves": 10, "n_predict": 100_000,
+                            "predict_seed": 12345, **{k: getattr(ps.PAPER_MODEL, k) for k in _MODEL_KEYS}}
+
+
+def model(cell: dict[str, Any]) -> PegModel:
+    return PegModel(**{k: float(cell[k]) for k in _MODEL_KEYS})
+
+
+def check(cell: dict[str, Any]) -> None:
+    choice(cell, "plan", PLANS)
+    choice(cell, "estimator", ESTIMATORS)
+    ps.config(str(cell["geometry"]))
+    model(cell)
+    for name in ("n_samples", "max_steps", "n_grid", "n_predict"):
+        if not (isinstance(cell[name], int) and cell[name] >= 1):
+            raise ValueError(f"{name}={cell[name]!r}: must be an integer >= 1")
+    if not (isinstance(cell["hold_moves"], int) and cell["hold_moves"] >= 0):
+        raise ValueError(f"hold_moves={cell['hold_moves']!r}: must be an integer >= 0")
+
+
+def prepare(cell: dict[str, Any]) -> Prepared:
+    """The cell's direction sequence and its predicted success probability."""
+    scene, m = ps.scene(cell["geometry"]), model(cell)
+    if cell["plan"] == "optimised":
+        plan = op.plan_path(scene, m, scene.start, estimator=cell["estimator"], n_samples=cell["n_samples"],
+                            max_steps=cell["max_steps"], n_grid=cell["n_grid"])
+        directions = plan.directions
+    else:
+        directions = op.straight_directions(scene, scene.start)
+    pred = op.predict_plan_success(scene, m, directions, n=cell["n_predict"], seed=cell["predict_seed"],
+                                   hold_moves=cell["hold_moves"], start=scene.start)
+    info = {"directions [rad]": [float(d) for d in directions], "predicted_se": pred.se}
+    return Prepared({"success": pred.rate}, info, np.asarray(directions, dtype=float))
+
+
+def trials(cell: dict[str, Any], prepared: Prepared, seeds: Sequence[np.random.SeedSequence]) -> list[Outcome]:
+    scene, m = ps.scene(cell["geometry"]), model(cell)
+    return [{"success": bool(simulate_trials(scene, m, scene.start, prepared.payload, 1, np.random.default_rng(s),
+                                             hold_moves=cell["hold_moves"]).success[0])} for s in seeds]
+
+
+EXPERIMENT = Experiment("peg_in_hole", "peg-in-hole plans: predicted success against 2-D compliant trials",
+                        DEFAULTS, check, prepare, trials)

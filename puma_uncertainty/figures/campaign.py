@@ -1,0 +1,50 @@
+"""A campaign's calibration figure: measured against predicted success, one point per cell and event,
+over the 3-sigma band of a binomial count around the prediction (Agg)."""
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+
+def calibration_figure(path: Path, rows: Sequence[dict[str, Any]], band: Any, title: str) -> Path:
+    """Draw ``rows`` (``predicted``, ``measured``, ``trials``, ``event``, ``agrees_3_sigma``) to ``path``.
+
+    ``band(n, p) -> (lo, hi)``: the band of a measured rate of ``n`` trials under prediction ``p``.
+    """
+    fig, ax = plt.subplots(figsize=(5.6, 5.6))
+    try:
+        grid = np.linspace(0.0, 1.0, 201)
+        for i, n in enumerate(sorted({int(r["trials"]) for r in rows})):
+            lo, hi = band(n, grid)
+            ax.fill_between(grid, lo, hi, color="0.85", lw=0, label="3-sigma binomial band" if i == 0 else None)
+        ax.plot([0, 1], [0, 1], color="0.4", lw=0.8, ls="--", label="measured = predicted")
+        for event in sorted({r["event"] for r in rows}):
+            mine = [r for r in rows if r["event"] == event]
+            x = np.array([r["predicted"] for r in mine])
+            y = np.array([r["measured"] for r in mine])
+            ok = np.array([bool(r["agrees_3_sigma"]) for r in mine])
+            points = ax.scatter(x, y, s=22, label=f"{event} ({int(ok.sum())}/{ok.size} within 3 sigma)", zorder=3)
+            if not ok.all():
+                ax.scatter(x[~ok], y[~ok], s=70, facecolors="none", edgecolors="tab:red", zorder=4)
+            points.set_edgecolor("k")
+        ax.set_xlim(-0.02, 1.02)
+        ax.set_ylim(-0.02, 1.02)
+        ax.set_aspect("equal")
+        ax.set_xlabel("predicted success probability")
+        ax.set_ylabel("measured success rate")
+        ax.set_title(title, fontsize=10)
+        ax.legend(loc="upper left", fontsize=8)
+        fig.tight_layout()
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(path, dpi=120)
+    finally:
+        plt.close(fig)
+    return path
