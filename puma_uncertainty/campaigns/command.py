@@ -33,6 +33,8 @@ def add_parser(sub: Any, positive_int: Any, positive_float: Any) -> argparse.Arg
     p.add_argument("--small", action="store_true", help="the spec's small variant (for tests)")
     p.add_argument("--stall-timeout", type=positive_float, default=600.0,
                    help="stop when no task finishes for this many seconds (default 600)")
+    p.add_argument("--connect-timeout", type=positive_float, default=20.0,
+                   help="seconds to reach the scheduler and start the workers (default 20)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
@@ -53,7 +55,7 @@ def run_command(args: argparse.Namespace) -> int:
 
     spec = load_spec(spec_path(args.spec), small=args.small)
     out = args.out or Path("results") / time.strftime("campaign-%Y%m%d-%H%M%S", time.gmtime())
-    with connect(args.scheduler, args.workers) as client:
+    with connect(args.scheduler, args.workers, args.connect_timeout) as client:
         try:
             result = run_campaign(spec, client, progress=not args.no_progress, stall_timeout=args.stall_timeout)
         except CampaignError as error:
