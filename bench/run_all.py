@@ -17,7 +17,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
-BENCHES = ["sim", "peg_in_hole", "velocity_profile", "topics", "suite"]
+BENCHES = ["sim", "peg_in_hole", "velocity_profile", "topics", "suite", "campaign"]
 # key: (comparison, goal, what)
 GOALS = {
     "sim_ratio": (">=", 0.7, "puma_sim steps/s with publishing over bare pybullet"),
@@ -27,6 +27,8 @@ GOALS = {
     "profile_ms": ("<", 50.0, "1 m approach at 1 mm resolution [ms]"),
     "joint_states_received_fraction": (">=", 0.99, "1 kHz joint_states received by another process"),
     "suite_s": ("<", 180.0, "puma-uncertainty run, default sizes [s]"),
+    "campaign_vp_speedup": (">=", 1.7, "campaign trials/s, 2 Dask workers over 1 (velocity profile)"),
+    "campaign_peg_speedup": (">=", 1.7, "campaign trials/s, 2 Dask workers over 1 (peg-in-hole)"),
 }
 
 

@@ -1,0 +1,55 @@
+"""Campaign trials per second on 2 local Dask workers against 1, for the velocity profile and peg-in-hole.
+
+Both clusters (1 and 2 single-threaded worker processes on 127.0.0.1) are started first and warmed
+up (one untimed campaign imports the modules in every worker); then ``repeats`` rounds, each
+timing the same campaign on 1 worker and on 2 back to back, so a change in the machine's load
+hits both alike.  A campaign's time includes its plans (one task per cell) and every trial; the
+ratio is of the median trials per second of the same run.  Both give the same numbers (the tests
+check it); here only the time is measured.
+"""
+from __future__ import annotations
+
+from common import line, spread
+
+from puma_uncertainty.campaigns.runner import connect, run_campaign
+from puma_uncertainty.campaigns.spec import parse_spec
+
+# core-level velocity-profile trials (~1 ms each) and 2-D peg-in-hole trials (~4 ms each)
+CAMPAIGNS = {
+    "vp": {"experiment": "velocity_profile", "seed": 1, "settings": {"sigma_m": 1e-3},
+           "grid": {"tau_max": [4.0, 5.0, 6.0], "f_max": [8.0, 12.0], "planner": ["dp", "constant"]}},
+    "peg": {"experiment": "peg_in_hole", "seed": 1, "settings": {"n_predict": 20_000, "n_samples": 2000},
+            "grid": {"geometry": ["notch", "pocket"], "plan": ["optimised", "straight"]}},
+}
+SIZES = {"vp": (600, 150), "peg": (400, 100)}     # trials per cell, chunk
+TINY = {"vp": (8, 4), "peg": (4, 2)}
+
+
+def run(tiny: bool = False) -> dict[str, float]:
+    repeats = 1 if tiny else 3
+    out: dict[str, float] = {}
+    with connect(workers=1) as one, connect(workers=2) as two:
+        for name, data in CAMPAIGNS.items():
+            trials, chunk = (TINY if tiny else SIZES)[name]
+            spec = parse_spec({**data, "trials": trials, "chunk": chunk})
+            warm = parse_spec({**data, "trials": 2, "chunk": 1})
+            for client in (one, two):
+                run_campaign(warm, client, progress=False)
+            rates: dict[int, list[float]] = {1: [], 2: []}
+            for _ in range(repeats):
+                for workers, client in ((1, one), (2, two)):
+                    rates[workers].append(run_campaign(spec, client, progress=False).trials_per_second)
+            (r1, s1), (r2, s2) = spread(rates[1]), spread(rates[2])
+            note = f"{len(spec.cells)} cells x {trials} trials, chunks of {chunk}, median of {repeats}"
+            line(f"campaign_{name}_trials_per_s_1_worker", r1, "trials/s", f"+- {s1:.3g}; {note}")
+            line(f"campaign_{name}_trials_per_s_2_workers", r2, "trials/s", f"+- {s2:.3g}")
+            line(f"campaign_{name}_speedup", r2 / r1, "x", "2 workers over 1, same run")
+            out.update({f"campaign_{name}_trials_per_s_1_worker": r1, f"campaign_{name}_trials_per_s_2_workers": r2,
+                        f"campaign_{name}_speedup": r2 / r1})
+    return out
+
+
+if __name__ == "__main__":
+    import sys
+
+    run(tiny="--tiny" in sys.argv)
