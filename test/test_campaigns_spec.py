@@ -129,3 +129,18 @@ def test_the_band_is_three_binomial_standard_errors():
     assert abs(lo - (0.5 - 3 * se)) < 0.002 and abs(hi - (0.5 + 3 * se)) < 0.002
     lo, hi = band(1000, np.array([0.0, 1.0]))
     assert list(lo) == [0.0, 1.0] and list(hi) == [0.0, 1.0]
+
+
+@pytest.mark.slow
+def test_pybullet_trials_depend_on_their_own_seeds_only():
+    """The worker's simulator is reused across chunks: each reset with a trial's seed re-draws the
+    world from that seed alone, so one chunk or two give the same outcomes."""
+    pytest.importorskip("pybullet")
+    spec = load_spec(SPECS / "velocity_profile_pybullet.yaml", small=True)
+    adapter, cell = spec.adapter, spec.cells[0]
+    prepared = adapter.prepare(cell)
+    assert 0.1 < prepared.predicted["success"] < 0.95
+    whole = adapter.trials(cell, prepared, trial_seeds(spec.seed, 0, 4))
+    back = adapter.trials(cell, prepared, trial_seeds(spec.seed, 2, 4))
+    front = adapter.trials(cell, prepared, trial_seeds(spec.seed, 0, 2))
+    assert whole == front + back
