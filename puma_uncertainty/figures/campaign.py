@@ -14,17 +14,20 @@ import numpy as np  # noqa: E402
 
 
 def calibration_figure(path: Path, rows: Sequence[dict[str, Any]], band: Any, title: str) -> Path:
-    """Draw ``rows`` (``predicted``, ``measured``, ``trials``, ``event``, ``agrees_3_sigma``) to ``path``.
+    """Draw ``rows`` (``predicted``, ``measured``, ``trials``, ``band``, ``event``, ``agrees_3_sigma``) to ``path``.
 
     ``band(n, p) -> (lo, hi)``: the band of a measured rate of ``n`` trials under prediction ``p``.
     """
     fig, ax = plt.subplots(figsize=(5.6, 5.6))
     try:
-        grid = np.linspace(0.0, 1.0, 201)
+        # zoomed on the points (the coverage campaigns all lie near 0.95)
+        values = [v for r in rows for v in (r["predicted"], r["measured"], *r["band"])]
+        lo, hi = max(0.0, min(values) - 0.05), min(1.0, max(values) + 0.05)
+        grid = np.linspace(lo, hi, 201)
         for i, n in enumerate(sorted({int(r["trials"]) for r in rows})):
-            lo, hi = band(n, grid)
-            ax.fill_between(grid, lo, hi, color="0.85", lw=0, label="3-sigma binomial band" if i == 0 else None)
-        ax.plot([0, 1], [0, 1], color="0.4", lw=0.8, ls="--", label="measured = predicted")
+            low, high = band(n, grid)
+            ax.fill_between(grid, low, high, color="0.85", lw=0, label="3-sigma binomial band" if i == 0 else None)
+        ax.plot([lo, hi], [lo, hi], color="0.4", lw=0.8, ls="--", label="measured = predicted")
         for event in sorted({r["event"] for r in rows}):
             mine = [r for r in rows if r["event"] == event]
             x = np.array([r["predicted"] for r in mine])
@@ -34,8 +37,8 @@ def calibration_figure(path: Path, rows: Sequence[dict[str, Any]], band: Any, ti
             if not ok.all():
                 ax.scatter(x[~ok], y[~ok], s=70, facecolors="none", edgecolors="tab:red", zorder=4)
             points.set_edgecolor("k")
-        ax.set_xlim(-0.02, 1.02)
-        ax.set_ylim(-0.02, 1.02)
+        ax.set_xlim(lo, hi)
+        ax.set_ylim(lo, hi)
         ax.set_aspect("equal")
         ax.set_xlabel("predicted success probability")
         ax.set_ylabel("measured success rate")
