@@ -21,7 +21,7 @@ CAMPAIGNS = {
     "peg": {"experiment": "peg_in_hole", "seed": 1, "settings": {"n_predict": 20_000, "n_samples": 2000},
             "grid": {"geometry": ["notch", "pocket"], "plan": ["optimised", "straight"]}},
 }
-SIZES = {"vp": (600, 150), "peg": (400, 100)}     # trials per cell, chunk
+SIZES = {"vp": (600, 150), "peg": (1000, 125)}     # trials per cell, chunk
 TINY = {"vp": (8, 4), "peg": (4, 2)}
 
 
