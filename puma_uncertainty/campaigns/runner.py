@@ -17,7 +17,7 @@ import sys
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -59,7 +59,6 @@ class CampaignResult:
     elapsed: float
     """wall time of the trials and plans [s] (connecting excluded)"""
     tasks: int = 0
-    extra: dict[str, Any] = field(default_factory=dict)
 
     def same_numbers(self, other: CampaignResult) -> bool:
         """Same settings, predictions and outcomes, trial by trial (how it ran aside)."""
