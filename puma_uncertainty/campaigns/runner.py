@@ -87,8 +87,11 @@ def _run_chunk(experiment: str, cell: dict[str, Any], prepared: Prepared, seed: 
 def connect(scheduler: str | None = None, workers: int = 1, connect_timeout: float = CONNECT_TIMEOUT
             ) -> Iterator[Any]:
     """A ``distributed.Client``: to ``scheduler`` (``tcp://HOST:PORT``), else to a new local cluster of
-    ``workers`` single-threaded worker processes on 127.0.0.1 with its HTTP routes (no dashboard without bokeh) on a free loopback port, closed on exit.
-    An unreachable scheduler is a :class:`SpecError` (nothing has run)."""
+    ``workers`` single-threaded worker processes on 127.0.0.1, closed on exit.  Its scheduler's HTTP
+    routes (a dashboard only where bokeh is installed) listen on a free loopback port: with no
+    address they would take 8787 on every interface.  An unreachable scheduler is a
+    :class:`SpecError` (nothing has run); workers that cannot reach theirs stop after
+    ``connect_timeout``."""
     from distributed import Client, LocalCluster
 
     if scheduler is not None:
@@ -104,7 +107,8 @@ def connect(scheduler: str | None = None, workers: int = 1, connect_timeout: flo
     if not (isinstance(workers, int) and workers >= 1):
         raise SpecError(f"workers={workers!r}: must be an integer >= 1")
     with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address="127.0.0.1:0", worker_dashboard_address=None, silence_logs=40) as cluster, \
+                      dashboard_address="127.0.0.1:0", worker_dashboard_address=None, silence_logs=40,
+                      death_timeout=connect_timeout) as cluster, \
             Client(cluster, timeout=connect_timeout) as client:
         client.wait_for_workers(workers, timeout=connect_timeout)
         yield client
