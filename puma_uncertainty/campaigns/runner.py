@@ -88,8 +88,9 @@ def connect(scheduler: str | None = None, workers: int = 1, connect_timeout: flo
             ) -> Iterator[Any]:
     """A ``distributed.Client``: to ``scheduler`` (``tcp://HOST:PORT``), else to a new local cluster of
     ``workers`` single-threaded worker processes on 127.0.0.1, closed on exit.  Its scheduler's HTTP
-    routes (a dashboard only where bokeh is installed) listen on a free loopback port: with no
-    address they would take 8787 on every interface.  An unreachable scheduler is a
+    routes (a dashboard only where bokeh is installed) listen on a free loopback port: by default
+    (``:8787``) on every interface, and with no address on port 8787, shared with any other
+    cluster of the machine.  An unreachable scheduler is a
     :class:`SpecError` (nothing has run); workers that cannot reach theirs stop after
     ``connect_timeout``."""
     from distributed import Client, LocalCluster
