@@ -2,10 +2,10 @@
 
 Both clusters (1 and 2 single-threaded worker processes on 127.0.0.1) are started first and warmed
 up (one untimed campaign imports the modules in every worker); then ``repeats`` rounds, each
-timing the same campaign on 1 worker and on 2 back to back, so a change in the machine's load
-hits both alike.  A campaign's time includes its plans (one task per cell) and every trial; the
-ratio is of the median trials per second of the same run.  Both give the same numbers (the tests
-check it); here only the time is measured.
+timing the same campaign on 1 worker and on 2 back to back (in alternating order), so a change in
+the machine's load hits both alike.  A campaign's time includes its plans (one task per cell) and
+every trial; the speedup is the median over the rounds of each round's ratio of trials per second.
+Both give the same numbers (the tests check it); here only the time is measured.
 """
 from __future__ import annotations
 
@@ -26,7 +26,7 @@ TINY = {"vp": (8, 4), "peg": (4, 2)}
 
 
 def run(tiny: bool = False) -> dict[str, float]:
-    repeats = 1 if tiny else 3
+    repeats = 1 if tiny else 6
     out: dict[str, float] = {}
     with connect(workers=1) as one, connect(workers=2) as two:
         for name, data in CAMPAIGNS.items():
@@ -36,16 +36,18 @@ def run(tiny: bool = False) -> dict[str, float]:
             for client in (one, two):
                 run_campaign(warm, client, progress=False)
             rates: dict[int, list[float]] = {1: [], 2: []}
-            for _ in range(repeats):
-                for workers, client in ((1, one), (2, two)):
+            for r in range(repeats):
+                order = ((1, one), (2, two)) if r % 2 == 0 else ((2, two), (1, one))
+                for workers, client in order:
                     rates[workers].append(run_campaign(spec, client, progress=False).trials_per_second)
             (r1, s1), (r2, s2) = spread(rates[1]), spread(rates[2])
+            ratio, ratio_spread = spread([b / a for a, b in zip(rates[1], rates[2])])
             note = f"{len(spec.cells)} cells x {trials} trials, chunks of {chunk}, median of {repeats}"
             line(f"campaign_{name}_trials_per_s_1_worker", r1, "trials/s", f"+- {s1:.3g}; {note}")
             line(f"campaign_{name}_trials_per_s_2_workers", r2, "trials/s", f"+- {s2:.3g}")
-            line(f"campaign_{name}_speedup", r2 / r1, "x", "2 workers over 1, same run")
+            line(f"campaign_{name}_speedup", ratio, "x", f"+- {ratio_spread:.2g}; 2 workers over 1, paired rounds")
             out.update({f"campaign_{name}_trials_per_s_1_worker": r1, f"campaign_{name}_trials_per_s_2_workers": r2,
-                        f"campaign_{name}_speedup": r2 / r1})
+                        f"campaign_{name}_speedup": ratio})
     return out
 
 
