@@ -5,9 +5,14 @@ up (one untimed campaign imports the modules in every worker); then ``repeats`` 
 timing the same campaign on 1 worker and on 2 back to back (in alternating order), so a change in
 the machine's load hits both alike.  A campaign's time includes its plans (one task per cell) and
 every trial; the speedup is the median over the rounds of each round's ratio of trials per second.
-Both give the same numbers (the tests check it); here only the time is measured.
+Both give the same numbers (the tests check it); here only the time is measured.  On a machine
+that others load, the wall-time speedup falls short of the work's split: ``cpu_speedup`` is the
+busiest worker's CPU time on 1 worker over that on 2 (the speedup on an otherwise idle machine,
+scheduling aside).
 """
 from __future__ import annotations
+
+import time
 
 from common import line, spread
 
@@ -36,18 +41,25 @@ def run(tiny: bool = False) -> dict[str, float]:
             for client in (one, two):
                 run_campaign(warm, client, progress=False)
             rates: dict[int, list[float]] = {1: [], 2: []}
+            busiest: dict[int, list[float]] = {1: [], 2: []}   # CPU s of the busiest worker per run
             for r in range(repeats):
                 order = ((1, one), (2, two)) if r % 2 == 0 else ((2, two), (1, one))
                 for workers, client in order:
+                    before = client.run(time.process_time)
                     rates[workers].append(run_campaign(spec, client, progress=False).trials_per_second)
+                    after = client.run(time.process_time)
+                    busiest[workers].append(max(after[w] - before[w] for w in after))
             (r1, s1), (r2, s2) = spread(rates[1]), spread(rates[2])
             ratio, ratio_spread = spread([b / a for a, b in zip(rates[1], rates[2])])
             note = f"{len(spec.cells)} cells x {trials} trials, chunks of {chunk}, median of {repeats}"
             line(f"campaign_{name}_trials_per_s_1_worker", r1, "trials/s", f"+- {s1:.3g}; {note}")
             line(f"campaign_{name}_trials_per_s_2_workers", r2, "trials/s", f"+- {s2:.3g}")
             line(f"campaign_{name}_speedup", ratio, "x", f"+- {ratio_spread:.2g}; 2 workers over 1, paired rounds")
+            # the speedup the split of the work allows, whatever else loads the machine
+            cpu_ratio = spread(busiest[1])[0] / spread(busiest[2])[0]
+            line(f"campaign_{name}_cpu_speedup", cpu_ratio, "x", "busiest worker's CPU s, 1 worker over 2")
             out.update({f"campaign_{name}_trials_per_s_1_worker": r1, f"campaign_{name}_trials_per_s_2_workers": r2,
-                        f"campaign_{name}_speedup": ratio})
+                        f"campaign_{name}_speedup": ratio, f"campaign_{name}_cpu_speedup": cpu_ratio})
     return out
 
 
