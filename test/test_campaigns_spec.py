@@ -144,3 +144,12 @@ def test_pybullet_trials_depend_on_their_own_seeds_only():
     back = adapter.trials(cell, prepared, trial_seeds(spec.seed, 2, 4))
     front = adapter.trials(cell, prepared, trial_seeds(spec.seed, 0, 2))
     assert whole == front + back
+
+
+def test_the_command_has_help(capsys):
+    with pytest.raises(SystemExit) as exit_:
+        cli.main(["campaign", "--help"])
+    out = capsys.readouterr()[0]
+    assert exit_.value.code == 0 and "usage: puma-uncertainty campaign" in out
+    for option in ("--workers", "--scheduler", "--out", "--small"):
+        assert option in out
