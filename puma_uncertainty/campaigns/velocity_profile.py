@@ -19,8 +19,9 @@ from typing import Any
 import numpy as np
 
 from puma_uncertainty.campaigns.experiment import Experiment, Outcome, Prepared, choice, int_seed
-from puma_uncertainty.experiments.processes import node_params_file, read_params_file
+from puma_uncertainty.experiments.processes import read_params_file
 from puma_uncertainty.experiments.velocity_profile import TrialProtocol, run_sim_trial, simulate_trials
+from puma_uncertainty.paths import config_file
 from puma_uncertainty.velocity_profile.impact import ImpactModel
 from puma_uncertainty.velocity_profile.model import ApproachModel
 from puma_uncertainty.velocity_profile.planner import (PlanningProblem, best_constant_velocity, plan_dp,
@@ -35,7 +36,7 @@ _IMPACT_KEYS = ("gain", "offset", "noise", "noise_slope")
 
 
 def _defaults() -> dict[str, Any]:
-    planner = read_params_file(node_params_file("planner"), "planner")
+    planner = read_params_file(config_file("planner.yaml"), "planner")   # FileNotFoundError says where
     vp = {k.split(".", 1)[1]: v for k, v in planner.items() if k.startswith("velocity_profile.")}
     protocol = TrialProtocol()
     out: dict[str, Any] = {"planner": "dp", "simulator": "core", "distance": 0.10, "sensed_distance": 0.0}
