@@ -5,8 +5,12 @@
   per perpendicular axis, chi-square bounds over 200+ runs;
 * noise off: the tool follows the line within 1 mm;
 * sensor: measured minus true tool pose has mean 0 and the configured covariance.
+
+The client must receive every sample (a reliable stream), so the lines are run paced: see
+:func:`run_paced`.
 """
 import math
+import time
 
 import numpy as np
 from scipy import stats
@@ -19,6 +23,9 @@ SPEED = 0.2          # [m/s]
 MOVE = 0.45          # [s] each cmd_vel's duration (its timeout)
 PERIOD = 0.55        # [s] between the starts of two lines (at rest in between)
 LENGTHS = (0.01, 0.02, 0.04, 0.08)   # [m]
+# [s, sim time] the most the client may lag the simulation before it is paused: 1,000 messages a
+# topic at publish_rate 100 Hz, a fifth of SENSOR_STREAM's keep-last history (5,000).
+BACKLOG = 10.0
 
 
 def directions(n):
@@ -35,10 +42,38 @@ def run_lines(h, n):
     for t, u in plan:
         h.send_velocity(SPEED * u, stamp=t)
     h.wait_for(lambda: h.node.sim.pending_commands >= n or h.node.sim.time > t0, 20.0)
-    h.pause(False)
-    h.wait_sim(plan[-1][0] + PERIOD, timeout=120.0)
-    h.pause(True)
+    # the first line's samples reach only the readers puma_sim's writers have matched by then
+    h.wait_for(lambda: all(sub.get_publisher_count() > 0 for sub in h.client.subscriptions), 10.0)
+    run_paced(h, plan[-1][0] + PERIOD)
     return plan
+
+
+def run_paced(h, end, timeout=300.0):
+    """Run the simulation to ``end`` [s], paused whenever this test's client lags it by BACKLOG.
+
+    The client's executor shares the interpreter (its GIL) with the simulation thread, which runs
+    flat out when it cannot keep its real_time_factor: the client then falls behind by a backlog
+    that grows with the run, and once it exceeds the keep-last history of the stream (5,000) the
+    oldest unread samples are dropped, reliable or not (on a fresh 2-core machine 206 of 230 lines
+    lost samples). Pausing, in simulation time, changes no sample.
+    """
+    def lag():
+        with h.lock:
+            latest = [m[-1].header.stamp for m in h.messages.values() if m]
+        return h.sim_time - min((to_seconds(s) for s in latest), default=h.sim_time)
+
+    deadline = time.monotonic() + timeout
+    h.pause(False)
+    while h.sim_time < end:
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"simulation at {h.sim_time:.3f} s, not {end} s, after {timeout} s")
+        if lag() > BACKLOG:
+            h.pause(True)
+            h.wait_sim(h.sim_time, timeout=120.0)
+            h.pause(False)
+        time.sleep(0.01)
+    h.pause(True)
+    h.wait_sim(end, timeout=120.0)
 
 
 def crossings(truth, plan):
@@ -46,14 +81,11 @@ def crossings(truth, plan):
     out = []
     stamps = sorted(truth)
     for t, u in plan:
-        start = truth.get(round(t, 6))
-        if start is None:
-            continue
+        start = truth[round(t, 6)]
         p0 = np.array([start.pose.position.x, start.pose.position.y, start.pose.position.z])
         perp = np.array([-u[1], u[0], 0.0])
         samples = [s for s in stamps if t - 1e-6 <= s <= t + MOVE + 1e-6]
-        if len(samples) != round(MOVE * 100) + 1:
-            continue   # a message was lost on the way to this test's client: skip the line
+        assert len(samples) == round(MOVE * 100) + 1, f"the line at t = {t} s lost samples on the way to the client"
         pts = np.array([[truth[s].pose.position.x, truth[s].pose.position.y, truth[s].pose.position.z]
                         for s in samples]) - p0
         along = pts @ u
@@ -75,7 +107,7 @@ def test_line_variance_is_sigma_m_squared_times_length_and_sensor_covariance(har
     plan = run_lines(h, 230)
     truth = by_stamp(h.received("ground_truth/tool_pose"))
     d = crossings(truth, plan)
-    assert d.shape[0] >= 200
+    assert d.shape[0] == 230
     for j, length in enumerate(LENGTHS):
         x = d[:, j, :].reshape(-1) / (sigma_m * math.sqrt(length))
         chi2 = float(np.sum(x**2))
