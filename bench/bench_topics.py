@@ -9,11 +9,10 @@ excess over it (transport delay and jitter, the part a subscriber feels).
 """
 from __future__ import annotations
 
-import os
-import signal
-import subprocess
 import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -27,14 +26,15 @@ def _measure(duration: float) -> dict[str, float]:
     from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import JointState
 
+    from puma_uncertainty.experiments.processes import NodeProcess
     from puma_uncertainty.ros.dds import apply_dds_profile
     from puma_uncertainty.ros.qos import SENSOR_STREAM
 
     apply_dds_profile()
-    sim = subprocess.Popen(
-        [sys.executable, "-m", "puma_uncertainty.nodes.puma_sim", "--ros-args",
-         "-p", f"joint_state_rate:={RATE}", "-p", "real_time_factor:=1.0", "-p", "publish_rate:=100.0"],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    logs = Path(tempfile.mkdtemp(prefix="bench_topics_"))
+    sim = NodeProcess("puma_sim", "puma_uncertainty.nodes.puma_sim", logs / "puma_sim.log",
+                      {"joint_state_rate": RATE, "real_time_factor": 1.0, "publish_rate": 100.0})
+    sim.start()
     rclpy.init()
     node = rclpy.create_node("bench_joint_states_subscriber")
     stamps: list[int] = []
@@ -59,12 +59,7 @@ def _measure(duration: float) -> dict[str, float]:
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
-        os.killpg(sim.pid, signal.SIGINT)
-        try:
-            sim.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            os.killpg(sim.pid, signal.SIGKILL)
-            sim.wait()
+        sim.stop(grace=15.0)
     if len(stamps) < 2:
         return {"joint_states_received_fraction": 0.0}
     unique = np.unique(np.array(stamps, dtype=np.int64))

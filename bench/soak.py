@@ -29,15 +29,14 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
-import signal
 import statistics
 import struct
-import subprocess
 import sys
 import threading
 import time
 from pathlib import Path
+
+from puma_uncertainty.experiments.processes import NodeProcess
 
 NODES = ("puma_sim", "uncertainty_estimator", "planner")
 
@@ -59,40 +58,6 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--node-param", action="append", default=[], metavar="NODE:NAME=VALUE",
                    help="extra node parameter (repeatable)")
     return p.parse_args(argv)
-
-
-class Proc:
-    def __init__(self, name: str, params: dict[str, str], logs: Path) -> None:
-        cmd = [sys.executable, "-m", f"puma_uncertainty.nodes.{name}", "--ros-args"]
-        for k, v in params.items():
-            cmd += ["-p", f"{k}:={v}"]
-        self.name = name
-        self.err_path = logs / f"{name}.err"
-        with (logs / f"{name}.out").open("wb") as out, self.err_path.open("wb") as err:
-            self.popen = subprocess.Popen(cmd, stdout=out, stderr=err, stdin=subprocess.DEVNULL,
-                                          start_new_session=True)
-
-    def stop(self) -> int | None:
-        code = None
-        try:
-            if self.popen.poll() is None:
-                os.killpg(self.popen.pid, signal.SIGINT)
-                try:
-                    code = self.popen.wait(timeout=20)
-                except subprocess.TimeoutExpired:
-                    code = None
-            else:
-                code = self.popen.returncode
-        except ProcessLookupError:
-            pass
-        finally:
-            try:
-                os.killpg(self.popen.pid, signal.SIGKILL)
-            except (ProcessLookupError, PermissionError):
-                pass
-            if self.popen.poll() is None:
-                self.popen.wait(timeout=10)
-        return code
 
 
 def rss_mb(pid: int) -> float:
@@ -151,7 +116,7 @@ def run(args: argparse.Namespace) -> tuple[dict, int]:
         params.setdefault(node, {})[key] = value
     duration = 60.0 * args.minutes
     warmup = args.warmup if args.warmup is not None else min(30.0, 0.1 * duration)
-    procs: dict[str, Proc] = {}
+    procs: dict[str, NodeProcess] = {}
     context = Context()
     rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node("soak_monitor", context=context)
@@ -163,14 +128,15 @@ def run(args: argparse.Namespace) -> tuple[dict, int]:
                      "warmup_s": warmup, "logs": str(logs)}
     try:
         for name in NODES:
-            procs[name] = Proc(name, params[name], logs)
+            procs[name] = NodeProcess(name, f"puma_uncertainty.nodes.{name}", logs / f"{name}.log", params[name])
+            procs[name].start()
         # wait for the nodes
         deadline = time.monotonic() + 120
         wanted = {"/puma_sim/reset", "/uncertainty_estimator/fit", "/planner/plan_velocity_profile"}
         while not wanted <= {n for n, _ in node.get_service_names_and_types()}:
             for p in procs.values():
-                if p.popen.poll() is not None:
-                    raise SystemExit(f"{p.name} exited ({p.popen.returncode}): {p.err_path.read_text()[-2000:]}")
+                if not p.alive():
+                    raise SystemExit(f"{p.name} exited ({p.proc.returncode}): {p.log_text()[-2000:]}")
             if time.monotonic() > deadline:
                 raise SystemExit("the nodes did not come up within 120 s")
             time.sleep(0.2)
@@ -212,8 +178,8 @@ def run(args: argparse.Namespace) -> tuple[dict, int]:
         while time.monotonic() - t0 < warmup + duration:
             now = time.monotonic()
             for p in procs.values():
-                if p.popen.poll() is not None:
-                    raise SystemExit(f"{p.name} died ({p.popen.returncode}): {p.err_path.read_text()[-2000:]}")
+                if not p.alive():
+                    raise SystemExit(f"{p.name} died ({p.proc.returncode}): {p.log_text()[-2000:]}")
             # slow back and forth along x, 2 cm amplitude: the arm stays where it started
             msg = TwistStamped()
             msg.header.frame_id = "base_link"
@@ -223,7 +189,7 @@ def run(args: argparse.Namespace) -> tuple[dict, int]:
             if now >= next_sample:
                 next_sample += 2.0
                 for n, p in procs.items():
-                    rss[n].append(rss_mb(p.popen.pid))
+                    rss[n].append(rss_mb(p.proc.pid))
                     dt, _ = call(clients[n], GetParameters.Request(names=["use_sim_time"]), 10.0)
                     latency[n].append(dt)
             if now >= next_fit:
@@ -277,7 +243,7 @@ def run(args: argparse.Namespace) -> tuple[dict, int]:
         exit_code = 2
     finally:
         for p in procs.values():
-            code = p.stop()
+            code = p.stop(grace=20.0)
             figures[f"{p.name}.exit_code"] = code
         executor.shutdown(timeout_sec=5)
         node.destroy_node()

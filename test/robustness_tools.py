@@ -4,8 +4,8 @@
   invalid content from rosidl introspection (``get_fields_and_field_types()`` / ``SLOT_TYPES``):
   NaN and infinities, huge values, empty and mismatched arrays, unknown joint names, wrong or empty
   frame_ids, stamps in the past and the future.  Each mutation is labelled with its kind.
-* :class:`NodeProcess` starts ``sys.executable -m puma_uncertainty.nodes.<name> --ros-args -p ...``
-  in its own process group, logs to a file and stops it (signal, then SIGKILL of the group).
+* :class:`ChildNode` is the package's NodeProcess of ``puma_uncertainty.nodes.<name>`` (its own
+  process group, one log file, stopped by signals then SIGKILL of the group) with test helpers.
 * :class:`Harness` is a test-side rclpy context with one node spun in a thread; it listens to
   ``/rosout`` (:class:`RosoutListener`), discovers a node's subscriptions, services and parameters
   from the graph, calls services and sets parameters.
@@ -23,13 +23,14 @@ import re
 import signal
 import struct
 import subprocess
-import sys
 import threading
 import time
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+from puma_uncertainty.experiments.processes import NodeProcess
 
 JOINT_NAMES = tuple(f"joint_{i}" for i in range(1, 7))
 UNKNOWN_JOINTS = ("joint_7", "joint_0", "JOINT_1", "", "joint_1 ", "élbow")
@@ -389,43 +390,17 @@ def non_finite_leaves(msg: Any, prefix: str = "") -> list[str]:
 
 
 # -- node processes ----------------------------------------------------------------------------------
-def _param_text(value: Any) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, (list, tuple)):
-        return "[" + ",".join(_param_text(v) for v in value) + "]"
-    return str(value)
-
-
-class NodeProcess:
-    """``python -m puma_uncertainty.nodes.<name>`` in its own process group (module docstring)."""
+class ChildNode(NodeProcess):
+    """The package's :class:`NodeProcess` of ``puma_uncertainty.nodes.<name>`` with what the tests
+    read and do besides: its output, one signal's own exit code, and whether it is idle.  The
+    command line, process group, log file and the final SIGKILL of the group are the package's."""
 
     def __init__(self, name: str, log_dir: Path, parameters: Mapping[str, Any] | None = None,
-                 env: Mapping[str, str] | None = None, module: str | None = None) -> None:
-        self.name = name
-        self.module = module or f"puma_uncertainty.nodes.{name}"
-        self.parameters = dict(parameters or {})
-        self.env = dict(os.environ if env is None else env)
-        self.log_dir = Path(log_dir)
-        self.proc: subprocess.Popen | None = None
-        self.starts = 0
-        self.stdout_path = self.log_dir / f"{name}.out"
-        self.stderr_path = self.log_dir / f"{name}.err"
+                 env: Mapping[str, str] | None = None) -> None:
+        super().__init__(name, f"puma_uncertainty.nodes.{name}", Path(log_dir) / f"{name}.log", parameters, env=env)
 
-    @property
-    def command(self) -> list[str]:
-        cmd = [sys.executable, "-m", self.module, "--ros-args"]
-        for key, value in self.parameters.items():
-            cmd += ["-p", f"{key}:={_param_text(value)}"]
-        return cmd
-
-    def start(self) -> "NodeProcess":
-        self.log_dir.mkdir(parents=True, exist_ok=True)
-        self.starts += 1
-        mode = "wb" if self.starts == 1 else "ab"
-        with self.stdout_path.open(mode) as out, self.stderr_path.open(mode) as err:
-            self.proc = subprocess.Popen(self.command, stdout=out, stderr=err, stdin=subprocess.DEVNULL,
-                                         env=self.env, start_new_session=True)
+    def start(self) -> "ChildNode":
+        super().start()
         return self
 
     @property
@@ -433,8 +408,38 @@ class NodeProcess:
         assert self.proc is not None
         return self.proc.pid
 
-    def alive(self) -> bool:
-        return self.proc is not None and self.proc.poll() is None
+    def stdout(self) -> str:
+        """stdout and stderr of every start so far: one log holds both."""
+        return self.log_text()
+
+    stderr = stdout
+
+    def send_signal(self, signum: int) -> None:
+        """``signum`` to the node process alone (as a user's kill would)."""
+        if self.alive():
+            os.kill(self.pid, signum)
+
+    def wait(self, timeout: float) -> int | None:
+        """The exit code, or None if the node still runs after ``timeout`` s."""
+        assert self.proc is not None
+        try:
+            return self.proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            return None
+
+    def stop(self, signum: int = signal.SIGINT, timeout: float = 20.0) -> int | None:  # type: ignore[override]
+        """``signum`` to the process group: the exit code it gives within ``timeout`` s, which a test
+        asserts on (None if it did not stop; the package's escalating stop then ends the group)."""
+        if self.proc is None:
+            return None
+        if self.alive():
+            try:
+                os.killpg(self.pid, signum)
+            except ProcessLookupError:
+                pass
+        code = self.wait(timeout)
+        super().stop(grace=1.0)
+        return code
 
     def wait_idle(self, quiet: float = 0.3, cpu: float = 0.03, timeout: float = 60.0) -> bool:
         """Until the node's main thread (its executor: run_node spins there) used less than ``cpu`` s
@@ -461,65 +466,17 @@ class NodeProcess:
             pass
         return False
 
-    def stderr(self) -> str:
-        try:
-            return self.stderr_path.read_text(errors="replace")
-        except OSError:
-            return ""
-
-    def stdout(self) -> str:
-        try:
-            return self.stdout_path.read_text(errors="replace")
-        except OSError:
-            return ""
-
-    def send_signal(self, signum: int) -> None:
-        """``signum`` to the node process alone (as a user's kill would)."""
-        if self.alive():
-            os.kill(self.pid, signum)
-
-    def wait(self, timeout: float) -> int | None:
-        assert self.proc is not None
-        try:
-            return self.proc.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            return None
-
-    def stop(self, signum: int = signal.SIGINT, timeout: float = 20.0) -> int | None:
-        """``signum`` to the process group, wait ``timeout`` s, then SIGKILL the group.  The exit code
-        from ``signum`` (None if SIGKILL was needed)."""
-        if self.proc is None:
-            return None
-        code = None
-        try:
-            if self.proc.poll() is None:
-                try:
-                    os.killpg(self.pid, signum)
-                except ProcessLookupError:
-                    pass
-                code = self.wait(timeout)
-            else:
-                code = self.proc.returncode
-        finally:
-            try:
-                os.killpg(self.pid, signal.SIGKILL)
-            except (ProcessLookupError, PermissionError):
-                pass
-            if self.proc.poll() is None:
-                self.proc.wait(timeout=10)
-        return code
-
 
 class Processes:
-    """A set of NodeProcess stopped together (use as a context manager or in a fixture)."""
+    """A set of ChildNode stopped together (use as a context manager or in a fixture)."""
 
     def __init__(self, log_dir: Path, env: Mapping[str, str] | None = None) -> None:
         self.log_dir = Path(log_dir)
         self.env = env
-        self.items: list[NodeProcess] = []
+        self.items: list[ChildNode] = []
 
-    def start(self, name: str, parameters: Mapping[str, Any] | None = None, **kwargs: Any) -> NodeProcess:
-        proc = NodeProcess(name, self.log_dir, parameters, env=self.env, **kwargs)
+    def start(self, name: str, parameters: Mapping[str, Any] | None = None) -> ChildNode:
+        proc = ChildNode(name, self.log_dir, parameters, env=self.env)
         self.items.append(proc)
         return proc.start()
 
@@ -630,7 +587,7 @@ class Harness:
         self.close()
 
     # graph ----------------------------------------------------------------------------------
-    def wait_for_node(self, name: str, timeout: float = 60.0, proc: NodeProcess | None = None,
+    def wait_for_node(self, name: str, timeout: float = 60.0, proc: ChildNode | None = None,
                       services: Iterable[str] = ()) -> None:
         """Until node ``name`` is in the graph with ``services`` (absolute names) offered."""
         wanted = set(services)

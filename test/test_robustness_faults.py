@@ -41,7 +41,7 @@ def clean_exit(proc, code) -> list[str]:
     problems = []
     if code != 0:
         problems.append(f"{proc.name}: exit code {code}, expected 0\n{proc.stderr()[-3000:]}")
-    tb = rt.tracebacks(proc.stderr()) + rt.tracebacks(proc.stdout())
+    tb = rt.tracebacks(proc.stdout())
     if tb:
         problems.append(f"{proc.name}: traceback at shutdown:\n{tb[0]}")
     return problems
