@@ -25,18 +25,33 @@
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>rmw_fastrtps_cpp</exec_depend>
+  <!-- Optional (bag reading falls back to importing the message module). -->
+  <exec_depend>rosidl_runtime_py</exec_depend>
+  <!-- The arms ur5, ur10, panda: URDFs and meshes (the cmeel wheel on PyPI, this ROS package on a full install). -->
+  <exec_depend>example-robot-data</exec_depend>
+  <!-- launch/puma_uncertainty.launch.py -->
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
+  <exec_depend>python3-shapely</exec_depend>
+  <exec_depend>python3-dask</exec_depend>
+  <exec_depend>python3-distributed</exec_depend>
   <!-- Not in rosdep's base keys: installed from PyPI (see requirements.txt). -->
   <exec_depend>python3-pybullet-pip</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
-  <exec_depend>python3-mcap-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
-  <test_depend>launch</test_depend>
+  <test_depend>rosidl_parser</test_depend>
+  <test_depend>python3-pytest-timeout</test_depend>
+  <test_depend>python3-pytest-rerunfailures</test_depend>
+  <test_depend>python3-psutil</test_depend>
+  <!-- From PyPI (requirements-dev.txt): an independent reader of the recorder's MCAP bags. -->
+  <test_depend>python3-mcap-pip</test_depend>
+  <test_depend>python3-mcap-ros2-support-pip</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -41,13 +41,15 @@ setup(
         (f"share/{PACKAGE}/launch", _files("launch")),
         (f"lib/{PACKAGE}", [f"scripts/{name}" for name in EXECUTABLES]),
     ],
-    install_requires=["numpy", "scipy", "matplotlib", "pybullet", "pyyaml", "rosbags", "mcap", "tqdm"],
+    # What the package imports at run time, beside ROS 2 (rclpy and the message packages come from
+    # the ROS install or its PyPI wheels, package.xml); pinned in requirements.txt, tests' in -dev.
+    install_requires=["numpy", "scipy", "matplotlib", "pybullet", "pyyaml", "rosbags", "tqdm", "shapely",
+                      "example-robot-data", "dask[distributed]"],
     zip_safe=False,
     maintainer="puma_uncertainty developers",
     maintainer_email="puma_uncertainty@example.org",
     description="SDE uncertainty models, estimation and success-probability planning for a simulated PUMA-560",
     license="Apache-2.0",
-    tests_require=["pytest"],
     entry_points={
         "console_scripts": [f"{name}={target}" for name, target in EXECUTABLES.items()]
         + ["puma-uncertainty=puma_uncertainty.cli:main"],

@@ -1,4 +1,4 @@
-"""urdf/puma560.urdf against the published PUMA-560 tables, checked with pybullet and yourdfpy.
+"""urdf/puma560.urdf against the published PUMA-560 tables, checked with pybullet and as plain XML.
 
 The reference values below are typed in from ../shared/reference/puma560.md, and the DH chain and
 the gravity load are computed here independently of puma_uncertainty.robot.kinematics, so a wrong
@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import xml.etree.ElementTree as ET
 
 import numpy as np
 import pybullet as pb
@@ -240,26 +241,27 @@ def test_installed_urdf_is_the_committed_one():
     assert urdf_file("puma560.urdf").read_text() == REPO_URDF.read_text()
 
 
-def test_yourdfpy_reads_it():
-    yourdfpy = pytest.importorskip("yourdfpy")
-    robot = yourdfpy.URDF.load(str(REPO_URDF), build_scene_graph=True, load_meshes=False)
-    assert robot.base_link == "base_link"
-    assert set(robot.link_map) == {"base_link", *LINK_NAMES}
-    assert list(robot.actuated_joint_names) == JOINT_NAMES[:6]
+def test_urdf_parses_as_the_urdf_spec_says():
+    """The URDF's own structure, read as plain XML (pybullet is lenient: it fills in what is missing)."""
+    root = ET.parse(REPO_URDF).getroot()
+    links = {e.get("name"): e for e in root.findall("link")}
+    joints = {e.get("name"): e for e in root.findall("joint")}
+    assert set(links) == {"base_link", *LINK_NAMES}
+    children = {j.find("child").get("link") for j in joints.values()}
+    assert set(links) - children == {"base_link"}  # one tree, rooted at base_link
+    revolute = [name for name, j in joints.items() if j.get("type") == "revolute"]
+    assert revolute == JOINT_NAMES[:6]
     for j, name in enumerate(JOINT_NAMES[:6]):
-        joint = robot.joint_map[name]
-        assert joint.type == "revolute"
-        assert joint.limit.lower == pytest.approx(REF_DH[j, 3]) and joint.limit.upper == pytest.approx(REF_DH[j, 4])
-        assert joint.limit.velocity > 0 and joint.limit.effort > 0
-    assert robot.joint_map["ft_sensor_joint"].parent == "flange"
-    assert robot.joint_map["ft_sensor_joint"].child == "ft_sensor"
+        limit = joints[name].find("limit")
+        assert float(limit.get("lower")) == pytest.approx(REF_DH[j, 3])
+        assert float(limit.get("upper")) == pytest.approx(REF_DH[j, 4])
+        assert float(limit.get("velocity")) > 0 and float(limit.get("effort")) > 0
+    assert joints["ft_sensor_joint"].find("parent").get("link") == "flange"
+    assert joints["ft_sensor_joint"].find("child").get("link") == "ft_sensor"
     for name in LINK_NAMES[:-1]:
-        link = robot.link_map[name]
-        assert link.visuals and link.collisions and link.visuals[0].material is not None, name
-    # yourdfpy's own forward kinematics agrees with the DH chain (a third implementation)
-    q = configs()[5]
-    robot.update_cfg(q)
-    np.testing.assert_allclose(robot.get_transform("link_6", "base_link"), ref_frames(q)[6], atol=1e-9)
+        link = links[name]
+        assert link.find("visual") is not None and link.find("collision") is not None, name
+        assert link.find("visual/material") is not None, name
 
 
 def test_link_index_out_of_range():
