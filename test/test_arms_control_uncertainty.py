@@ -35,6 +35,8 @@ from puma_uncertainty.ros.conversions import to_seconds
 from puma_uncertainty.ros.qos import COMMANDS, SENSOR_STREAM
 from puma_uncertainty.ros.spinning import spin_in_thread
 
+pytestmark = pytest.mark.ros  # starts ROS 2 nodes
+
 SIGMA_C, SIGMA_M = 2.54e-4, 1.4e-3
 CMD_VEL_TIMEOUT = 0.5
 SEEDS = {"ur5": 5, "panda": 6}

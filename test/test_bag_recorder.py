@@ -28,6 +28,8 @@ from puma_uncertainty.bag.writer import BagWriter
 from puma_uncertainty.ros.qos import LATCHED, SENSOR_STREAM
 from puma_uncertainty.ros.spinning import spin_in_thread
 
+pytestmark = pytest.mark.ros  # starts ROS 2 nodes
+
 WAIT = 30.0  # generous upper bound for discovery on a loaded machine, not a timing assertion
 
 

@@ -9,6 +9,10 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
+pytestmark = pytest.mark.ros  # starts ROS 2 nodes
+
 BENCH = Path(__file__).resolve().parent.parent / "bench"
 KEYS = {"sim_ratio", "sim_real_time_factor", "peg_speedup", "peg_ms_at_1e4", "profile_ms",
         "joint_states_received_fraction"}

@@ -213,6 +213,7 @@ def test_estimate_from_a_synthetic_bag(capsys, tmp_path: Path) -> None:
     assert code == 0 and out.startswith("sigma_c=")
 
 
+@pytest.mark.ros  # starts ROS 2 nodes
 def test_record_subcommand_records_until_sigint(tmp_path: Path) -> None:
     import signal
     import threading

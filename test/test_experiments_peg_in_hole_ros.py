@@ -25,6 +25,8 @@ from puma_uncertainty.nodes.planner import Planner
 from puma_uncertainty.peg_in_hole import paper_setting as ps
 from puma_uncertainty.ros.spinning import spin_in_thread
 
+pytestmark = pytest.mark.ros  # starts ROS 2 nodes
+
 N_TRIALS = 30
 # sigma_w0: the suite's velocity-profile world (its fixtures scattered by 1 cm at each reset), which
 # the peg client must switch off: the 2-D model plans for fixtures where they are drawn

@@ -30,6 +30,8 @@ from puma_uncertainty.experiments.velocity_profile_ros import (CALIBRATION, CALI
                                                                ros_session)
 from puma_uncertainty.velocity_profile.impact import ImpactModel  # noqa: E402
 
+pytestmark = pytest.mark.ros  # starts ROS 2 nodes
+
 VP = "velocity_profile."
 SIGMA_W0 = 0.01          # [m] the table height's scatter about its nominal value (sim and planner)
 TRIALS = 30

@@ -10,6 +10,8 @@ import time
 import psutil
 import pytest
 
+pytestmark = pytest.mark.ros  # starts ROS 2 nodes
+
 NODES = ["puma_sim", "uncertainty_estimator", "planner", "recorder"]
 
 

@@ -22,6 +22,8 @@ from puma_uncertainty.paths import config_file  # noqa: E402
 from puma_uncertainty.ros.qos import LATCHED  # noqa: E402
 from puma_uncertainty.ros.spinning import spin_in_thread  # noqa: E402
 
+pytestmark = pytest.mark.ros  # starts ROS 2 nodes
+
 
 def estimate(sigma_c, sigma_m, name=STATUS_NAME):
     status = DiagnosticStatus(name=name, values=[KeyValue(key="sigma_c", value=repr(sigma_c)),

@@ -15,6 +15,8 @@ from puma_uncertainty.nodes.puma_sim import parameter_table
 from puma_uncertainty.paths import config_file
 from puma_uncertainty.ros.conversions import to_seconds
 
+pytestmark = pytest.mark.ros  # starts ROS 2 nodes
+
 
 def position(msg):
     p = msg.pose.position

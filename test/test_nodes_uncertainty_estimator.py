@@ -4,8 +4,8 @@ estimator.
 
 The puma_sim experiment here is the CI-sized one (16 directions x 1 place x 3 runs = 48 lines with a
 shorter move and settle: puma_sim runs a few times faster than real time on the shared
-CI machine, the paper's 720 lines take tens of minutes); set PUMA_UNCERTAINTY_FULL_EXPERIMENT=1 to run
-the paper's 720 lines through ROS instead.
+CI machine, the paper's 720 lines take tens of minutes); `-m slow` runs the paper's 720 lines through
+ROS instead.
 """
 import os
 import signal
@@ -31,6 +31,8 @@ from puma_uncertainty.ros.conversions import array_to_point, array_to_vector3, t
 from puma_uncertainty.ros.qos import COMMANDS, LATCHED, SENSOR_STREAM
 from test_experiments_control_uncertainty import assert_ls_and_ml_agree
 from puma_uncertainty.ros.spinning import spin_in_thread
+
+pytestmark = pytest.mark.ros  # starts ROS 2 nodes
 
 SIGMA_C, SIGMA_M = 2.54e-4, 1.4e-3
 MIDDLE = (("middle", (0.60, -0.15005, 0.50)),)
@@ -357,12 +359,12 @@ SIM_SETTINGS = {  # name: (sigma_c, sigma_m, quantization, seed)
 }
 
 
+@pytest.mark.parametrize("full", [pytest.param(False, id="ci"), pytest.param(True, id="paper", marks=pytest.mark.slow)])
 @pytest.mark.parametrize("setting", sorted(SIM_SETTINGS))
-def test_puma_sim_experiment_recovers_sigmas_and_the_bag_gives_the_same_estimate(ros, tmp_path, setting):
+def test_puma_sim_experiment_recovers_sigmas_and_the_bag_gives_the_same_estimate(ros, tmp_path, setting, full):
     from puma_uncertainty.estimation.offline import estimate_from_bag
 
     sigma_c, sigma_m, q, seed = SIM_SETTINGS[setting]
-    full = os.environ.get("PUMA_UNCERTAINTY_FULL_EXPERIMENT") == "1"
     protocol = ControlUncertaintyProtocol() if full else SMALL
     live, bag, wall, n_poses = run_sim_experiment(ros, tmp_path, protocol, sigma_c, sigma_m, q, seed)
     print(f"\n{setting}: {protocol.n_lines} lines through puma_sim in {wall:.1f} s wall; {live.summary()}")

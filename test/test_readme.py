@@ -16,6 +16,7 @@ def test_first_code_block_holds_the_two_commands_ci_runs():
     assert "./dev test" in (ROOT / ".ci" / "run").read_text()
 
 
+@pytest.mark.ros  # starts ROS 2 nodes
 @pytest.mark.parametrize("module, cls", [("puma_sim", "PumaSim"),
                                          ("uncertainty_estimator", "UncertaintyEstimatorNode"),
                                          ("planner", "Planner")])

@@ -26,6 +26,8 @@ pytest.importorskip("rclpy")
 
 import robustness_tools as rt  # noqa: E402
 
+pytestmark = pytest.mark.ros  # starts ROS 2 nodes
+
 SIGNALS = [signal.SIGINT, signal.SIGTERM]
 READY = {"puma_sim": {"/puma_sim/reset"}, "uncertainty_estimator": {"/uncertainty_estimator/fit"},
          "planner": {"/planner/plan_peg_in_hole"}, "recorder": set()}

@@ -20,6 +20,8 @@ pytest.importorskip("rclpy")
 
 import robustness_tools as rt  # noqa: E402
 
+pytestmark = pytest.mark.ros  # starts ROS 2 nodes
+
 T_BOOL, T_INT, T_DOUBLE, T_STRING, T_BYTES, T_BOOLS, T_INTS, T_DOUBLES, T_STRINGS = range(1, 10)
 SAMPLE = {T_BOOL: True, T_INT: 7, T_DOUBLE: 0.5, T_STRING: "robustness", T_BYTES: b"\x01\x02",
           T_BOOLS: [True, False], T_INTS: [1, 2, 3], T_DOUBLES: [0.1, 0.2], T_STRINGS: ["a", "b"]}

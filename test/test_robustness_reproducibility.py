@@ -26,6 +26,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.ros  # starts ROS 2 nodes
+
 SEED = 11
 TINY = ["--directions", "3", "--places", "1", "--runs", "1", "--velocity-profile-trials", "1",
         "--peg-in-hole-trials", "2", "--peg-in-hole-sim-trials", "0", "--peg-in-hole-samples", "20",

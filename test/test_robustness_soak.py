@@ -17,6 +17,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.ros  # starts ROS 2 nodes
+
 pytest.importorskip("rclpy")
 pytest.importorskip("psutil")
 

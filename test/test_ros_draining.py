@@ -15,6 +15,8 @@ from std_msgs.msg import Int64  # noqa: E402
 from puma_uncertainty.ros.draining import create_draining_subscription  # noqa: E402
 from puma_uncertainty.ros.matching import wait_for_subscribers  # noqa: E402
 
+pytestmark = pytest.mark.ros  # starts ROS 2 nodes
+
 BURST = 300
 QOS = QoSProfile(depth=BURST, reliability=ReliabilityPolicy.RELIABLE)
 

@@ -12,6 +12,8 @@ from std_msgs.msg import String  # noqa: E402
 
 from puma_uncertainty.ros.matching import wait_for_subscribers  # noqa: E402
 
+pytestmark = pytest.mark.ros  # starts ROS 2 nodes
+
 
 @pytest.fixture
 def nodes():

@@ -7,6 +7,8 @@ from rclpy.parameter import Parameter
 
 from puma_uncertainty.ros.parameters import Param, ParameterTable
 
+pytestmark = pytest.mark.ros  # starts ROS 2 nodes
+
 
 @pytest.fixture()
 def node():

@@ -20,6 +20,8 @@ from puma_uncertainty.ros.peg_in_hole_server import PegInHoleServer  # noqa: E40
 from puma_uncertainty.ros.qos import COMMANDS, LATCHED  # noqa: E402
 from puma_uncertainty.ros.spinning import spin_in_thread  # noqa: E402
 
+pytestmark = pytest.mark.ros  # starts ROS 2 nodes
+
 
 @pytest.fixture(scope="module")
 def ros():

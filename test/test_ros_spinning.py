@@ -14,6 +14,8 @@ from std_srvs.srv import Trigger  # noqa: E402
 
 from puma_uncertainty.ros.spinning import spin_in_thread  # noqa: E402
 
+pytestmark = pytest.mark.ros  # starts ROS 2 nodes
+
 
 class RacedExecutor(MultiThreadedExecutor):
     """Its first wait set meets an entity destroyed meanwhile, as rclpy raises it then."""

@@ -9,6 +9,8 @@ from rclpy.context import Context  # noqa: E402
 
 from puma_uncertainty.ros.status import CountsStatus, status_counts  # noqa: E402
 
+pytestmark = pytest.mark.ros  # starts ROS 2 nodes
+
 
 def test_publishes_on_change_only_and_reads_back():
     context = Context()

@@ -7,6 +7,8 @@ import pytest
 
 from test_sim_ros_harness import by_stamp, harness  # noqa: F401  (fixture)
 
+pytestmark = pytest.mark.ros  # starts ROS 2 nodes
+
 HX, HY, HZ = 0.5963, -0.15005, 0.4679
 TABLE_TOP = 0.3679
 WEIGHT = 0.25 * 9.81

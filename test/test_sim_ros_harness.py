@@ -24,6 +24,8 @@ from puma_uncertainty.ros.conversions import to_seconds, to_time
 from puma_uncertainty.ros.qos import COMMANDS, SENSOR_STREAM
 from puma_uncertainty.ros.spinning import spin_in_thread
 
+pytestmark = pytest.mark.ros  # starts ROS 2 nodes
+
 TOPICS = {
     "joint_states": JointState,
     "wrist_wrench": WrenchStamped,

@@ -13,11 +13,14 @@ import math
 import time
 
 import numpy as np
+import pytest
 from scipy import stats
 
 from test_sim_ros_harness import by_stamp, harness  # noqa: F401  (fixture)
 
 from puma_uncertainty.ros.conversions import to_seconds
+
+pytestmark = pytest.mark.ros  # starts ROS 2 nodes
 
 SPEED = 0.2          # [m/s]
 MOVE = 0.45          # [s] each cmd_vel's duration (its timeout)

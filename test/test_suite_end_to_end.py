@@ -24,6 +24,8 @@ from puma_uncertainty.experiments.suite import (
     summary_table,
 )
 
+pytestmark = pytest.mark.ros  # starts ROS 2 nodes
+
 N_COMMANDS = 25
 
 
@@ -210,11 +212,8 @@ CLIENTS = ["puma_uncertainty.experiments.control_uncertainty_client",
 MISSING = [m for m in CLIENTS if importlib.util.find_spec(m) is None]
 
 
-E2E = os.environ.get("PUMA_UNCERTAINTY_E2E") == "1"
-
-
 @pytest.mark.skipif(bool(MISSING), reason=f"not written yet: {', '.join(MISSING)}")
-@pytest.mark.skipif(not E2E, reason="the whole suite takes about 3 min: set PUMA_UNCERTAINTY_E2E=1 to run it")
+@pytest.mark.slow  # the whole suite: about 3 min
 def test_puma_uncertainty_run_small(tmp_path: Path) -> None:
     out = tmp_path / "results"
     # the smallest sizes that still fit (>= 10 crossings per circle), the default estimator parameters

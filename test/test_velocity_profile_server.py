@@ -23,6 +23,8 @@ from puma_uncertainty.ros.velocity_profile_server import VelocityProfileServer  
 from puma_uncertainty.velocity_profile.success_map import parse_frame_id  # noqa: E402
 from puma_uncertainty.ros.spinning import spin_in_thread  # noqa: E402
 
+pytestmark = pytest.mark.ros  # starts ROS 2 nodes
+
 NODE = "vp_server_test"
 
 
