@@ -2,7 +2,7 @@
 
 * control (eq. 1): the ground truth's displacement from the ideal line, where the path crosses
   the distances s from its start (as the paper measured along circles), has variance sigma_m^2 s
-  per perpendicular axis, chi-square bounds over 200+ runs;
+  per perpendicular axis, chi-square bounds over 230 runs;
 * noise off: the tool follows the line within 1 mm;
 * sensor: measured minus true tool pose has mean 0 and the configured covariance.
 
