@@ -229,6 +229,7 @@ def test_estimate_from_a_synthetic_bag(capsys, tmp_path: Path) -> None:
     _one_line_error(err, "rest_detection", "guess")
 
 
+@pytest.mark.ros  # starts ROS 2 nodes
 def test_record_subcommand_records_until_sigint(tmp_path: Path) -> None:
     import signal
     import threading

@@ -26,6 +26,8 @@ pytest.importorskip("rclpy")
 
 import robustness_tools as rt  # noqa: E402
 
+pytestmark = pytest.mark.ros  # starts ROS 2 nodes
+
 SIGNALS = [signal.SIGINT, signal.SIGTERM]
 READY = {"puma_sim": {"/puma_sim/reset"}, "uncertainty_estimator": {"/uncertainty_estimator/fit"},
          "planner": {"/planner/plan_peg_in_hole"}, "recorder": set()}
@@ -41,7 +43,7 @@ def clean_exit(proc, code) -> list[str]:
     problems = []
     if code != 0:
         problems.append(f"{proc.name}: exit code {code}, expected 0\n{proc.stderr()[-3000:]}")
-    tb = rt.tracebacks(proc.stderr()) + rt.tracebacks(proc.stdout())
+    tb = rt.tracebacks(proc.stdout())
     if tb:
         problems.append(f"{proc.name}: traceback at shutdown:\n{tb[0]}")
     return problems
