@@ -1,12 +1,11 @@
 """What RViz / Foxglove see: puma_sim's robot_description and fixture markers, the planner's plan markers.
 
 References are independent of ros.markers: pybullet's own bodies (getBasePositionAndOrientation,
-getCollisionShapeData), the URDF parsed by yourdfpy, the plans as the services serve them, and
+getCollisionShapeData), the URDF parsed as XML and checked as a kinematic tree, the plans as the services serve them, and
 the std of the plan and contact models from their closed forms.
 """
 from __future__ import annotations
 
-import io
 import math
 import threading
 import time
@@ -15,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pybullet as p
 import pytest
-import yourdfpy
+import xml.etree.ElementTree as ET
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.srv import GetPlan
 from rclpy.executors import SingleThreadedExecutor
@@ -60,6 +59,21 @@ def xyz(point) -> np.ndarray:
     return np.array([point.x, point.y, point.z])
 
 
+def parse_urdf(text: str) -> ET.Element:
+    """The URDF's <robot>, checked as a kinematic tree: every joint joins two declared links, each
+    link is the child of at most one joint, and exactly one link (the root) is no joint's child."""
+    robot = ET.fromstring(text)
+    assert robot.tag == "robot"
+    links = [link.get("name") for link in robot.findall("link")]
+    assert len(links) == len(set(links)), "duplicate link names"
+    children = [j.find("child").get("link") for j in robot.findall("joint")]
+    for joint in robot.findall("joint"):
+        assert {joint.find("parent").get("link"), joint.find("child").get("link")} <= set(links), joint.get("name")
+    assert len(children) == len(set(children)), "a link with two parents"
+    assert len([name for name in links if name not in children]) == 1, "not one root"
+    return robot
+
+
 def quat(q) -> np.ndarray:
     return np.array([q.x, q.y, q.z, q.w])
 
@@ -71,16 +85,14 @@ def test_robot_description_is_the_urdf_and_names_every_published_joint(harness, 
     text = inbox.wait("robot_description").data
     h.pause(False)
     names = list(inbox.wait("joint_states").name)
-    urdf = yourdfpy.URDF.load(io.StringIO(text), build_scene_graph=False, load_meshes=False)
-    assert urdf.validate(), urdf.errors
-    movable = {j.name for j in urdf.robot.joints if j.type != "fixed"}
+    urdf = parse_urdf(text)
+    movable = {j.get("name") for j in urdf.findall("joint") if j.get("type") != "fixed"}
     assert names and set(names) <= movable and len(names) == len(movable)
-    links = {link.name for link in urdf.robot.links}
+    links = {link.get("name") for link in urdf.findall("link")}
     spec = h.node.spec
     assert {spec.base_link, spec.flange_link, spec.sensor_link, spec.tool_link} <= links
     assert links == set(spec.links)
-    meshes = [m.filename for link in urdf.robot.links for v in link.visuals + link.collisions
-              if v.geometry.mesh is not None for m in [v.geometry.mesh]]
+    meshes = [m.get("filename") for m in urdf.iter("mesh")]
     assert (len(meshes) > 0) == (robot != "puma560")  # the PUMA is primitives, the UR5 meshes
     for uri in meshes:
         assert uri.startswith("file:///") and Path(uri[len("file://"):]).is_file(), uri
@@ -92,13 +104,15 @@ def test_an_arm_rooted_elsewhere_gets_the_base_frame_above_its_root():
 
     spec = resolve_arm("panda")
     assert spec.base_link == "panda_link0"
-    urdf = yourdfpy.URDF.load(io.StringIO(robot_description(spec)), build_scene_graph=False, load_meshes=False)
-    assert urdf.validate(), urdf.errors
-    children = {j.child for j in urdf.robot.joints}
-    assert [link.name for link in urdf.robot.links if link.name not in children] == ["base_link"]  # the root
-    (joint,) = [j for j in urdf.robot.joints if j.parent == "base_link"]
-    assert joint.type == "fixed" and joint.child == "panda_link0" and np.array_equal(joint.origin, np.eye(4))
-    assert [j.name for j in urdf.robot.joints if j.type != "fixed"] == list(spec.joint_names)
+    urdf = parse_urdf(robot_description(spec))
+    children = {j.find("child").get("link") for j in urdf.findall("joint")}
+    assert [link.get("name") for link in urdf.findall("link") if link.get("name") not in children] == ["base_link"]
+    (joint,) = [j for j in urdf.findall("joint") if j.find("parent").get("link") == "base_link"]
+    origin = joint.find("origin")
+    at_root = origin is None or all(float(v) == 0.0 for key in ("xyz", "rpy")
+                                    for v in (origin.get(key) or "0 0 0").split())
+    assert joint.get("type") == "fixed" and joint.find("child").get("link") == "panda_link0" and at_root
+    assert [j.get("name") for j in urdf.findall("joint") if j.get("type") != "fixed"] == list(spec.joint_names)
 
 
 def _bodies(sim):

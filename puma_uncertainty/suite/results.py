@@ -57,7 +57,7 @@ def software_versions() -> dict[str, str]:
     for label, dist in (("puma_uncertainty", "puma_uncertainty"), ("numpy", "numpy"), ("scipy", "scipy"),
                         ("matplotlib", "matplotlib"), ("pybullet", "pybullet"), ("rclpy", "ros-rclpy"),
                         ("rmw_fastrtps_cpp", "ros-rmw-fastrtps-cpp"), ("rosbags", "rosbags"),
-                        ("mcap", "mcap"), ("tqdm", "tqdm")):
+                        ("dask", "dask"), ("tqdm", "tqdm")):
         try:
             versions[label] = metadata.version(dist)
         except metadata.PackageNotFoundError:
