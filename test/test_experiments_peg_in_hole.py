@@ -1,19 +1,44 @@
-"""The ROS-free protocol: predicted plan success agrees with trials, beats straight-to-goal."""
+"""The ROS-free protocol: the eq. 8 plan, the executed-optimal plan and the closed-loop policy side
+by side in 2-D trials, each prediction against its trials; the served plan beats heading straight."""
 import json
+
+import numpy as np
 
 from puma_uncertainty.protocols import peg_in_hole as ex
 from puma_uncertainty.peg_in_hole import paper_setting as ps
 
+PLANNERS = ["eq8", "executed", "closed loop", "closed loop, sensor", "straight"]
 
-def test_protocol_small(tmp_path):
-    results = ex.run_all(n_trials=1000, n_predict=8000, n_samples=10_000, seed=3, out_dir=tmp_path)
+
+def test_protocol_side_by_side(tmp_path):
+    results = ex.run_all(n_trials=10_000, n_predict=20_000, n_closed=100, seed=3, out_dir=tmp_path)
     assert [r.name for r in results] == ["notch", "pocket"]
     for r in results:
-        assert abs(r.agreement_z) <= 3.0
+        assert [row.planner for row in r.rows] == PLANNERS
+        for row in r.rows:  # independent seeds: each prediction within 3 standard errors of its trials
+            assert abs(row.agreement_z) <= 3.0, (r.name, row.as_dict())
+        assert r.planner == "executed" and r.plan is r.executed and r.served is r.row("executed")
         assert r.improvement_z > 5.0
         assert r.plan.rest_on_goal
+        np.testing.assert_array_equal(r.row("closed loop").directions, r.executed.directions)
+    # the paper's notch (issue 15): the executed-optimal plan beats eq. 8's by more than 3 standard
+    # errors in 10^4 trials each
+    assert results[0].executed_over_eq8_z > 3.0, results[0].as_dict()["rows"]
     data = json.loads((tmp_path / "peg_in_hole.json").read_text())
-    assert data[0]["plan"]["waypoints"][0] == ps.NOTCH["start"]
+    assert data[0]["eq8"]["waypoints"][0] == data[0]["executed"]["waypoints"][0] == ps.NOTCH["start"]
+    assert [row["planner"] for row in data[0]["rows"]] == PLANNERS
+
+
+def test_the_served_plan_is_the_planner_settings_choice():
+    import pytest
+
+    scene = ps.scene("notch")
+    small = {"n_trials": 500, "n_predict": 2000, "n_closed": 20, "n_samples": 2000, "executed_samples": 200,
+             "n_grid": 36}
+    r = ex.run(scene, ps.PAPER_MODEL, planner="eq8", **small)
+    assert r.plan is r.eq8 and r.served is r.row("eq8")
+    with pytest.raises(ValueError, match="planner='best'"):
+        ex.run(scene, ps.PAPER_MODEL, planner="best", **small)
 
 
 def test_plane_map_of_the_sim_client():

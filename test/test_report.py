@@ -142,3 +142,30 @@ def test_minimal_results_render() -> None:
     md = render_markdown({})
     assert md.startswith("# ") and "**incomplete**" in md
     markdown_to_html(md)
+
+
+PEG = {"status": "ok", "wall_time_s": 2.0, "results": {
+    "side_by_side": [
+        {"name": "eq. 8 plan (paper)", "trials": 10_000, "successes": 8_100, "predicted": 0.81, "predicted_se": 0.003,
+         "measured": 0.81, "measured_se": 0.004, "z": 0.0, "agrees": True},
+        {"name": "executed-optimal plan, served, puma_sim", "trials": 300, "successes": 200, "predicted": 0.89,
+         "predicted_se": 0.002, "measured": 0.667, "measured_se": 0.027, "z": 8.2, "agrees": False,
+         "binomial_p": 1e-12}],
+    "details": {"served plan (planner node's peg_in_hole.planner)": "executed",
+                "eq. 8 waypoints A, B, C, ...": [[0, 1], [1, 1], [2, 0], [3, 0]],
+                "waypoints A, B, C, ...": [[0, 1], [1, 1], [2, 0], [3, 0], [4, 0]]}}}
+
+
+def test_the_peg_in_hole_planners_side_by_side() -> None:
+    md = render_markdown({**RESULTS, "experiments": {"peg-in-hole": PEG}})
+    assert "The planners side by side" in md
+    rows = [line for line in md.splitlines() if line.startswith("| eq. 8 plan") or line.startswith("| executed-")]
+    assert len(rows) == 2
+    assert "0.81 ± 0.003" in rows[0] and rows[0].endswith("| yes |")
+    assert "binomial p 1.00e-12" in rows[1] and rows[1].endswith("| **no** |")
+    beside = next(line for line in md.splitlines() if line.startswith("| segments of the eq. 8 plan"))
+    assert beside.endswith("| 3, 4 |")
+    criterion = next(line for line in md.splitlines() if line.startswith("| criterion of the served plan"))
+    assert "executed success probability" in criterion
+    # the rows are not repeated as details
+    assert "`side_by_side`" not in md

@@ -339,17 +339,44 @@ def test_step_registry_and_helpers() -> None:
 
 
 def test_the_peg_in_hole_step_plans_as_the_planner_node() -> None:
-    """The 2-D plan of the report uses the planner node's settings, and at the suite's default
-    seed it beats heading straight (with the paper's N = 200 the same seed planned Psi 0.38)."""
-    from puma_uncertainty.protocols import peg_in_hole as protocol
-    from puma_uncertainty.suite.runner import DEFAULT_OPTIONS
-    from puma_uncertainty.suite.steps.peg_in_hole import peg_planning_settings
+    """The suite plans with the planner node's settings (its declared defaults and the run's
+    overrides), and its plans are the node's, direction for direction: the executed-optimal plan
+    it serves by default and the eq. 8 plan it serves with ``peg_in_hole.planner`` = eq8."""
+    rclpy = pytest.importorskip("rclpy")
+    import numpy as np
+    from rclpy.parameter import Parameter
+
     from puma_uncertainty.peg_in_hole import paper_setting as ps
+    from puma_uncertainty.protocols import peg_in_hole as protocol
+    from puma_uncertainty.ros.peg_in_hole_server import PegInHoleServer
+    from puma_uncertainty.suite.steps.peg_in_hole import peg_planning_settings
 
     defaults = peg_planning_settings({})
-    assert defaults == {"estimator": "ring", "n_samples": 10_000, "n_grid": 72, "max_steps": 6}
+    assert defaults == {"planner": "executed", "estimator": "ring", "n_samples": 10_000, "n_grid": 72,
+                        "max_steps": 6, "executed_samples": 2000, "plan_seed": 0}
     assert peg_planning_settings({"peg_in_hole.n_samples": 500, "velocity_profile.v_max": 1.0})["n_samples"] == 500
-    result = protocol.run(ps.scene("notch"), ps.PAPER_MODEL, n_trials=1000, n_predict=20_000,
-                          seed=DEFAULT_OPTIONS["seed"], **defaults)
-    assert abs(result.agreement_z) <= 3.0
-    assert result.improvement_z > 5.0, result.as_dict()
+    assert peg_planning_settings({"peg_in_hole.planner": "eq8", "peg_in_hole.seed": 4})["planner"] == "eq8"
+    # smaller than the defaults (cheaper), set on the node as a run's overrides are
+    overrides = {"peg_in_hole.n_samples": 4000, "peg_in_hole.executed_samples": 500, "peg_in_hole.seed": 7}
+    settings = peg_planning_settings(overrides)
+    scene, model = ps.scene("notch"), ps.PAPER_MODEL
+    eq8, executed = protocol.plans(scene, model, scene.start, **{k: v for k, v in settings.items() if k != "planner"})
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        node = rclpy.create_node("peg_plans_as_the_suite", context=context,
+                                 parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
+        try:
+            server = PegInHoleServer(node)
+            served = server.plan(scene.start)
+            node.set_parameters([Parameter("peg_in_hole.planner", value="eq8")])
+            served_eq8 = server.plan(scene.start)
+        finally:
+            node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
+    assert len(executed.directions) > 0 and not np.array_equal(executed.directions[:len(eq8.directions)],
+                                                                eq8.directions)
+    np.testing.assert_array_equal(served.directions, executed.directions)
+    np.testing.assert_array_equal(served.waypoints, executed.waypoints)
+    np.testing.assert_array_equal(served_eq8.directions, eq8.directions)

@@ -22,8 +22,7 @@ from rcl_interfaces.srv import SetParameters
 from puma_uncertainty.clients.puma_sim import PumaSimClient
 from puma_uncertainty.peg_in_hole.geometry import Scene
 from puma_uncertainty.peg_in_hole.trials import PegModel
-from puma_uncertainty.protocols.peg_in_hole import PegTrial, PlaneMap, SimTrials
-from puma_uncertainty.protocols.simulator import trial_seed
+from puma_uncertainty.protocols.peg_in_hole import PegTrial, PlaneMap, SimTrials, sim_trials
 from puma_uncertainty.ros.parameter_client import refusals, set_parameters_request
 from puma_uncertainty.ros.service_call import call_service
 
@@ -70,9 +69,8 @@ class PegInHoleSimClient:
 
     def run(self, scene: Scene, model: PegModel, n_trials: int = 30, seed: int = 0, n_predict: int = 20_000,
             progress: Any = None) -> SimTrials:
-        """Plan, predict and run ``n_trials`` trials; ``progress(record)`` after each."""
-        from puma_uncertainty.peg_in_hole import optimiser as op
-
+        """Plan, predict and run ``n_trials`` trials (:func:`~puma_uncertainty.protocols.peg_in_hole.sim_trials`);
+        ``progress(record)`` after each."""
         if scene.start is None:
             raise ValueError(f"geometry {scene.name!r}: needs a start")
         if n_trials < 1:
@@ -80,26 +78,14 @@ class PegInHoleSimClient:
         old = self.configure(scene, model)
         try:
             waypoints, directions = self.plan(scene)
-            pred = op.predict_plan_success(scene, model, directions, n=n_predict, seed=seed + 1,
-                                           hold_moves=self.protocol.hold_moves, start=scene.start)
-            rng = np.random.default_rng(seed)
-            records = []
-            for i in range(n_trials):
-                q0 = scene.start + model.sigma_0 * rng.standard_normal(2)
-                # the sim's noise streams restarted per trial: a trial's noise does not depend on
-                # how long the sim ran on after the previous one ended (the client's latency)
-                records.append(self.protocol.run(self.sim, i, scene, model, q0, directions, seed=trial_seed(seed, i)))
-                if progress is not None:
-                    progress(records[-1])
+            return sim_trials(self.sim, scene, model, directions, n_trials, seed, self.protocol, n_predict, waypoints,
+                              progress)
         finally:
             try:
                 self.sim.set_paused(False)
             finally:
                 if old:
                     self.sim.set_parameters(old)
-        wins = sum(r.success for r in records)
-        return SimTrials(wins, len(records), [r.final for r in records], records, pred.rate, pred.se,
-                         directions.tolist(), waypoints.tolist())
 
     def close(self) -> None:
         self.sim.close()

@@ -20,22 +20,28 @@ from puma_uncertainty.peg_in_hole.success import PaperEstimator, SamplingEstimat
 from puma_uncertainty.peg_in_hole.trials import PegModel  # noqa: E402
 
 
-def draw_scene(ax, scene: Scene, plan: op.Plan | None = None, n_sigma: float = 2.0) -> None:
+def draw_scene(ax, scene: Scene, plan: op.Plan | None = None, n_sigma: float = 2.0, color: str = "tab:blue",
+               label: str = "planned path") -> None:
     for poly in scene.obstacles:
         ax.add_patch(MplPolygon(poly.vertices, closed=True, facecolor="0.8", edgecolor="k", lw=1.0))
     ax.plot(*scene.goal.T, color="tab:green", lw=4, solid_capstyle="butt", label="goal G")
     if plan is not None:
-        wp = plan.waypoints
-        ax.plot(wp[:, 0], wp[:, 1], "-o", color="tab:blue", ms=4, label="planned path")
-        for k, (p, s) in enumerate(zip(wp, plan.sigmas)):
-            ax.add_patch(Circle(p, n_sigma * s, fill=False, color="tab:blue", lw=0.8, ls="--"))
-            ax.annotate(chr(ord("A") + k), p, textcoords="offset points", xytext=(5, 5))
+        draw_plan(ax, plan, n_sigma, color, label)
     xmin, xmax, ymin, ymax = scene.bounds
     ax.set_xlim(xmin, xmax)
     ax.set_ylim(ymin, ymax)
     ax.set_aspect("equal")
     ax.set_xlabel("x")
     ax.set_ylabel("y")
+
+
+def draw_plan(ax, plan: op.Plan, n_sigma: float = 2.0, color: str = "tab:blue", label: str = "planned path") -> None:
+    """The nominal waypoints A, B, C, ... with their ``n_sigma`` uncertainty circles."""
+    wp = plan.waypoints
+    ax.plot(wp[:, 0], wp[:, 1], "-o", color=color, ms=4, label=label)
+    for k, (p, s) in enumerate(zip(wp, plan.sigmas)):
+        ax.add_patch(Circle(p, n_sigma * s, fill=False, color=color, lw=0.8, ls="--"))
+        ax.annotate(chr(ord("A") + k), p, textcoords="offset points", xytext=(5, 5), color=color)
 
 
 def psi_curves(scene: Scene, model: PegModel, plan: op.Plan, n_grid: int = 120, paper_n: int = 200,
@@ -99,18 +105,33 @@ def figure(scene: Scene, model: PegModel, plan: op.Plan, path: str | Path, paper
     return path
 
 
-def comparison_figure(tables: dict[str, list], path: str | Path) -> Path:
-    """The planners side by side (:func:`peg_in_hole.comparison.compare` rows per geometry):
-    predicted and measured success probability with 2-SE bars; returns the PNG's path."""
-    fig, axes = plt.subplots(1, len(tables), figsize=(4.5 * len(tables), 3.6), squeeze=False)
-    for ax, (name, rows) in zip(axes[0], tables.items()):
+def comparison_figure(tables: dict[str, list], path: str | Path, plans: dict[str, op.Plan] | None = None,
+                      scene: Scene | None = None) -> Path:
+    """The planners side by side (:func:`peg_in_hole.comparison.compare` rows per geometry, or
+    any rows with ``planner``, ``predicted``, ``measured`` and their ``_se``): predicted and
+    measured success probability with 2-SE bars; with ``plans`` and ``scene``, a first panel
+    draws each plan's nominal path on the scene.  Returns the PNG's path."""
+    paths = plans is not None and scene is not None
+    panels = len(tables) + int(paths)
+    width = [max(4.5, 0.8 * len(rows) + 1.5) for rows in tables.values()]
+    fig, axes = plt.subplots(1, panels, figsize=(sum(width) + 4.0 * paths, 3.8), squeeze=False,
+                             gridspec_kw={"width_ratios": ([4.0] if paths else []) + width})
+    if paths:
+        ax = axes[0][0]
+        draw_scene(ax, scene)
+        for (name, plan), color in zip(plans.items(), ("tab:red", "tab:blue", "tab:purple")):
+            draw_plan(ax, plan, color=color, label=name)
+        ax.set_title(f"{scene.name}: nominal paths, 2-sigma circles", fontsize=9)
+        ax.legend(loc="upper right", fontsize=7)
+    for ax, (name, rows) in zip(axes[0][int(paths):], tables.items()):
         x = np.arange(len(rows))
         for shift, key, color in ((-0.12, "predicted", "tab:blue"), (0.12, "measured", "tab:orange")):
             ax.errorbar(x + shift, [getattr(r, key) for r in rows], yerr=[2 * getattr(r, key + "_se") for r in rows],
                         fmt="o", color=color, ms=4, capsize=3, label=key)
         ax.set_xticks(x, [r.planner for r in rows], rotation=20, fontsize=8)
         ax.set_ylim(0.0, 1.0)
-        ax.set_title(f"{name}: P(stuck on the goal)", fontsize=9)
+        ax.set_ylabel("P(stuck on the goal)")
+        ax.set_title(f"{name}: predicted and measured (2-SE bars)", fontsize=9)
         ax.legend(fontsize=7, loc="lower right")
     fig.tight_layout()
     path = Path(path)

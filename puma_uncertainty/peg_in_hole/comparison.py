@@ -58,16 +58,20 @@ def improvement_z(better: Row, worse: Row) -> float:
 def compare(scene: Scene, model: PegModel, start: np.ndarray | None = None, n_trials: int = 10_000,
             n_predict: int = 20_000, n_closed: int = 300, sensor_sigma: float = SENSOR_SIGMA, seed: int = 0,
             n_samples: int = 10_000, executed_samples: int = 2000, n_inner: int = 200,
-            n_grid: int = 72) -> list[Row]:
+            n_grid: int = 72, plans: tuple[op.Plan, op.Plan] | None = None) -> list[Row]:
     """Rows ``eq8``, ``executed``, ``closed loop`` (no sensor) and ``closed loop, sensor`` (a
     position measurement of std ``sensor_sigma`` after each move) for ``scene`` from ``start``
-    (default ``scene.start``)."""
+    (default ``scene.start``).  ``plans``: (eq. 8 plan, executed-optimal plan) planned elsewhere
+    (as the planner node plans them, say); then ``seed`` seeds the trials only."""
     start = scene.start if start is None else start
     if start is None:
         raise ValueError(f"geometry {scene.name!r}: needs a start")
     q = scene.check_free(start, "start")
-    eq8 = op.plan_path(scene, model, q, n_samples=n_samples, seed=seed, n_grid=n_grid)
-    exe = ex.plan_executed(scene, model, q, n_samples=executed_samples, seed=seed, n_grid=n_grid, reference=eq8)
+    if plans is None:
+        eq8 = op.plan_path(scene, model, q, n_samples=n_samples, seed=seed, n_grid=n_grid)
+        exe = ex.plan_executed(scene, model, q, n_samples=executed_samples, seed=seed, n_grid=n_grid, reference=eq8)
+    else:
+        eq8, exe = plans
     rows = []
     for k, (name, plan) in enumerate((("eq8", eq8), ("executed", exe))):
         pred = op.predict_plan_success(scene, model, plan, n=n_predict, seed=seed + 101 + k)

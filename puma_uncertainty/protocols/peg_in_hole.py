@@ -1,11 +1,13 @@
-"""Peg-in-hole protocol (ROS-free): plan, predict, run 2-D trials, compare with straight-to-goal.
+"""Peg-in-hole protocol (ROS-free): the planners side by side in 2-D trials, and the trial on a simulator.
 
-For each geometry: plan A -> B -> ... with the paper's per-step criterion (eq. 8, better
-estimator), predict the plan's success probability (ends stuck on the goal edge) by Monte Carlo
-over the model with one seed, measure it over ``n_trials`` independent 2-D trials with another,
-and do the same for the baseline that heads straight for the goal's midpoint.  The agreement
-test is |predicted - measured| <= 3 sqrt(se_p^2 + se_m^2); the comparison with the baseline is a
-two-proportion z statistic.
+For each geometry: plan from the start as the planner node plans (:func:`plans`: the paper's
+per-step eq. 8 plan and the executed-optimal plan searched from it, with the node's
+``peg_in_hole.*`` settings), then :func:`~puma_uncertainty.peg_in_hole.comparison.compare` those
+two plans and the closed-loop policy (with and without a position sensor), each predicted by
+Monte Carlo over the model with one seed and measured over independent 2-D trials with another,
+plus the baseline that heads straight for the goal's midpoint (:func:`run`).  Agreement is
+|predicted - measured| <= 3 sqrt(se_p^2 + se_m^2); plans are compared by two-proportion z
+statistics of the measured rates.
 
 On a simulator (pybullet, through ROS or in process):
 
@@ -59,61 +61,95 @@ from typing import Any
 
 import numpy as np
 
+from puma_uncertainty.peg_in_hole import comparison as cmp
+from puma_uncertainty.peg_in_hole import executed as ex
 from puma_uncertainty.peg_in_hole import optimiser as op
 from puma_uncertainty.peg_in_hole import paper_setting as ps
 from puma_uncertainty.peg_in_hole.geometry import Scene
 from puma_uncertainty.peg_in_hole.trials import PegModel, simulate_trials
 from puma_uncertainty.protocols.agreement import agrees, binomial_p_value
-from puma_uncertainty.protocols.simulator import Simulator
+from puma_uncertainty.protocols.simulator import Simulator, trial_seed
 from puma_uncertainty.robot import puma560
 
 TOOL_DOWN = np.diag([-1.0, 1.0, -1.0])
 """tool0 pointing straight down (base frame), as puma_sim's home."""
 
 
+def plans(scene: Scene, model: PegModel, start: np.ndarray, estimator: str = "ring", n_samples: int = 10_000,
+          plan_seed: int = 0, max_steps: int = 6, n_grid: int = 72,
+          executed_samples: int = 2000) -> tuple[op.Plan, ex.ExecutedPlan]:
+    """(the eq. 8 plan, the executed-optimal plan searched from it) from ``start``, as the planner
+    node plans them with its ``peg_in_hole.*`` parameters of the same names (``plan_seed``: its
+    ``seed``); which of the two it serves is its ``planner``."""
+    eq8 = op.plan_path(scene, model, start, estimator=estimator, n_samples=n_samples, seed=plan_seed,
+                       max_steps=max_steps, n_grid=n_grid)
+    exe = ex.plan_executed(scene, model, start, n_samples=executed_samples, seed=plan_seed, n_grid=n_grid,
+                           max_steps=max_steps, reference=eq8)
+    return eq8, exe
+
+
 @dataclass
 class Comparison:
+    """The planners on one geometry: ``rows`` eq8, executed, closed loop, closed loop with a
+    sensor, straight (:class:`~puma_uncertainty.peg_in_hole.comparison.Row`); ``planner``: the one
+    the planner node serves (``eq8`` or ``executed``), whose plan is ``plan``."""
+
     name: str
-    plan: op.Plan
-    predicted: float
-    predicted_se: float
-    measured: float
-    measured_se: float
-    straight: float
-    straight_se: float
+    planner: str
+    eq8: op.Plan
+    executed: ex.ExecutedPlan
+    rows: list[cmp.Row]
 
     @property
-    def agreement_z(self) -> float:
-        return (self.predicted - self.measured) / math.hypot(self.predicted_se, self.measured_se)
+    def plan(self) -> op.Plan:
+        return self.executed if self.planner == "executed" else self.eq8
+
+    def row(self, planner: str) -> cmp.Row:
+        return next(r for r in self.rows if r.planner == planner)
+
+    @property
+    def served(self) -> cmp.Row:
+        return self.row(self.planner)
+
+    @property
+    def executed_over_eq8_z(self) -> float:
+        return cmp.improvement_z(self.row("executed"), self.row("eq8"))
 
     @property
     def improvement_z(self) -> float:
-        return (self.measured - self.straight) / math.hypot(self.measured_se, self.straight_se)
+        """The served plan against heading straight to the goal."""
+        return cmp.improvement_z(self.served, self.row("straight"))
 
     def as_dict(self) -> dict[str, Any]:
-        return {"name": self.name, "plan": self.plan.as_dict(), "predicted": self.predicted,
-                "predicted_se": self.predicted_se, "measured": self.measured, "measured_se": self.measured_se,
-                "straight": self.straight, "straight_se": self.straight_se,
-                "agreement_z": self.agreement_z, "improvement_z": self.improvement_z}
+        return {"name": self.name, "planner": self.planner, "eq8": self.eq8.as_dict(),
+                "executed": self.executed.as_dict(), "rows": [r.as_dict() for r in self.rows],
+                "executed_over_eq8_z": self.executed_over_eq8_z, "improvement_z": self.improvement_z}
 
 
-def run(scene: Scene, model: PegModel, n_trials: int = 2000, n_predict: int = 20_000, n_samples: int = 10_000,
-        estimator: str = "ring", seed: int = 0, max_steps: int = 6, n_grid: int = 72) -> Comparison:
-    """Plan on ``scene`` from ``scene.start`` and compare prediction, trials and the baseline."""
+def run(scene: Scene, model: PegModel, n_trials: int = 10_000, n_predict: int = 20_000, n_closed: int = 300,
+        seed: int = 0, planner: str = "executed", **planning: Any) -> Comparison:
+    """The side-by-side comparison on ``scene`` from ``scene.start`` (module docstring): the plans
+    of :func:`plans` (``planning``: its settings), ``n_trials`` 2-D trials per plan (``n_closed``
+    for the closed-loop policy), predictions from ``n_predict`` model samples, trials seeded from
+    ``seed``; ``planner``: the plan the planner node serves."""
     if scene.start is None:
         raise ValueError(f"geometry {scene.name!r}: needs a start")
-    plan = op.plan_path(scene, model, scene.start, estimator=estimator, n_samples=n_samples, seed=seed,
-                        max_steps=max_steps, n_grid=n_grid)
-    pred = op.predict_plan_success(scene, model, plan, n=n_predict, seed=seed + 1)
-    meas = simulate_trials(scene, model, scene.start, plan.directions, n_trials, seed + 2)
-    straight = simulate_trials(scene, model, scene.start, op.straight_directions(scene, scene.start), n_trials, seed + 3)
-    return Comparison(scene.name, plan, pred.rate, pred.se, meas.rate, meas.se, straight.rate, straight.se)
+    if planner not in ("executed", "eq8"):
+        raise ValueError(f"planner={planner!r}: expected 'executed' or 'eq8'")
+    eq8, exe = plans(scene, model, scene.start, **planning)
+    rows = cmp.compare(scene, model, scene.start, n_trials=n_trials, n_predict=n_predict, n_closed=n_closed,
+                       seed=seed, plans=(eq8, exe))
+    straight = op.straight_directions(scene, scene.start)
+    pred = op.predict_plan_success(scene, model, straight, n=n_predict, seed=seed + 501, start=scene.start)
+    meas = simulate_trials(scene, model, scene.start, straight, n_trials, seed + 601)
+    rows.append(cmp.Row("straight", straight, pred.rate, pred.se, meas.rate, meas.se, n_trials))
+    return Comparison(scene.name, planner, eq8, exe, rows)
 
 
-def run_all(n_trials: int = 2000, n_predict: int = 20_000, n_samples: int = 10_000, seed: int = 0,
+def run_all(n_trials: int = 10_000, n_predict: int = 20_000, n_closed: int = 300, seed: int = 0,
             out_dir: Path | None = None) -> list[Comparison]:
     """The paper's setting (notch) and ours (pocket); writes peg_in_hole.json to ``out_dir``."""
-    results = [run(ps.scene(name), ps.PAPER_MODEL, n_trials, n_predict, n_samples, seed=seed)
+    results = [run(ps.scene(name), ps.PAPER_MODEL, n_trials, n_predict, n_closed, seed=seed)
                for name in ("notch", "pocket")]
     if out_dir is not None:
         out_dir = Path(out_dir)
@@ -341,17 +377,47 @@ class PegTrial:
         raise RuntimeError("ground_truth/tool_pose ended")  # samples() does not end: it raises when none comes
 
 
+def sim_trials(sim: Simulator, scene: Scene, model: PegModel, directions: np.ndarray, n_trials: int, seed: int = 0,
+               trial: PegTrial | None = None, n_predict: int = 20_000, waypoints: Any = (),
+               progress: Any = None) -> SimTrials:
+    """``n_trials`` trials (:class:`PegTrial`) of the plan ``directions`` from ``scene.start`` on
+    ``sim`` (set up with the trial's :meth:`PlaneMap.sim_parameters`), against the plan's predicted
+    success (``n_predict`` model samples): starts drawn from the RNG seeded with ``seed``, the
+    simulator's noise streams restarted per trial from ``trial_seed(seed, i)``, so a trial's noise
+    does not depend on how long the sim ran on after the previous one (a client's latency).
+    ``progress(record)`` after each trial; ``waypoints``: the plan's, recorded."""
+    if scene.start is None:
+        raise ValueError(f"geometry {scene.name!r}: needs a start")
+    if n_trials < 1:
+        raise ValueError(f"n_trials={n_trials!r}: must be >= 1")
+    trial = trial or PegTrial()
+    directions = np.asarray(directions, dtype=float)
+    pred = op.predict_plan_success(scene, model, directions, n=n_predict, seed=seed + 1, hold_moves=trial.hold_moves,
+                                   start=scene.start)
+    rng = np.random.default_rng(seed)
+    records = []
+    for i in range(n_trials):
+        q0 = scene.start + model.sigma_0 * rng.standard_normal(2)
+        records.append(trial.run(sim, i, scene, model, q0, directions, seed=trial_seed(seed, i)))
+        if progress is not None:
+            progress(records[-1])
+    return SimTrials(sum(r.success for r in records), len(records), [r.final for r in records], records, pred.rate,
+                     pred.se, directions.tolist(), np.asarray(waypoints, dtype=float).tolist())
+
+
 def main() -> None:  # pragma: no cover - a convenience for `python -m`
     import argparse
 
     p = argparse.ArgumentParser(description=__doc__)
-    p.add_argument("--trials", type=int, default=2000)
+    p.add_argument("--trials", type=int, default=10_000)
+    p.add_argument("--closed", type=int, default=300)
     p.add_argument("--out", type=Path, default=None)
     a = p.parse_args()
-    for r in run_all(n_trials=a.trials, out_dir=a.out):
-        print(f"{r.name}: predicted {r.predicted:.3f} +- {r.predicted_se:.3f}, measured {r.measured:.3f} +- "
-              f"{r.measured_se:.3f} (z = {r.agreement_z:+.2f}); straight {r.straight:.3f} +- {r.straight_se:.3f} "
-              f"(improvement z = {r.improvement_z:.1f}); waypoints {np.round(r.plan.waypoints, 2).tolist()}")
+    for r in run_all(n_trials=a.trials, n_closed=a.closed, out_dir=a.out):
+        print(f"{r.name}: executed vs eq8 z = {r.executed_over_eq8_z:.1f}, served vs straight z = {r.improvement_z:.1f}")
+        for row in r.rows:
+            print(f"  {row.planner:20s} predicted {row.predicted:.4f} +- {row.predicted_se:.4f}, measured "
+                  f"{row.measured:.4f} +- {row.measured_se:.4f} ({row.n_trials} trials, z = {row.agreement_z:+.2f})")
 
 
 if __name__ == "__main__":  # pragma: no cover

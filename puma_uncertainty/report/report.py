@@ -9,6 +9,8 @@ What each experiment's ``results`` may hold (all optional, written by the suite'
   * ``chi_square``: rows ``{"length_m", "points", "variance", "predicted_variance", "statistic", "dof",
     "p_value", "confidence_level", "verdict"}`` (one per crossing circle);
   * ``planners``: rows ``{"name", "predicted", "trials", "successes", "measured", "ci"}``;
+  * ``side_by_side``: rows ``{"name", "trials", "successes", "predicted", "predicted_se", "measured",
+    "measured_se", "z", "agrees"}`` (+ ``binomial_p``): predictions with their own standard errors;
   * ``details``: flat ``{name: value}`` shown as a table; other scalar keys are shown there too;
   * ``timing``: wall-clock figures and bookkeeping (absolute simulation times), not results: they
     differ between runs of one seed; its scalars are shown in a "Timing" table of their own.
@@ -160,8 +162,20 @@ def _planner_rows(results: dict[str, Any]) -> list[list[Any]]:
     return rows
 
 
+def _side_by_side_rows(results: dict[str, Any]) -> list[list[Any]]:
+    rows = []
+    for row in results.get("side_by_side") or []:
+        p = row.get("binomial_p")
+        rows.append([fmt(row.get("name")), fmt(row.get("trials")), fmt(row.get("successes")),
+                     f"{fmt(row.get('predicted'))} ± {fmt(row.get('predicted_se'), 2)}",
+                     f"{fmt(row.get('measured'))} ± {fmt(row.get('measured_se'), 2)}",
+                     fmt(row.get("z"), 3) if p is None else f"{fmt(row.get('z'), 3)} (binomial p {fmt(p, 3)})",
+                     "yes" if row.get("agrees") else "**no**"])
+    return rows
+
+
 def _details(results: dict[str, Any]) -> list[list[Any]]:
-    known = {"sigma_c", "sigma_m", "chi_square", "planners", "details", "figures"}
+    known = {"sigma_c", "sigma_m", "chi_square", "planners", "side_by_side", "details", "figures"}
     flat = dict(results.get("details") or {})
     for key, value in results.items():
         if key not in known and (value is None or isinstance(value, (int, float, str, bool))):
@@ -196,13 +210,19 @@ def _beside_the_paper(name: str, results: dict[str, Any]) -> list[list[Any]]:
         return [["direction decisions", "eq. 13 on N = 200 points, Newton",
                  f"{fmt(details.get('planning estimator (as the planner node)'))} estimator on "
                  f"{fmt(details.get('planning samples per decision'))} samples, global grid + Newton"],
+                ["criterion of the served plan", "eq. 8 per step",
+                 {"executed": "the whole plan's executed success probability (common random numbers, "
+                              "global grid + Newton over the directions)",
+                  "eq8": "eq. 8 per step"}.get(details.get("served plan (planner node's peg_in_hole.planner)"),
+                                               "–")],
                 ["Monte-Carlo points of eq. 13 (the Psi(phi) figure)", "200",
                  fmt(details.get("Monte-Carlo points of eq. 13 (figure)"))],
                 ["sigma (initial std), sigma^m (our sigma_m^2), v, dt", "0.1, 0.03, 1, 1",
                  f"{fmt(details.get('sigma_0'))}, {fmt((details.get('sigma_m') or 0.0) ** 2)}, "
                  f"{fmt(details.get('v'))}, {fmt(details.get('dt'))}"],
-                ["segments of the plan", "3 (AB, BC, CD)",
-                 fmt(max(len(details.get("waypoints A, B, C, ...") or []) - 1, 0))]]
+                ["segments of the eq. 8 plan, of the served plan", "3 (AB, BC, CD)",
+                 f"{fmt(max(len(details.get('eq. 8 waypoints A, B, C, ...') or []) - 1, 0))}, "
+                 f"{fmt(max(len(details.get('waypoints A, B, C, ...') or []) - 1, 0))}"]]
     return []
 
 
@@ -228,6 +248,11 @@ def _experiment_section(name: str, entry: dict[str, Any]) -> list[str]:
         lines += ["### Predicted vs measured success", ""]
         lines += _table(["planner", "predicted", "trials", "successes", "measured", "95 % interval",
                          "prediction inside"], planners)
+    side = _side_by_side_rows(results)
+    if side:
+        lines += ["### The planners side by side: predicted vs measured success", "",
+                  "z = (predicted - measured) / sqrt(se_p^2 + se_m^2); agreement within 3 standard errors.", ""]
+        lines += _table(["planner", "trials", "successes", "predicted ± SE", "measured ± SE", "z", "agrees"], side)
     details = _details(results)
     if details:
         lines += ["### Details", ""] + _table(["quantity", "value"], details)

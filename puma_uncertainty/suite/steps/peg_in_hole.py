@@ -1,4 +1,5 @@
-"""The peg-in-hole step (paper Fig. 8): the success-probability plan against the straight-to-goal baseline."""
+"""The peg-in-hole step (paper Fig. 8): the eq. 8 plan, the executed-optimal plan and the closed-loop
+policy side by side, predicted and measured, and the plan the planner node serves run in puma_sim."""
 from __future__ import annotations
 
 import json
@@ -7,15 +8,22 @@ from typing import Any
 
 from puma_uncertainty.suite.step_api import ClientStep, Context, StepResult, sim_parameters
 
+# closed-loop trials per run (prediction and measurement): the policy re-plans every move of every
+# trial, about 100 x the cost of an open-loop 2-D trial
+MAX_CLOSED = 300
+
 
 class PegInHoleStep(ClientStep):
-    """Peg-in-hole (paper Fig. 8): the success-probability plan against the straight-to-goal baseline.
+    """Peg-in-hole (paper Fig. 8): the planners side by side, and the served plan in puma_sim.
 
     The ROS-free protocol (:func:`puma_uncertainty.protocols.peg_in_hole.run`) plans on the
-    paper's notch with the paper's model, predicts Psi by Monte Carlo and measures it in 2-D
-    trials (plan and baseline); then the plan from ``/planner/plan_peg_in_hole`` is executed in
-    puma_sim (compliant mode, fixture = the plan's obstacle) by
-    :func:`~puma_uncertainty.clients.peg_in_hole.run_trials`.
+    paper's notch with the paper's model as the planner node does (its ``peg_in_hole.*``
+    parameters: :func:`peg_planning_settings`), and predicts and measures in 2-D trials the eq. 8
+    plan, the executed-optimal plan, the closed-loop policy on it (with and without a position
+    sensor) and heading straight to the goal; then the plan from ``/planner/plan_peg_in_hole``
+    (the one the node serves, ``peg_in_hole.planner``) is executed in puma_sim (compliant mode,
+    fixture = the plan's obstacle) by :func:`~puma_uncertainty.clients.peg_in_hole.run_trials`
+    against its prediction.
     """
 
     name = "peg-in-hole"
@@ -26,12 +34,8 @@ class PegInHoleStep(ClientStep):
         return {"puma_sim": {**sim_parameters(options), "compliant": True}}
 
     def run(self, context: Context) -> StepResult:
-        import rclpy
-        from rclpy.signals import SignalHandlerOptions
-
-        from puma_uncertainty.clients import peg_in_hole as peg_client
-        from puma_uncertainty.protocols import peg_in_hole as protocol
         from puma_uncertainty.peg_in_hole import paper_setting
+        from puma_uncertainty.protocols import peg_in_hole as protocol
 
         options = context.options
         trials, samples = int(options["peg_in_hole_trials"]), int(options["peg_in_hole_samples"])
@@ -41,74 +45,124 @@ class PegInHoleStep(ClientStep):
         context.progress.total(2 + sim_trials)
         context.log(f"planning on {self.geometry} as the planner node does ({planning}), {trials} 2-D trials")
         comparison = protocol.run(scene, model, n_trials=trials, n_predict=max(20 * trials, 2000),
-                                  seed=context.seed, **planning)
+                                  n_closed=min(MAX_CLOSED, trials), seed=context.seed, **planning)
         context.progress.advance(2)
-        context.progress.note(predicted=comparison.predicted, measured_2d=comparison.measured)
-        # the client spins its own node on rclpy's default context: one without signal handlers
-        owns = not rclpy.ok()
-        if owns:
-            rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-        try:
-            sim = peg_client.run_trials(scene, model, n_trials=sim_trials, seed=context.seed) \
-                if sim_trials > 0 else None
-        finally:
-            if owns:
-                rclpy.try_shutdown()
+        served = comparison.served
+        context.progress.note(predicted=served.predicted, measured_2d=served.measured)
+        sim = _sim_trials(scene, model, sim_trials, context.seed) if sim_trials > 0 else None
         context.progress.advance(sim_trials)
-        rows = [
-            {"name": "success-probability plan, 2-D trials", "predicted": comparison.predicted,
-             "trials": trials, "successes": int(round(comparison.measured * trials)),
-             "measured": comparison.measured},
-            {"name": "straight to the goal, 2-D trials", "predicted": None, "trials": trials,
-             "successes": int(round(comparison.straight * trials)), "measured": comparison.straight},
-        ]
+        rows = [_row(r, _LABELS[r.planner]) for r in comparison.rows]
+        sim_row = None
         if sim is not None:
+            from puma_uncertainty.peg_in_hole.comparison import Row
+
             # the plan puma_sim ran is the planner node's, predicted by the client for that plan
-            rows.append({"name": "success-probability plan, puma_sim", "predicted": sim.predicted,
-                         "trials": sim.trials, "successes": sim.successes, "measured": sim.rate})
+            sim_row = Row(f"{comparison.planner}, puma_sim", sim.directions, sim.predicted, sim.predicted_se,
+                          sim.rate, sim.se, sim.trials)
+            rows.append({**_row(sim_row, f"{_LABELS[comparison.planner]}, served, puma_sim"),
+                         "successes": sim.successes, "binomial_p": sim.p_value, "agrees": sim.agrees})
         data = context.data_dir(self.name)
         (data / "comparison.json").write_text(json.dumps(
-            {**comparison.as_dict(), "sim": None if sim is None else
-             {"successes": sim.successes, "trials": sim.trials, "finals": sim.finals, "predicted": sim.predicted,
-              "predicted_se": sim.predicted_se, "directions": sim.directions, "waypoints": sim.waypoints}},
-            indent=1, default=float))
-        figures = {}
-        try:
-            from puma_uncertainty.figures import peg_in_hole as peg_figures
+            {**comparison.as_dict(), "sim": None if sim is None else sim.as_dict()}, indent=1, default=float))
+        figures = self._figures(context, comparison, sim_row, samples)
+        plan = comparison.plan
+        details = {
+            "geometry": self.geometry, "served plan (planner node's peg_in_hole.planner)": comparison.planner,
+            "planning estimator (as the planner node)": planning["estimator"],
+            "planning samples per decision": planning["n_samples"],
+            "executed-plan samples (common random numbers)": planning["executed_samples"],
+            "Monte-Carlo points of eq. 13 (figure)": samples,
+            "executed over eq. 8: z (2-D trials)": comparison.executed_over_eq8_z,
+            "served over straight: z (2-D trials)": comparison.improvement_z,
+            "eq. 8 waypoints A, B, C, ...": _rounded(comparison.eq8.waypoints),
+            "executed-optimal waypoints": _rounded(comparison.executed.waypoints),
+            "waypoints A, B, C, ...": _rounded(plan.waypoints),
+            "sigma_0": model.sigma_0, "sigma_m": model.sigma_m, "v": model.v, "dt": model.dt, "mu": model.mu}
+        if sim is not None:
+            details.update({"puma_sim: the planner node's waypoints": _rounded(sim.waypoints),
+                            "puma_sim: largest direction difference from the suite's plan [rad]":
+                                _largest_difference(sim.directions, plan.directions),
+                            "puma_sim: binomial p of the prediction": sim.p_value})
+        headline = (f"Psi eq. 8 {comparison.row('eq8').measured:.2f}, executed {comparison.row('executed').measured:.2f}"
+                    f", closed loop {comparison.row('closed loop').measured:.2f} (2-D, predicted "
+                    f"{served.predicted:.2f} for the served plan)"
+                    + ("" if sim is None else f", puma_sim {sim.successes}/{sim.trials} (pred. {sim.predicted:.2f})"))
+        return StepResult(results={"side_by_side": rows, "details": details}, figures=figures, headline=headline)
 
+    def _figures(self, context: Context, comparison: Any, sim_row: Any, samples: int) -> dict[str, str]:
+        figures = {}
+        try:  # a figure must not lose the numbers
+            from puma_uncertainty.figures import peg_in_hole as peg_figures
+            from puma_uncertainty.peg_in_hole import paper_setting
+
+            scene, model = paper_setting.scene(self.geometry), paper_setting.PAPER_MODEL
             path = context.figures_dir / "peg_in_hole_plan.png"
-            peg_figures.figure(scene, model, comparison.plan, path, paper_n=samples)
-            figures["planned path A, B, C, ... with uncertainty circles (cf. paper Fig. 8)"] = context.relative(path)
-        except Exception as failure:  # a figure must not lose the numbers
+            peg_figures.figure(scene, model, comparison.eq8, path, paper_n=samples)
+            figures["eq. 8 plan A, B, C, ... with uncertainty circles (cf. paper Fig. 8)"] = context.relative(path)
+            path = context.figures_dir / "peg_in_hole_comparison.png"
+            rows = comparison.rows + ([] if sim_row is None else [sim_row])
+            peg_figures.comparison_figure({self.geometry: rows}, path,
+                                          plans={"eq8": comparison.eq8, "executed": comparison.executed},
+                                          scene=scene)
+            figures["the planners side by side: paths, predicted and measured success"] = context.relative(path)
+        except Exception as failure:
             context.log(f"peg-in-hole figure failed: {failure}")
-        results = {"planners": rows, "details": {
-            "geometry": self.geometry, "planning estimator (as the planner node)": planning["estimator"],
-            "planning samples per decision": planning["n_samples"], "Monte-Carlo points of eq. 13 (figure)": samples,
-            "predicted standard error": comparison.predicted_se, "agreement z": comparison.agreement_z,
-            "improvement over straight z": comparison.improvement_z,
-            "waypoints A, B, C, ...": _rounded(comparison.plan.waypoints),
-            **({} if sim is None else {"puma_sim: the planner node's waypoints": _rounded(sim.waypoints),
-                                       "puma_sim: binomial p of the prediction": sim.p_value}),
-            "sigma_0": model.sigma_0, "sigma_m": model.sigma_m, "v": model.v, "dt": model.dt, "mu": model.mu}}
-        headline = (f"Psi predicted {comparison.predicted:.2f}, 2-D {comparison.measured:.2f} "
-                    f"(straight {comparison.straight:.2f})"
-                    + ("" if sim is None else f", puma_sim {sim.successes}/{sim.trials}"))
-        return StepResult(results=results, figures=figures, headline=headline)
+        return figures
+
+
+_LABELS = {"eq8": "eq. 8 plan (paper)", "executed": "executed-optimal plan", "closed loop": "closed loop",
+           "closed loop, sensor": "closed loop, position sensor", "straight": "straight to the goal"}
+
+
+def _sim_trials(scene: Any, model: Any, n_trials: int, seed: int) -> Any:
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    from puma_uncertainty.clients import peg_in_hole as peg_client
+
+    # the client spins its own node on rclpy's default context: one without signal handlers
+    owns = not rclpy.ok()
+    if owns:
+        rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        return peg_client.run_trials(scene, model, n_trials=n_trials, seed=seed)
+    finally:
+        if owns:
+            rclpy.try_shutdown()
+
+
+def _row(row: Any, name: str) -> dict[str, Any]:
+    """A results row: the comparison's numbers, 2-D successes from the measured rate."""
+    return {"name": name, "trials": row.n_trials, "successes": int(round(row.measured * row.n_trials)),
+            "predicted": row.predicted, "predicted_se": row.predicted_se, "measured": row.measured,
+            "measured_se": row.measured_se, "z": row.agreement_z, "agrees": bool(abs(row.agreement_z) <= 3.0)}
 
 
 def peg_planning_settings(planner: Mapping[str, Any]) -> dict[str, Any]:
     """How the planner node plans peg-in-hole (its declared defaults under ``planner``, the
-    parameters it was started with): ``estimator``, ``n_samples``, ``n_grid``, ``max_steps``, as
-    :func:`~puma_uncertainty.protocols.peg_in_hole.run` takes them.  The suite's 2-D plan uses
-    them too, so that the plan it reports is the kind puma_sim runs (with the paper's N = 200
-    points the decision is a coin toss on some seeds: the suite's 1992 planned Psi 0.38, worse than
+    parameters it was started with): ``planner`` (the plan it serves), ``estimator``,
+    ``n_samples``, ``n_grid``, ``max_steps``, ``executed_samples`` and its ``seed`` as
+    ``plan_seed``, as :func:`~puma_uncertainty.protocols.peg_in_hole.run` takes them.  The suite
+    plans with them, so that the plans it reports are the ones the node serves (with the paper's
+    N = 200 points the eq. 8 decision is a coin toss on some seeds: a planned Psi 0.38, worse than
     heading straight, where 10^4 samples plan 0.74)."""
     from puma_uncertainty.ros.peg_in_hole_server import PARAMS, PREFIX
 
     values = {row.name: row.default for row in PARAMS}
     values.update({name: value for name, value in planner.items() if name in values})
-    return {"estimator": str(values[PREFIX + "estimator"]), "n_samples": int(values[PREFIX + "n_samples"]),
-            "n_grid": int(values[PREFIX + "n_grid"]), "max_steps": int(values[PREFIX + "max_steps"])}
+    return {"planner": str(values[PREFIX + "planner"]), "estimator": str(values[PREFIX + "estimator"]),
+            "n_samples": int(values[PREFIX + "n_samples"]), "n_grid": int(values[PREFIX + "n_grid"]),
+            "max_steps": int(values[PREFIX + "max_steps"]),
+            "executed_samples": int(values[PREFIX + "executed_samples"]), "plan_seed": int(values[PREFIX + "seed"])}
+
+
+def _largest_difference(a: Any, b: Any) -> float:
+    import numpy as np
+
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if a.shape != b.shape:
+        return float("inf")
+    return float(np.max(np.abs(np.angle(np.exp(1j * (a - b)))))) if a.size else 0.0
 
 
 def _rounded(points: Any) -> list[list[float]]:
