@@ -31,8 +31,11 @@ the strategy whose success :func:`~puma_uncertainty.peg_in_hole.optimiser.predic
 computes, so the predicted Psi refers to what runs.  Why not the closed loop (the planner's
 ``peg_in_hole/cmd_vel`` from a ``peg_in_hole/belief`` made of ``tool_pose``): its success is a
 different number (each decision sees the sensor's sigma_c, 0.004 plan units, not the plan's
-open-loop sigma_t), no cheap prediction of it exists to compare with, and a decision per move
-would tie the simulation clock to the client's wall clock instead of the timing contract.
+open-loop sigma_t), its prediction is itself a run of the policy (one re-plan per move and
+trial), and a decision per move would tie the simulation clock to the client's wall clock instead
+of the timing contract.  The closed-loop policy is measured in the 2-D trials (:func:`run`).
+:func:`sim_trials` runs the trials on any simulator; 300 of them in process agree with the
+prediction (test_experiments_peg_in_hole_sim.py).
 
 **A trial** (:class:`PegTrial`).  Pause the sim, reset it (at sim time t_r), draw the start
 offset from N(0, sigma_0^2 I) with the client's seeded RNG (the paper's start drawn from
@@ -414,7 +417,8 @@ def main() -> None:  # pragma: no cover - a convenience for `python -m`
     p.add_argument("--out", type=Path, default=None)
     a = p.parse_args()
     for r in run_all(n_trials=a.trials, n_closed=a.closed, out_dir=a.out):
-        print(f"{r.name}: executed vs eq8 z = {r.executed_over_eq8_z:.1f}, served vs straight z = {r.improvement_z:.1f}")
+        print(f"{r.name}: executed vs eq8 z = {r.executed_over_eq8_z:.1f}, "
+              f"served vs straight z = {r.improvement_z:.1f}")
         for row in r.rows:
             print(f"  {row.planner:20s} predicted {row.predicted:.4f} +- {row.predicted_se:.4f}, measured "
                   f"{row.measured:.4f} +- {row.measured_se:.4f} ({row.n_trials} trials, z = {row.agreement_z:+.2f})")

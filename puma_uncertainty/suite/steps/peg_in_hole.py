@@ -65,29 +65,9 @@ class PegInHoleStep(ClientStep):
         (data / "comparison.json").write_text(json.dumps(
             {**comparison.as_dict(), "sim": None if sim is None else sim.as_dict()}, indent=1, default=float))
         figures = self._figures(context, comparison, sim_row, samples)
-        plan = comparison.plan
-        details = {
-            "geometry": self.geometry, "served plan (planner node's peg_in_hole.planner)": comparison.planner,
-            "planning estimator (as the planner node)": planning["estimator"],
-            "planning samples per decision": planning["n_samples"],
-            "executed-plan samples (common random numbers)": planning["executed_samples"],
-            "Monte-Carlo points of eq. 13 (figure)": samples,
-            "executed over eq. 8: z (2-D trials)": comparison.executed_over_eq8_z,
-            "served over straight: z (2-D trials)": comparison.improvement_z,
-            "eq. 8 waypoints A, B, C, ...": _rounded(comparison.eq8.waypoints),
-            "executed-optimal waypoints": _rounded(comparison.executed.waypoints),
-            "waypoints A, B, C, ...": _rounded(plan.waypoints),
-            "sigma_0": model.sigma_0, "sigma_m": model.sigma_m, "v": model.v, "dt": model.dt, "mu": model.mu}
-        if sim is not None:
-            details.update({"puma_sim: the planner node's waypoints": _rounded(sim.waypoints),
-                            "puma_sim: largest direction difference from the suite's plan [rad]":
-                                _largest_difference(sim.directions, plan.directions),
-                            "puma_sim: binomial p of the prediction": sim.p_value})
-        headline = (f"Psi eq. 8 {comparison.row('eq8').measured:.2f}, executed {comparison.row('executed').measured:.2f}"
-                    f", closed loop {comparison.row('closed loop').measured:.2f} (2-D, predicted "
-                    f"{served.predicted:.2f} for the served plan)"
-                    + ("" if sim is None else f", puma_sim {sim.successes}/{sim.trials} (pred. {sim.predicted:.2f})"))
-        return StepResult(results={"side_by_side": rows, "details": details}, figures=figures, headline=headline)
+        details = _details(self.geometry, comparison, planning, samples, model, sim)
+        return StepResult(results={"side_by_side": rows, "details": details}, figures=figures,
+                          headline=_headline(comparison, sim))
 
     def _figures(self, context: Context, comparison: Any, sim_row: Any, samples: int) -> dict[str, str]:
         figures = {}
@@ -108,6 +88,36 @@ class PegInHoleStep(ClientStep):
         except Exception as failure:
             context.log(f"peg-in-hole figure failed: {failure}")
         return figures
+
+
+def _details(geometry: str, comparison: Any, planning: Mapping[str, Any], samples: int, model: Any,
+             sim: Any) -> dict[str, Any]:
+    plan = comparison.plan
+    details = {
+        "geometry": geometry, "served plan (planner node's peg_in_hole.planner)": comparison.planner,
+        "planning estimator (as the planner node)": planning["estimator"],
+        "planning samples per decision": planning["n_samples"],
+        "executed-plan samples (common random numbers)": planning["executed_samples"],
+        "Monte-Carlo points of eq. 13 (figure)": samples,
+        "executed over eq. 8: z (2-D trials)": comparison.executed_over_eq8_z,
+        "served over straight: z (2-D trials)": comparison.improvement_z,
+        "eq. 8 waypoints A, B, C, ...": _rounded(comparison.eq8.waypoints),
+        "executed-optimal waypoints": _rounded(comparison.executed.waypoints),
+        "waypoints A, B, C, ...": _rounded(plan.waypoints),
+        "sigma_0": model.sigma_0, "sigma_m": model.sigma_m, "v": model.v, "dt": model.dt, "mu": model.mu}
+    if sim is not None:
+        details.update({"puma_sim: the planner node's waypoints": _rounded(sim.waypoints),
+                        "puma_sim: largest direction difference from the suite's plan [rad]":
+                            _largest_difference(sim.directions, plan.directions),
+                        "puma_sim: binomial p of the prediction": sim.p_value})
+    return details
+
+
+def _headline(comparison: Any, sim: Any) -> str:
+    measured = {name: comparison.row(name).measured for name in ("eq8", "executed", "closed loop")}
+    return (f"Psi eq. 8 {measured['eq8']:.2f}, executed {measured['executed']:.2f}, closed loop "
+            f"{measured['closed loop']:.2f} (2-D, predicted {comparison.served.predicted:.2f} for the served plan)"
+            + ("" if sim is None else f", puma_sim {sim.successes}/{sim.trials} (pred. {sim.predicted:.2f})"))
 
 
 _LABELS = {"eq8": "eq. 8 plan (paper)", "executed": "executed-optimal plan", "closed loop": "closed loop",
