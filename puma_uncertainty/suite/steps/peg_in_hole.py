@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Mapping
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 from puma_uncertainty.suite.step_api import ClientStep, Context, StepResult, sim_parameters
@@ -44,12 +45,16 @@ class PegInHoleStep(ClientStep):
         planning = peg_planning_settings(context.node_parameters.get("planner", {}))
         context.progress.total(2 + sim_trials)
         context.log(f"planning on {self.geometry} as the planner node does ({planning}), {trials} 2-D trials")
-        comparison = protocol.run(scene, model, n_trials=trials, n_predict=max(20 * trials, 2000),
-                                  n_closed=min(MAX_CLOSED, trials), seed=context.seed, **planning)
-        context.progress.advance(2)
-        served = comparison.served
-        context.progress.note(predicted=served.predicted, measured_2d=served.measured)
-        sim = _sim_trials(scene, model, sim_trials, context.seed) if sim_trials > 0 else None
+        # the puma_sim trials (other processes: the planner node plans, puma_sim runs) go on while
+        # this process computes the 2-D comparison
+        with ThreadPoolExecutor(max_workers=1) as pool:
+            running = pool.submit(_sim_trials, scene, model, sim_trials, context.seed) if sim_trials > 0 else None
+            comparison = protocol.run(scene, model, n_trials=trials, n_predict=max(20 * trials, 2000),
+                                      n_closed=min(MAX_CLOSED, trials), seed=context.seed, **planning)
+            context.progress.advance(2)
+            served = comparison.served
+            context.progress.note(predicted=served.predicted, measured_2d=served.measured)
+            sim = None if running is None else running.result()
         context.progress.advance(sim_trials)
         rows = [_row(r, _LABELS[r.planner]) for r in comparison.rows]
         sim_row = None
