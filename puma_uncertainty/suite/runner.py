@@ -77,8 +77,8 @@ ANNOUNCED_TOPICS = {
 # The paper's sizes for the control experiment (16 directions x 3 places x 15 runs = 720 lines); the
 # trials that run on puma_sim (as fast as it can: a fraction of a second each) number 30 per
 # velocity-profile planner and 30 peg-in-hole trials, enough for the binomial 3-sigma comparison
-# with the prediction.  The peg-in-hole 2-D trials (core level, vectorised) number
-# 1000 per plan (its prediction from 20 x as many model samples).
+
+
 DEFAULT_OPTIONS: dict[str, Any] = {
     "seed": 1992,
     "directions": 16,
@@ -86,7 +86,7 @@ DEFAULT_OPTIONS: dict[str, Any] = {
     "runs": 15,
     "line_length_m": None,  # the protocol's: 0.132 m, a little over 5 in so the 5-in circle is crossed
     "velocity_profile_trials": 30,  # per planner, on puma_sim
-    "peg_in_hole_trials": 1000,  # 2-D trials (core level, vectorised: a fraction of a second), per plan
+    "peg_in_hole_trials": 10_000,  # 2-D trials per plan (core level, vectorised: seconds)
     "peg_in_hole_samples": 200,
     "peg_in_hole_sim_trials": 30,  # on puma_sim
     "real_time_factor": 0.0,  # as fast as possible
