@@ -77,8 +77,9 @@ ANNOUNCED_TOPICS = {
 # The paper's sizes for the control experiment (16 directions x 3 places x 15 runs = 720 lines); the
 # trials that run on puma_sim (as fast as it can: a fraction of a second each) number 30 per
 # velocity-profile planner and 30 peg-in-hole trials, enough for the binomial 3-sigma comparison
-
-
+# with the prediction.  The peg-in-hole 2-D trials (core level, vectorised) number 10^4 per plan
+# (their predictions from 20 x as many model samples): the executed-optimal plan's lead over eq. 8's
+# is then some 25 standard errors.
 DEFAULT_OPTIONS: dict[str, Any] = {
     "seed": 1992,
     "directions": 16,
