@@ -20,7 +20,7 @@ from __future__ import annotations
 import contextlib
 import threading
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped
@@ -30,7 +30,8 @@ from std_msgs.msg import Float64
 
 from puma_uncertainty.clients.puma_sim import PumaSimClient
 from puma_uncertainty.protocols.velocity_profile import (REACTION_DELAY, GuardedApproach, TrialProtocol, TrialRecord,
-                                                         TrialSummary, impact_profile, run_trial, summarize)
+                                                         TrialSummary, free_force, impact_profile, run_trial,
+                                                         summarize)
 from puma_uncertainty.ros.conversions import pose_to_arrays, to_seconds, to_time
 from puma_uncertainty.ros.qos import LATCHED
 from puma_uncertainty.ros.service_call import call_service
@@ -44,7 +45,8 @@ class VelocityProfileClient:
 
     ``admittance`` [m/(N s)]: puma_sim's; ``lead``, ``baseline_samples``, ``reaction_delay``: the
     trial's :class:`~puma_uncertainty.protocols.velocity_profile.GuardedApproach`; ``timeout``
-    [s wall]: for every wait.  :attr:`sim` is the puma_sim client the trials run on.
+    [s wall]: for every wait.  :attr:`sim` is the puma_sim client the trials run on.  The free
+    tool's reading (the start-in-contact check) is its weight, from puma_sim's ``robot``.
     """
 
     def __init__(self, node: Node, protocol: TrialProtocol, admittance: float, planner: str = "/planner",
@@ -145,6 +147,10 @@ class VelocityProfileClient:
             self._holding = True
         if self._wrench_period is None:
             self._wrench_period = 1.0 / float(self.sim.get_parameters(["publish_rate"])["publish_rate"])
+            from puma_uncertainty.sim.parameters import ARM_PARAMS, resolve_robot
+
+            spec = resolve_robot(self.sim.get_parameters(list(ARM_PARAMS)))
+            self.approach = replace(self.approach, free_force=free_force(spec.tool_mass))
         settings = self.approach.guard_parameters(self.protocol, direction)
         key = tuple((k, tuple(v) if isinstance(v, list) else v) for k, v in settings.items())
         if key != self._armed:

@@ -2,7 +2,10 @@
 
 Protocol (one trial): reset the world so the obstacle is re-drawn from its uncertainty, move
 along the planned profile from the start, stop on contact and hold the target force; the trial
-succeeds when contact happens within ``tau_max`` *and* the peak force stays <= ``f_max``.  The
+succeeds when contact happens within ``tau_max`` *and* the peak force stays <= ``f_max``.  A trial
+whose surface lies behind the start (s_c <= 0: the wrist already feels it at rest, before the tool
+moves) *starts in contact*: its own outcome (``TrialRecord.start_in_contact``), a failure, not an
+impact at zero speed (the planner's ``EventProbabilities.start_in_contact``).  The
 measured success rate over n trials is compared with the predicted Psi{S} by an exact two-sided
 binomial test at the 3-sigma level (p >= 0.0027 means "within 3 standard errors").
 
@@ -25,11 +28,12 @@ import numpy as np
 
 from puma_uncertainty.protocols.agreement import agrees, binomial_p_value
 from puma_uncertainty.protocols.simulator import Simulator
+from puma_uncertainty.robot.puma560 import GRAVITY
 from puma_uncertainty.uncertainty.control import ControlModel
 from puma_uncertainty.velocity_profile.impact import ImpactModel
 from puma_uncertainty.velocity_profile.model import ApproachModel, VelocityProfile
 
-__all__ = ["GuardedApproach", "REACTION_DELAY", "TrialProtocol", "TrialRecord", "TrialSummary", "impact_profile",
+__all__ = ["GuardedApproach", "REACTION_DELAY", "free_force", "TrialProtocol", "TrialRecord", "TrialSummary", "impact_profile",
            "run_trial", "simulate_trials", "summarize"]
 
 STAMP_EPS = 1e-9
@@ -70,7 +74,9 @@ class TrialProtocol:
 
 @dataclass
 class TrialRecord:
-    """One trial: whether and when contact happened, the peak force, success; optional force trace."""
+    """One trial: whether and when contact happened, the peak force, success; optional force trace.
+    ``start_in_contact``: the surface was behind the start (contact at time 0, position 0, no impact
+    speed: ``impact_velocity`` NaN; ``peak_force`` the force felt at rest, NaN in the core model)."""
 
     contact: bool
     contact_time: float           # [s] from the start (nan without contact)
@@ -83,11 +89,13 @@ class TrialRecord:
     # the measured tool position along the approach [m] from the start, at trace_position_time [s]
     trace_position_time: np.ndarray = field(default_factory=lambda: np.zeros(0))
     trace_position: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    start_in_contact: bool = False
 
 
 @dataclass(frozen=True)
 class TrialSummary:
-    """Successes of n trials, the rate, its standard error under the prediction, the test's p-value."""
+    """Successes of n trials, the rate, its standard error under the prediction, the test's p-value;
+    ``start_in_contact``: how many trials started in contact."""
 
     trials: int
     successes: int
@@ -95,6 +103,7 @@ class TrialSummary:
     predicted: float
     standard_error: float
     p_value: float
+    start_in_contact: int = 0
 
     @property
     def agrees(self) -> bool:
@@ -115,7 +124,7 @@ def summarize(records: list[TrialRecord], predicted: float) -> TrialSummary:
     p = float(np.clip(predicted, 0.0, 1.0))
     se = math.sqrt(p * (1.0 - p) / n)
     p_value = binomial_p_value(k, n, p)
-    return TrialSummary(n, k, k / n, p, se, p_value)
+    return TrialSummary(n, k, k / n, p, se, p_value, int(sum(bool(r.start_in_contact) for r in records)))
 
 
 def simulate_trials(model: ApproachModel, profile: VelocityProfile, impact: ImpactModel, tau_max: float,
@@ -149,8 +158,10 @@ def simulate_trials(model: ApproachModel, profile: VelocityProfile, impact: Impa
     peak = impact.sample(v_c, rng)
     records = []
     for k in range(n):
-        if hit[k]:
-            ok = bool(not at_start[k] and t_c[k] <= tau_max and peak[k] <= f_max)
+        if at_start[k]:
+            records.append(TrialRecord(True, 0.0, 0.0, math.nan, math.nan, False, start_in_contact=True))
+        elif hit[k]:
+            ok = bool(t_c[k] <= tau_max and peak[k] <= f_max)
             records.append(TrialRecord(True, float(t_c[k]), float(s_c[k]), float(v_c[k]), float(peak[k]), ok))
         else:
             records.append(TrialRecord(False, math.nan, math.nan, 0.0, 0.0, False))
@@ -160,16 +171,27 @@ def simulate_trials(model: ApproachModel, profile: VelocityProfile, impact: Impa
 # --------------------------------------------------------------------------- on a simulator
 
 
+def free_force(tool_mass: float) -> float:
+    """The wrist's force along the approach [N] at rest with the tool touching nothing: the weight
+    of the ``tool_mass`` [kg] beyond the sensor, -m g along a tool pointing down (``sim.bodies``)."""
+    if not (math.isfinite(tool_mass) and tool_mass >= 0):
+        raise ValueError(f"tool_mass={tool_mass!r}: must be finite and >= 0 [kg]")
+    return -float(tool_mass) * float(np.linalg.norm(GRAVITY))
+
+
 @dataclass(frozen=True)
 class GuardedApproach:
     """How a trial drives the simulator: ``admittance`` [m/(N s)] (the simulator's), ``lead`` [s sim]:
     rest after the baseline before the profile starts, ``baseline_samples``: wrench readings
-    averaged at rest (the guard's bias), ``reaction_delay`` [s sim]: the guard's."""
+    averaged at rest (the guard's bias), ``reaction_delay`` [s sim]: the guard's, ``free_force`` [N]:
+    the reading along the approach at rest with the tool free (:func:`free_force`); a baseline over
+    it by more than the contact threshold is a start in contact (NaN: not checked)."""
 
     admittance: float
     lead: float = 0.02
     baseline_samples: int = 10
     reaction_delay: float = REACTION_DELAY
+    free_force: float = math.nan
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.lead) and self.lead > 0):
@@ -206,6 +228,8 @@ def run_trial(sim: Simulator, profile: VelocityProfile, direction: np.ndarray, p
        itself drops the rest of the profile and holds the target force ``reaction_delay`` later;
     5. the force watched for ``hold_time`` after contact: the peak is its largest value; pause.
 
+    A baseline above ``approach.free_force`` by more than ``contact_threshold`` ends the trial
+    after step 3, before the tool moves: it started in contact (a failure, ``start_in_contact``).
     A trial succeeds when contact happens within tau_max and the peak stays <= f_max.  Traces:
     the force minus the baseline and the measured position along the approach up to the last
     reading, stamps from t0.
@@ -225,6 +249,7 @@ def run_trial(sim: Simulator, profile: VelocityProfile, direction: np.ndarray, p
     end = t0 + float(t_nodes[-1])
     baseline = trip = math.nan
     contact_t, peak, stamp = math.nan, 0.0, t_reset
+    at_rest = math.nan    # the force felt at rest over the free tool's, when over the threshold
     rest: list[tuple[float, float]] = []
     times, forces = [], []
     for k, sample in enumerate(sim.samples("wrist_wrench")):
@@ -241,6 +266,9 @@ def run_trial(sim: Simulator, profile: VelocityProfile, direction: np.ndarray, p
                                    f"start {t0} s: the simulator publishes slower than publish_rate")
             times += [s - t0 for s, _ in rest]
             forces += [f - baseline for _, f in rest]
+            if baseline - approach.free_force > protocol.contact_threshold:
+                at_rest = baseline - approach.free_force
+                break
             continue
         f = fz - baseline
         times.append(stamp - t0)
@@ -259,6 +287,8 @@ def run_trial(sim: Simulator, profile: VelocityProfile, direction: np.ndarray, p
     px = np.array([(np.array(s.values[:3]) - np.array(pos[0].values[:3])) @ d for s in pos]) if pos else np.zeros(0)
     traces = dict(trace_time=np.array(times), trace_force=np.array(forces), trace_position_time=pt,
                   trace_position=px)
+    if not math.isnan(at_rest):
+        return TrialRecord(True, 0.0, 0.0, math.nan, at_rest, False, start_in_contact=True, **traces)
     if math.isnan(contact_t):
         return TrialRecord(False, math.nan, math.nan, 0.0, 0.0, False, **traces)
     s_c = float(np.interp(contact_t, t_nodes, s_nodes))
