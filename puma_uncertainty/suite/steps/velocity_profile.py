@@ -10,7 +10,7 @@ import numpy as np
 
 from puma_uncertainty.figures.velocity_profile import figure_planned_trials
 from puma_uncertainty.suite.processes import node_params_file, read_params_file
-from puma_uncertainty.suite.step_api import ClientStep, Context, LatestMessage, StepResult, sim_parameters
+from puma_uncertainty.suite.step_api import ClientStep, Context, LatestMessage, StepResult, SuiteError, sim_parameters
 from puma_uncertainty.velocity_profile.success_map import parse_frame_id
 
 
@@ -19,6 +19,40 @@ def _planner_file_parameters() -> dict[str, Any]:
 
 
 VP = "velocity_profile."
+WORLD = ("sigma_w0", "sigma_w")
+"""the environment's uncertainty, one parameter of each node: puma_sim's ``<key>`` draws the table,
+the planner's ``velocity_profile.<key>`` is what it plans against"""
+
+
+def one_world(file_values: Mapping[str, Any], planner: Mapping[str, Any],
+              sim: Mapping[str, Any]) -> tuple[dict[str, float], dict[str, float]]:
+    """What to set so that the planner and puma_sim share one environment uncertainty: (puma_sim's
+    updates, the planner's).  ``file_values``: config/planner.yaml's (what :meth:`VelocityProfileStep.
+    node_parameters` gave puma_sim), ``planner`` / ``sim``: the parameters the nodes started with
+    (their files and this run's overrides).  The side whose value differs from the file's was
+    overridden and the other follows it; ValueError when both were, differently, or when puma_sim's
+    ``sigma_w_slope`` (which the planner has no counterpart for) is not 0."""
+    if float(sim.get("sigma_w_slope", 0.0)) != 0.0:
+        raise ValueError(f"puma_sim sigma_w_slope={sim['sigma_w_slope']!r}: the planner models no slope; "
+                         f"leave it 0 for the velocity-profile step")
+    to_sim: dict[str, float] = {}
+    to_planner: dict[str, float] = {}
+    for key in WORLD:
+        if VP + key not in file_values and VP + key not in planner:
+            continue
+        filed = float(file_values.get(VP + key, planner[VP + key]))
+        p, s = float(planner.get(VP + key, filed)), float(sim.get(key, filed))
+        if p == s:
+            continue
+        if s == filed:
+            to_sim[key] = p
+        elif p == filed:
+            to_planner[VP + key] = s
+        else:
+            raise ValueError(f"one world for the planner and the simulator: -p planner:{VP}{key}:={p} and "
+                             f"-p puma_sim:{key}:={s} differ; override one side only (the other follows) "
+                             f"or both alike")
+    return to_sim, to_planner
 
 
 class VelocityProfileStep(ClientStep):
@@ -40,7 +74,7 @@ class VelocityProfileStep(ClientStep):
         planner = _planner_file_parameters()
         sim = {**sim_parameters(options), "compliant": True}
         # the world the planner believes in: the table's height scatter at the sensed point
-        for key in ("sigma_w0", "sigma_w"):
+        for key in WORLD:
             if VP + key in planner:
                 sim[key] = float(planner[VP + key])
         return {"puma_sim": sim}
@@ -86,8 +120,18 @@ class VelocityProfileStep(ClientStep):
         from puma_uncertainty.protocols.velocity_profile import TrialProtocol, summarize
         from puma_uncertainty.ros.qos import LATCHED
 
-        planner = context.node_parameters.get("planner", {})
-        sim = context.node_parameters.get("puma_sim", {})
+        planner = dict(context.node_parameters.get("planner", {}))
+        sim = dict(context.node_parameters.get("puma_sim", {}))
+        try:
+            to_sim, to_planner = one_world(_planner_file_parameters(), planner, sim)
+        except ValueError as error:
+            raise SuiteError(str(error)) from None
+        for name, values in (("/puma_sim", to_sim), ("/planner", to_planner)):
+            if values:   # puma_sim draws the table at each trial's reset: in force from the first
+                set_remote_parameters(context.node, name, values)
+                context.log(f"velocity-profile: {name} follows the other side's world: {values}")
+        sim.update(to_sim)
+        planner.update(to_planner)
         trials = int(context.options["velocity_profile_trials"])
         protocol = TrialProtocol(trials=trials, tau_max=float(planner.get(VP + "tau_max", 6.0)),
                                  f_max=float(planner.get(VP + "f_max", 20.0)),
