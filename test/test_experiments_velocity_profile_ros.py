@@ -23,11 +23,10 @@ pytest.importorskip("rclpy")
 pytest.importorskip("pybullet")
 from puma_uncertainty.suite.processes import node_params_file, read_params_file  # noqa: E402
 from puma_uncertainty.ros.parameter_client import set_remote_parameters  # noqa: E402
-from puma_uncertainty.protocols.velocity_profile import TrialProtocol  # noqa: E402
-from puma_uncertainty.clients.velocity_profile import (VelocityProfileClient, measure_impacts,  # noqa: E402
-                                                                  run_trials)
+from puma_uncertainty.protocols.velocity_profile import TrialProtocol, measure_impacts  # noqa: E402
+from puma_uncertainty.clients.velocity_profile import VelocityProfileClient, run_trials  # noqa: E402
 from puma_uncertainty.suite.calibrate_impact import (CALIBRATION, CALIBRATION_SPEEDS, DISTANCE,  # noqa: E402
-                                                               ros_session)
+                                                     HELD_OUT_SPEEDS as HELD_OUT, ros_session)
 from puma_uncertainty.velocity_profile.impact import ImpactModel  # noqa: E402
 
 VP = "velocity_profile."
@@ -35,9 +34,8 @@ SIGMA_W0 = 0.01          # [m] the table height's scatter about its nominal valu
 TRIALS = 30
 PROTOCOL = TrialProtocol(trials=TRIALS, tau_max=0.9, f_max=40.0, target_force=5.0, contact_threshold=2.0,
                          hold_time=0.1)
-HELD_OUT = (0.0275, 0.0575, 0.09)    # [m/s], between the calibration speeds
 HELD_OUT_REPS = 5
-CALIBRATION_IMPACTS = 56             # how many impacts the coefficients of config/planner.yaml come from
+CALIBRATION_IMPACTS = 210            # how many impacts the coefficients of config/planner.yaml come from
 ADMITTANCE = 1e-3                    # puma_sim's default [m/(N s)]
 
 
@@ -64,7 +62,7 @@ def test_calibrated_impact_model_predicts_held_out_speeds(session):
     set_remote_parameters(session.node, "/puma_sim", {"sigma_w0": 0.001})
     client = VelocityProfileClient(session.node, CALIBRATION, ADMITTANCE)
     try:
-        data = measure_impacts(client, HELD_OUT, HELD_OUT_REPS, DISTANCE)
+        data = measure_impacts(client.trial, HELD_OUT, HELD_OUT_REPS, DISTANCE)
     finally:
         client.close()
     assert len(data) == len(HELD_OUT) * HELD_OUT_REPS

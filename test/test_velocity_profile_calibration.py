@@ -15,10 +15,13 @@ import pytest
 from scipy import stats
 
 pytest.importorskip("pybullet")
-from puma_uncertainty.protocols.velocity_profile import (TrialProtocol, measure_impact, run_sim_trial,  # noqa: E402
-                                                           summarize)
+from puma_uncertainty.protocols.velocity_profile import (TrialProtocol, measure_impact, measure_impacts,  # noqa: E402
+                                                         run_sim_trial, summarize)
 from puma_uncertainty.sim.simulation import PumaSimulation, SimConfig  # noqa: E402
-from puma_uncertainty.velocity_profile.impact import calibrate  # noqa: E402
+from puma_uncertainty.suite.calibrate_impact import (CALIBRATION_SIM, CALIBRATION_SPEEDS, HELD_OUT_SPEEDS,  # noqa: E402
+                                                     impact_trials)
+from puma_uncertainty.suite.processes import node_params_file, read_params_file  # noqa: E402
+from puma_uncertainty.velocity_profile.impact import ImpactModel, calibrate, scatter_ratio  # noqa: E402
 from puma_uncertainty.velocity_profile.model import ApproachModel  # noqa: E402
 from puma_uncertainty.velocity_profile.optimiser import plan_optimised  # noqa: E402
 from puma_uncertainty.velocity_profile.planner import PlanningProblem  # noqa: E402
@@ -91,3 +94,24 @@ def test_pybullet_trials_agree_with_predicted_success(calibration):
     print(f"pybullet trials: predicted {plan.success:.3f}, measured {summary.rate:.3f} "
           f"({summary.successes}/{summary.trials}), p = {summary.p_value:.3g}")
     assert summary.agrees, summary
+
+
+def test_configured_impact_model_holds_on_held_out_speeds_in_process():
+    """config/planner.yaml's impact model (calibrated in process with seed 7) against fresh impacts
+    (seed 13) at the held-out speeds between the calibration's: the standardized peaks have mean 0
+    and rms 1 within their sampling bands (the scatter ratio, 3-sigma chi-square band)."""
+    vp = read_params_file(node_params_file("planner"), "planner")
+    model = ImpactModel(*(vp["velocity_profile." + k] for k in ("impact_gain", "impact_offset", "impact_noise",
+                                                                 "impact_noise_slope")))
+    assert min(CALIBRATION_SPEEDS) < min(HELD_OUT_SPEEDS) and max(HELD_OUT_SPEEDS) < max(CALIBRATION_SPEEDS)
+    with impact_trials({**CALIBRATION_SIM, "seed": 13}) as trial:
+        data = measure_impacts(trial, HELD_OUT_SPEEDS, 20, DISTANCE)
+    assert len(data) == 20 * len(HELD_OUT_SPEEDS)
+    v, peak = data[:, 0], data[:, 1]
+    z = (peak - model.peak_force(v)) / model.scatter(v)
+    n = z.size
+    ratio = scatter_ratio(model, v, peak)
+    print(f"held out in process: scatter ratio {ratio:.3f} on {n} impacts, mean z {z.mean():.3f}")
+    assert abs(z.mean()) < 3.0 / np.sqrt(n) + 3.0 / np.sqrt(210), z   # + the fit's own error of the mean
+    lo, hi = stats.chi2.ppf([0.00135, 0.99865], n)
+    assert np.sqrt(lo / n) < ratio < np.sqrt(hi / n), ratio

@@ -12,8 +12,8 @@ simulation time, the same at any ``real_time_factor`` whatever the client's late
 puma_sim must run in ``compliant`` mode.
 
 For the suite: :func:`run_trials` (plan once, n trials, the predicted Psi, per-trial records with
-their force and position traces) and :func:`measure_impacts` (impacts at given speeds, for
-calibrating the impact model through the node).
+their force and position traces); :meth:`VelocityProfileClient.trial` is what
+``protocols.velocity_profile.measure_impacts`` calibrates the impact model through.
 """
 from __future__ import annotations
 
@@ -30,14 +30,13 @@ from std_msgs.msg import Float64
 
 from puma_uncertainty.clients.puma_sim import PumaSimClient
 from puma_uncertainty.protocols.velocity_profile import (REACTION_DELAY, GuardedApproach, TrialProtocol, TrialRecord,
-                                                         TrialSummary, free_force, impact_profile, run_trial,
-                                                         summarize)
+                                                         TrialSummary, free_force, run_trial, summarize)
 from puma_uncertainty.ros.conversions import pose_to_arrays, to_seconds, to_time
 from puma_uncertainty.ros.qos import LATCHED
 from puma_uncertainty.ros.service_call import call_service
 from puma_uncertainty.velocity_profile.model import VelocityProfile
 
-__all__ = ["TrialSeries", "VelocityProfileClient", "measure_impacts", "run_trials"]
+__all__ = ["TrialSeries", "VelocityProfileClient", "run_trials"]
 
 
 class VelocityProfileClient:
@@ -250,22 +249,3 @@ def run_trials(node: Node, goal: Sequence[float], protocol: TrialProtocol, admit
             r.trace_time = r.trace_force = r.trace_position_time = r.trace_position = np.zeros(0)
     return TrialSeries(profile, direction, float(predicted), records, summarize(records, float(predicted)),
                        example)
-
-
-def measure_impacts(client: VelocityProfileClient, speeds: Sequence[float], repetitions: int, distance: float,
-                    direction: Sequence[float] = (0.0, 0.0, -1.0), a_max: float = 1.0, fast: float = 0.25,
-                    slow_margin: float = 0.01) -> np.ndarray:
-    """Impacts through ROS for calibrating the impact model: for each speed (in turn,
-    ``repetitions`` rounds) one trial of :func:`~puma_uncertainty.protocols.velocity_profile.impact_profile` (fast to
-    ``distance - slow_margin``, then the constant speed into the surface ``distance`` [m] ahead
-    along ``direction``).  Returns rows (speed [m/s], peak force [N], contact time [s]) of the
-    trials with a contact (a trial without one is dropped)."""
-    d = np.asarray(direction, dtype=float)
-    out = []
-    for _ in range(int(repetitions)):
-        for v in speeds:
-            profile = impact_profile(float(v), distance, a_max, fast=fast, slow_from=max(distance - slow_margin, 0.0))
-            rec = client.trial(profile, d)
-            if rec.contact:
-                out.append((float(v), rec.peak_force, rec.contact_time))
-    return np.array(out).reshape(-1, 3)

@@ -22,6 +22,7 @@ from the impact model with its noise.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -33,8 +34,8 @@ from puma_uncertainty.uncertainty.control import ControlModel
 from puma_uncertainty.velocity_profile.impact import ImpactModel
 from puma_uncertainty.velocity_profile.model import ApproachModel, VelocityProfile
 
-__all__ = ["GuardedApproach", "REACTION_DELAY", "free_force", "TrialProtocol", "TrialRecord", "TrialSummary", "impact_profile",
-           "run_trial", "simulate_trials", "summarize"]
+__all__ = ["GuardedApproach", "REACTION_DELAY", "TrialProtocol", "TrialRecord", "TrialSummary", "free_force",
+           "impact_profile", "measure_impacts", "run_trial", "simulate_trials", "summarize"]
 
 STAMP_EPS = 1e-9
 """[s] times of the simulation are compared to within a stamp's resolution: differences of stamps
@@ -378,3 +379,22 @@ def measure_impact(sim, speed: float, a_max: float, distance: float, protocol: T
     v = np.minimum(np.sqrt(2.0 * a_max * s), speed)
     v = np.minimum(v, np.sqrt(2.0 * a_max * (s[-1] - s)))
     return run_sim_trial(sim, VelocityProfile(h, v), direction, protocol, admittance)
+
+
+def measure_impacts(trial: Callable[[VelocityProfile, np.ndarray], TrialRecord], speeds: Sequence[float],
+                    repetitions: int, distance: float, direction: Sequence[float] = (0.0, 0.0, -1.0),
+                    a_max: float = 1.0, fast: float = 0.25, slow_margin: float = 0.01) -> np.ndarray:
+    """Impacts for calibrating the impact model: for each speed (in turn, ``repetitions`` rounds)
+    one ``trial(profile, direction)`` (a :func:`run_trial` on some simulator) of
+    :func:`impact_profile` (fast to ``distance - slow_margin``, then the constant speed into the
+    surface ``distance`` [m] ahead).  Returns rows (speed [m/s], peak force [N], contact time [s])
+    of the trials with an impact (one without, or starting in contact, is dropped)."""
+    d = np.asarray(direction, dtype=float)
+    out = []
+    for _ in range(int(repetitions)):
+        for v in speeds:
+            profile = impact_profile(float(v), distance, a_max, fast=fast, slow_from=max(distance - slow_margin, 0.0))
+            rec = trial(profile, d)
+            if rec.contact and not rec.start_in_contact:
+                out.append((float(v), rec.peak_force, rec.contact_time))
+    return np.array(out).reshape(-1, 3)

@@ -1,5 +1,5 @@
-"""puma_sim + planner as child processes and a client node, for the velocity-profile trials
-through ROS (the test, and the impact calibration of config/planner.yaml).
+"""The impact model's calibration (config/planner.yaml), and puma_sim + planner as child processes
+with a client node for the velocity-profile trials through ROS (the tests, ``--ros``).
 
 ``with ros_session(sim_params, planner_params) as session:`` starts ``puma_sim`` and ``planner``
 as :class:`~.processes.NodeProcess` es (config/<name>.yaml and ``-p k:=v`` overrides, each in its
@@ -7,9 +7,13 @@ own process group, output in a temporary log), an rclpy context with a client no
 executor thread, waits until the services are up, and on exit stops everything.
 ``session.node`` is the client node.
 
-Calibration (``python -m puma_uncertainty.suite.calibrate_impact``): impacts at
-``CALIBRATION_SPEEDS`` through the node, least squares (``velocity_profile.impact.calibrate``,
-heteroscedastic), printed as the ``velocity_profile.impact_*`` lines of config/planner.yaml.
+Calibration (``python -m puma_uncertainty.suite.calibrate_impact [REPETITIONS [HELD_OUT_REPETITIONS]] [--ros]``): impacts
+at ``CALIBRATION_SPEEDS`` on puma_sim in process (``transport.in_process.InProcessSim``: the same
+trial outcomes as through the node, much faster; ``--ros``: through the node), Gaussian maximum
+likelihood (``velocity_profile.impact.calibrate``, heteroscedastic), printed as the
+``velocity_profile.impact_*`` values of ``ros/parameter_files.CONFIGURED``; then impacts at the
+``HELD_OUT_SPEEDS`` between them, and the model's scatter ratio (``impact.scatter_ratio``: rms of
+the standardized residuals, 1 when the scatter is right) on both.
 """
 from __future__ import annotations
 
@@ -18,20 +22,23 @@ import sys
 import tempfile
 import time
 import uuid
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from puma_uncertainty.suite.processes import NodeProcess, node_params_file
-from puma_uncertainty.protocols.velocity_profile import TrialProtocol
+from puma_uncertainty.protocols.velocity_profile import (GuardedApproach, TrialProtocol, TrialRecord, free_force,
+                                                         measure_impacts, run_trial)
+from puma_uncertainty.suite.processes import NodeProcess, node_params_file, read_params_file
 
-__all__ = ["CALIBRATION", "CALIBRATION_SPEEDS", "CALIBRATION_SIM", "RosSession", "ros_session"]
+__all__ = ["CALIBRATION", "CALIBRATION_SPEEDS", "CALIBRATION_SIM", "HELD_OUT_SPEEDS", "RosSession", "impact_trials",
+           "ros_session"]
 
 # The impact calibration: puma_sim's defaults (config/puma_sim.yaml) in compliant mode, the table
 # height scattered by 1 mm so that contact falls at every phase of the control and publishing
 # loops, control noise off (the speed at contact is the commanded one).
 CALIBRATION_SPEEDS = (0.02, 0.035, 0.05, 0.065, 0.08, 0.1, 0.12)
+HELD_OUT_SPEEDS = (0.0275, 0.0575, 0.09)   # [m/s] between the calibration speeds: the model's check
 CALIBRATION_SIM: dict[str, Any] = {"compliant": True, "real_time_factor": 0.0, "sigma_w0": 0.001, "sigma_m": 0.0,
                                    "seed": 7}
 # The suite's protocol (TrialProtocol defaults, config/planner.yaml's target force); the peak
@@ -103,34 +110,69 @@ def ros_session(sim: Mapping[str, Any], planner: Mapping[str, Any] | None = None
             rclpy.shutdown(context=context)
 
 
-def calibrate_main(repetitions: int = 8) -> int:
-    """Measure impacts through the node at CALIBRATION_SPEEDS and print the fitted coefficients."""
+@contextlib.contextmanager
+def impact_trials(sim: Mapping[str, Any], ros: bool = False) -> Iterator[Callable[[Any, Any], TrialRecord]]:
+    """``trial(profile, direction)`` of :data:`CALIBRATION` on puma_sim (config/puma_sim.yaml and
+    ``sim``), in process or (``ros``) through the node; the guard armed per direction, the streams
+    continuing from trial to trial (one seed per session)."""
+    admittance = float({**read_params_file(node_params_file("puma_sim"), "puma_sim"), **sim}["admittance"])
+    if ros:
+        from puma_uncertainty.clients.velocity_profile import VelocityProfileClient
+
+        with ros_session(sim, None) as session:
+            client = VelocityProfileClient(session.node, CALIBRATION, admittance)
+            try:
+                yield client.trial
+            finally:
+                client.close()
+        return
+    from puma_uncertainty.transport.in_process import InProcessSim
+
+    with InProcessSim({**read_params_file(node_params_file("puma_sim"), "puma_sim"), **sim},
+                      streams=("wrist_wrench", "tool_pose")) as local:
+        approach = GuardedApproach(admittance, free_force=free_force(local.spec.tool_mass))
+        period = 1.0 / float(local.get_parameters(["publish_rate"])["publish_rate"])
+        armed: list[dict] = []
+
+        def trial(profile: Any, direction: Any) -> TrialRecord:
+            settings = approach.guard_parameters(CALIBRATION, direction)
+            if settings not in armed[-1:]:
+                local.set_parameters(settings)
+                armed.append(settings)
+            return run_trial(local, profile, direction, CALIBRATION, approach, period)
+
+        yield trial
+
+
+def calibrate_main(repetitions: int = 30, held_out_repetitions: int = 20, ros: bool = False) -> int:
+    """Measure impacts at CALIBRATION_SPEEDS, print the fitted coefficients, then the scatter
+    ratio on them and on impacts at HELD_OUT_SPEEDS (module docstring)."""
     import numpy as np
 
-    from puma_uncertainty.clients.velocity_profile import VelocityProfileClient, measure_impacts
-    from puma_uncertainty.velocity_profile.impact import calibrate
+    from puma_uncertainty.velocity_profile.impact import calibrate, scatter_ratio
 
-    with ros_session(CALIBRATION_SIM, None) as session:
-        client = VelocityProfileClient(session.node, CALIBRATION, 1e-3)
-        start = time.monotonic()
-        try:
-            data = measure_impacts(client, CALIBRATION_SPEEDS, repetitions, DISTANCE)
-        finally:
-            client.close()
-        wall = time.monotonic() - start
+    start = time.monotonic()
+    with impact_trials(CALIBRATION_SIM, ros) as trial:
+        data = measure_impacts(trial, CALIBRATION_SPEEDS, repetitions, DISTANCE)
+        held = measure_impacts(trial, HELD_OUT_SPEEDS, held_out_repetitions, DISTANCE)
+    wall = time.monotonic() - start
     model = calibrate(data[:, 0], data[:, 1], heteroscedastic=True)
-    for v in CALIBRATION_SPEEDS:
-        peaks = data[data[:, 0] == v, 1]
-        print(f"v = {v:.3f} m/s: n = {peaks.size}, mean {peaks.mean():.2f} N, std {peaks.std(ddof=1):.2f} N, "
-              f"range {peaks.min():.2f}..{peaks.max():.2f} N")
-    print(f"{len(data)} impacts in {wall:.0f} s wall")
+    for rows in (data, held):
+        for v in np.unique(rows[:, 0]):
+            peaks = rows[rows[:, 0] == v, 1]
+            print(f"v = {v:.4f} m/s: n = {peaks.size}, mean {peaks.mean():.2f} N, std {peaks.std(ddof=1):.2f} N "
+                  f"(model {float(model.peak_force(v)):.2f} +- {float(model.scatter(v)):.2f} N)")
+    print(f"{len(data)} + {len(held)} impacts in {wall:.0f} s wall ({'through ROS' if ros else 'in process'})")
+    print(f"scatter ratio: {scatter_ratio(model, data[:, 0], data[:, 1]):.3f} on the {len(data)} fitted impacts, "
+          f"{scatter_ratio(model, held[:, 0], held[:, 1]):.3f} on the {len(held)} held out")
     print(f"    velocity_profile.impact_gain: {model.gain:.1f}")
     print(f"    velocity_profile.impact_offset: {model.offset:.2f}")
     print(f"    velocity_profile.impact_noise: {model.noise:.2f}")
     print(f"    velocity_profile.impact_noise_slope: {model.noise_slope:.1f}")
-    np.savetxt(sys.stdout, data, fmt="%.5f", header="speed [m/s], peak [N], contact time [s]")
+    np.savetxt(sys.stdout, np.vstack([data, held]), fmt="%.5f", header="speed [m/s], peak [N], contact time [s]")
     return 0
 
 
 if __name__ == "__main__":
-    raise SystemExit(calibrate_main(int(sys.argv[1]) if len(sys.argv) > 1 else 8))
+    args = [int(a) for a in sys.argv[1:] if a != "--ros"]
+    raise SystemExit(calibrate_main(*args[:2], ros="--ros" in sys.argv[1:]))
