@@ -35,7 +35,7 @@ TRIALS = 30
 PROTOCOL = TrialProtocol(trials=TRIALS, tau_max=0.9, f_max=40.0, target_force=5.0, contact_threshold=2.0,
                          hold_time=0.1)
 HELD_OUT_REPS = 5
-CALIBRATION_IMPACTS = 210            # how many impacts the coefficients of config/planner.yaml come from
+CALIBRATION_IMPACTS = 280            # how many impacts the coefficients of config/planner.yaml come from
 ADMITTANCE = 1e-3                    # puma_sim's default [m/(N s)]
 
 

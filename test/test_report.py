@@ -142,3 +142,21 @@ def test_minimal_results_render() -> None:
     md = render_markdown({})
     assert md.startswith("# ") and "**incomplete**" in md
     markdown_to_html(md)
+
+
+def test_velocity_profile_start_in_contact_and_sweep_tables() -> None:
+    rows = [{"name": "optimised", "predicted": 0.7, "trials": 40, "successes": 27, "start_in_contact": 1,
+             "predicted_start_in_contact": 0.0062}]
+    sweep = [{"tau_max": 2.0, "f_max": 15.0, "sigma_w0": 0.04, "optimised": 0.61, "upper_bound": 0.63,
+              "step_by_step": 0.6, "constant": 0.55, "brake": 0.6105}]
+    entry = {"status": "ok", "results": {"planners": rows, "sweep": sweep}}
+    md = render_markdown({"experiments": {"velocity-profile": entry}})
+    lines = md.splitlines()
+    started = lines[lines.index("### Trials that started in contact (the surface behind the start: a failure)") + 4]
+    assert started == "| optimised | 0.0062 | 1 | 0.025 |", started
+    row = next(line for line in lines if line.startswith("| 2 | 15 | 0.04 |"))
+    assert row.endswith("| 0.61 | 0.63 | 0.6 | 0.55 | 0.6105 | -5.0e-04 |"), row   # the brake profile is better
+    # a planner row without the start-in-contact keys (peg-in-hole) gets no such table
+    md = render_markdown({"experiments": {"peg-in-hole": {"status": "ok", "results": {"planners": [
+        {"name": "eq8", "predicted": 0.7, "trials": 10, "successes": 7}]}}}})
+    assert "started in contact" not in md and "The sweep" not in md

@@ -97,21 +97,21 @@ def test_pybullet_trials_agree_with_predicted_success(calibration):
 
 
 def test_configured_impact_model_holds_on_held_out_speeds_in_process():
-    """config/planner.yaml's impact model (calibrated in process with seed 7) against fresh impacts
-    (seed 13) at the held-out speeds between the calibration's: the standardized peaks have mean 0
+    """config/planner.yaml's impact model (calibrated in process) against fresh impacts
+    (other seeds) at the held-out speeds between the calibration's: the standardized peaks have mean 0
     and rms 1 within their sampling bands (the scatter ratio, 3-sigma chi-square band)."""
     vp = read_params_file(node_params_file("planner"), "planner")
     model = ImpactModel(*(vp["velocity_profile." + k] for k in ("impact_gain", "impact_offset", "impact_noise",
                                                                  "impact_noise_slope")))
     assert min(CALIBRATION_SPEEDS) < min(HELD_OUT_SPEEDS) and max(HELD_OUT_SPEEDS) < max(CALIBRATION_SPEEDS)
-    with impact_trials({**CALIBRATION_SIM, "seed": 13}) as trial:
-        data = measure_impacts(trial, HELD_OUT_SPEEDS, 20, DISTANCE)
+    with impact_trials(CALIBRATION_SIM) as trial:
+        data = measure_impacts(trial, HELD_OUT_SPEEDS, 20, DISTANCE, seed=13)
     assert len(data) == 20 * len(HELD_OUT_SPEEDS)
     v, peak = data[:, 0], data[:, 1]
     z = (peak - model.peak_force(v)) / model.scatter(v)
     n = z.size
     ratio = scatter_ratio(model, v, peak)
     print(f"held out in process: scatter ratio {ratio:.3f} on {n} impacts, mean z {z.mean():.3f}")
-    assert abs(z.mean()) < 3.0 / np.sqrt(n) + 3.0 / np.sqrt(210), z   # + the fit's own error of the mean
+    assert abs(z.mean()) < 3.0 / np.sqrt(n) + 3.0 / np.sqrt(280), z   # + the fit's own error of the mean
     lo, hi = stats.chi2.ppf([0.00135, 0.99865], n)
     assert np.sqrt(lo / n) < ratio < np.sqrt(hi / n), ratio

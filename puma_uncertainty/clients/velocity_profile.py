@@ -161,14 +161,14 @@ class VelocityProfileClient:
             self._holding = False
             self.sim.set_paused(False)
 
-    def trial(self, profile: VelocityProfile, direction: np.ndarray) -> TrialRecord:
+    def trial(self, profile: VelocityProfile, direction: np.ndarray, seed: int | None = None) -> TrialRecord:
         """One trial of ``profile`` along the unit ``direction`` (:func:`~puma_uncertainty.protocols.
-        velocity_profile.run_trial`); puma_sim is left paused, guard armed, for the next
-        (:meth:`finish` lets it go)."""
+        velocity_profile.run_trial`; ``seed``: puma_sim's for it, None: its streams continue);
+        puma_sim is left paused, guard armed, for the next (:meth:`finish` lets it go)."""
         d = np.asarray(direction, dtype=float) / np.linalg.norm(direction)
         self._prepare(d)
         try:
-            return run_trial(self.sim, profile, d, self.protocol, self.approach, self._wrench_period)
+            return run_trial(self.sim, profile, d, self.protocol, self.approach, self._wrench_period, seed)
         except BaseException:
             with contextlib.suppress(RuntimeError):   # hold it still for whoever looks next
                 self.sim.set_paused(True)

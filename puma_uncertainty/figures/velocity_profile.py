@@ -7,6 +7,8 @@
   along the vertical axis as in the paper when ``downward``) and the measured force against
   time (bottom) of trial records that carry a force trace, or their peak forces at their contact
   times when they do not (core-level trials).
+* The sweep of issue 15 (:func:`figure_sweep`): Psi{S} of the optimiser, its upper bound and the
+  baselines (step-by-step, best constant speed, best brake profile) in each of the 36 scenarios.
 """
 from __future__ import annotations
 
@@ -22,8 +24,9 @@ from puma_uncertainty.protocols.velocity_profile import TrialRecord  # noqa: E40
 from puma_uncertainty.velocity_profile.model import VelocityProfile  # noqa: E402
 from puma_uncertainty.velocity_profile.planner import Plan, PlanningProblem  # noqa: E402
 from puma_uncertainty.velocity_profile.success_map import SuccessMap, success_map  # noqa: E402
+from puma_uncertainty.velocity_profile.sweep import SweepRow  # noqa: E402
 
-__all__ = ["figure_planned_trials", "figure_profile", "figure_success_map", "make_figures"]
+__all__ = ["figure_planned_trials", "figure_profile", "figure_success_map", "figure_sweep", "make_figures"]
 
 
 def figure_success_map(problem: PlanningProblem, plan: Plan, path: Path, smap: SuccessMap | None = None) -> Path:
@@ -113,3 +116,38 @@ def figure_planned_trials(path: Path, method: str, profile: VelocityProfile, rec
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+SWEEP_SERIES = (("upper_bound", "optimiser's upper bound", "k", "_"), ("optimised", "optimised", "tab:red", "o"),
+                ("step_by_step", "step-by-step (paper)", "tab:blue", "x"),
+                ("constant", "best constant speed", "tab:green", "s"), ("brake", "best brake profile", "tab:orange", "+"))
+
+
+def figure_sweep(path: Path, rows: list[SweepRow]) -> Path:
+    """Psi{S} per scenario (top) and each baseline's margin below the optimiser (bottom; > 0: the
+    optimiser is better), scenarios ordered by sigma_w0, then tau_max, then f_max."""
+    rows = sorted(rows, key=lambda r: (r.sigma_w0, r.tau_max, r.f_max))
+    x = np.arange(len(rows))
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(9.0, 6.4), sharex=True)
+    for key, label, color, marker in SWEEP_SERIES:
+        top.plot(x, [getattr(r, key) for r in rows], ls="none", marker=marker, ms=5, color=color, label=label,
+                 mfc="none" if marker in "os" else None)
+        if key not in ("upper_bound", "optimised"):
+            bottom.plot(x, [r.optimised - getattr(r, key) for r in rows], ls="none", marker=marker, ms=5,
+                        color=color, label=label, mfc="none" if marker in "os" else None)
+    for k in range(1, 3):   # the sigma_w0 groups
+        for ax in (top, bottom):
+            ax.axvline(k * len(rows) / 3 - 0.5, color="0.7", lw=0.8)
+    bottom.axhline(0.0, color="k", lw=0.8)
+    bottom.set_yscale("symlog", linthresh=1e-4)
+    top.set_ylabel("Psi{S}")
+    top.set_title("velocity-profile sweep: d = 0.1 m, the calibrated impact model")
+    top.legend(fontsize=7, loc="lower right")
+    bottom.set_ylabel("optimised - baseline")
+    bottom.set_xticks(x, [f"{r.tau_max:g}s {r.f_max:g}N\n{r.sigma_w0 * 100:g}cm" if r.f_max == rows[0].f_max
+                          else f"{r.tau_max:g}s {r.f_max:g}N" for r in rows], rotation=90, fontsize=6)
+    bottom.set_xlabel("scenario (tau_max, f_max; sigma_w0 in groups)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)

@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from puma_uncertainty.protocols.agreement import agrees, binomial_p_value
-from puma_uncertainty.protocols.simulator import Simulator
+from puma_uncertainty.protocols.simulator import Simulator, trial_seed
 from puma_uncertainty.robot.puma560 import GRAVITY
 from puma_uncertainty.uncertainty.control import ControlModel
 from puma_uncertainty.velocity_profile.impact import ImpactModel
@@ -381,20 +381,22 @@ def measure_impact(sim, speed: float, a_max: float, distance: float, protocol: T
     return run_sim_trial(sim, VelocityProfile(h, v), direction, protocol, admittance)
 
 
-def measure_impacts(trial: Callable[[VelocityProfile, np.ndarray], TrialRecord], speeds: Sequence[float],
-                    repetitions: int, distance: float, direction: Sequence[float] = (0.0, 0.0, -1.0),
-                    a_max: float = 1.0, fast: float = 0.25, slow_margin: float = 0.01) -> np.ndarray:
+def measure_impacts(trial: Callable[[VelocityProfile, np.ndarray, int | None], TrialRecord], speeds: Sequence[float],
+                    repetitions: int, distance: float, seed: int | None = None,
+                    direction: Sequence[float] = (0.0, 0.0, -1.0), a_max: float = 1.0, fast: float = 0.25,
+                    slow_margin: float = 0.01) -> np.ndarray:
     """Impacts for calibrating the impact model: for each speed (in turn, ``repetitions`` rounds)
-    one ``trial(profile, direction)`` (a :func:`run_trial` on some simulator) of
+    one ``trial(profile, direction, seed)`` (a :func:`run_trial` on some simulator) of
     :func:`impact_profile` (fast to ``distance - slow_margin``, then the constant speed into the
-    surface ``distance`` [m] ahead).  Returns rows (speed [m/s], peak force [N], contact time [s])
+    surface ``distance`` [m] ahead); trial k's seed is ``trial_seed(seed, k)`` (None: the
+    simulator's streams continue), so the impacts do not depend on what ran before.  Returns rows (speed [m/s], peak force [N], contact time [s])
     of the trials with an impact (one without, or starting in contact, is dropped)."""
     d = np.asarray(direction, dtype=float)
     out = []
-    for _ in range(int(repetitions)):
-        for v in speeds:
+    for r in range(int(repetitions)):
+        for i, v in enumerate(speeds):
             profile = impact_profile(float(v), distance, a_max, fast=fast, slow_from=max(distance - slow_margin, 0.0))
-            rec = trial(profile, d)
+            rec = trial(profile, d, None if seed is None else trial_seed(seed, r * len(speeds) + i))
             if rec.contact and not rec.start_in_contact:
                 out.append((float(v), rec.peak_force, rec.contact_time))
     return np.array(out).reshape(-1, 3)

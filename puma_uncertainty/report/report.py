@@ -8,7 +8,10 @@ What each experiment's ``results`` may hold (all optional, written by the suite'
   * ``sigma_c`` / ``sigma_m``: ``{"injected", "estimate", "ci": [lo, hi]}`` [m] / [m^(1/2)];
   * ``chi_square``: rows ``{"length_m", "points", "variance", "predicted_variance", "statistic", "dof",
     "p_value", "confidence_level", "verdict"}`` (one per crossing circle);
-  * ``planners``: rows ``{"name", "predicted", "trials", "successes", "measured", "ci"}``;
+  * ``planners``: rows ``{"name", "predicted", "trials", "successes", "measured", "ci"}``; velocity-profile
+    rows also ``"start_in_contact"`` (trials that started in contact) and ``"predicted_start_in_contact"``;
+  * ``sweep``: velocity-profile sweep rows ``{"tau_max", "f_max", "sigma_w0", "optimised", "upper_bound",
+    "step_by_step", "constant", "brake"}`` (``velocity_profile.sweep.SweepRow``);
   * ``details``: flat ``{name: value}`` shown as a table; other scalar keys are shown there too;
   * ``timing``: wall-clock figures and bookkeeping (absolute simulation times), not results: they
     differ between runs of one seed; its scalars are shown in a "Timing" table of their own.
@@ -160,6 +163,28 @@ def _planner_rows(results: dict[str, Any]) -> list[list[Any]]:
     return rows
 
 
+def _start_in_contact_rows(results: dict[str, Any]) -> list[list[Any]]:
+    """Velocity profile: trials that started in contact (the surface behind the start) beside P(s_c <= 0)."""
+    rows = []
+    for row in results.get("planners") or []:
+        if "start_in_contact" in row:
+            trials, k = row.get("trials"), row.get("start_in_contact")
+            rate = k / trials if isinstance(trials, int) and trials > 0 and isinstance(k, int) else None
+            rows.append([fmt(row.get("name")), fmt(row.get("predicted_start_in_contact")), fmt(k), fmt(rate)])
+    return rows
+
+
+def _sweep_rows(results: dict[str, Any]) -> list[list[Any]]:
+    """Velocity-profile sweep: Psi{S} of the optimiser, its bound and the baselines per scenario."""
+    rows = []
+    for r in results.get("sweep") or []:
+        best = max(r["step_by_step"], r["constant"], r["brake"])
+        rows.append([fmt(r["tau_max"]), fmt(r["f_max"]), fmt(r["sigma_w0"]), fmt(r["optimised"]),
+                     fmt(r["upper_bound"]), fmt(r["step_by_step"]), fmt(r["constant"]), fmt(r["brake"]),
+                     f"{r['optimised'] - best:+.1e}"])
+    return rows
+
+
 def _details(results: dict[str, Any]) -> list[list[Any]]:
     known = {"sigma_c", "sigma_m", "chi_square", "planners", "details", "figures"}
     flat = dict(results.get("details") or {})
@@ -228,6 +253,18 @@ def _experiment_section(name: str, entry: dict[str, Any]) -> list[str]:
         lines += ["### Predicted vs measured success", ""]
         lines += _table(["planner", "predicted", "trials", "successes", "measured", "95 % interval",
                          "prediction inside"], planners)
+    started = _start_in_contact_rows(results)
+    if started:
+        lines += ["### Trials that started in contact (the surface behind the start: a failure)", ""]
+        lines += _table(["planner", "predicted P(s_c <= 0)", "trials", "measured rate"], started)
+    sweep = _sweep_rows(results)
+    if sweep:
+        lines += ["### The sweep: Psi{S} of each planner and baseline per scenario (d = 0.1 m)", "",
+                  "Computed once for the configured impact model (`python -m puma_uncertainty.suite.vp_sweep`, "
+                  "about 100 s) and shown from its table; the last column is the optimiser's margin over the best "
+                  "baseline (>= -1e-4 is the acceptance).", ""]
+        lines += _table(["tau_max [s]", "f_max [N]", "sigma_w0 [m]", "optimised", "upper bound", "step-by-step",
+                         "best constant", "best brake", "margin"], sweep)
     details = _details(results)
     if details:
         lines += ["### Details", ""] + _table(["quantity", "value"], details)

@@ -57,19 +57,20 @@ NOTES = {
 CONFIGURED: dict[str, tuple[str, dict[str, Any]]] = {
     "planner": ("""\
 Impact model F_peak = gain v + offset + (noise + noise_slope v) N(0, 1) [N], v [m/s]: calibrated
-on puma_sim in process (transport.in_process, the node's trial outcomes): 210 impacts (30 at each
-of 0.02, 0.035, 0.05, 0.065, 0.08, 0.1, 0.12 m/s; config/puma_sim.yaml, compliant, table height
-scattered by 1 mm, sigma_m 0, seed 7; its wrist sensor sampled at the control ticks) of the
-velocity-profile trial (contact threshold 2 N, hold 5 N, puma_sim's guard reacting 20 ms of sim
-time after the tripping sample), Gaussian maximum likelihood (velocity_profile.impact.calibrate).
-Scatter ratio (rms of the standardized residuals): 1.000 on the fit, 1.019 on 60 held-out impacts
-(20 at each of 0.0275, 0.0575, 0.09 m/s).  Reproduce (about 1 min; --ros: through the node):
-  ./dev exec python -m puma_uncertainty.suite.calibrate_impact 30 20
+on puma_sim in process (transport.in_process: the node's trial outcomes, one seed per trial):
+280 impacts (40 at each of 0.02, 0.035, 0.05, 0.065, 0.08, 0.1, 0.12 m/s; config/puma_sim.yaml,
+compliant, table height scattered by 1 mm, sigma_m 0; its wrist sensor sampled at the control
+ticks) of the velocity-profile trial (contact threshold 2 N, hold 5 N, puma_sim's guard reacting
+20 ms of sim time after the tripping sample), Gaussian maximum likelihood
+(velocity_profile.impact.calibrate).  Scatter ratio (rms of the standardized residuals): 1.000 on
+the fit, 1.070 on 120 held-out impacts (40 at each of 0.0275, 0.0575, 0.09 m/s).  Reproduce (about
+1 min; --ros: through the node, the same impacts):
+  ./dev exec python -m puma_uncertainty.suite.calibrate_impact 40 40
 Held-out speeds: test/test_velocity_profile_calibration.py.""", {
-        "velocity_profile.impact_gain": 757.1,
-        "velocity_profile.impact_offset": 0.05,
+        "velocity_profile.impact_gain": 757.4,
+        "velocity_profile.impact_offset": -0.07,
         "velocity_profile.impact_noise": 0.0,
-        "velocity_profile.impact_noise_slope": 41.2,
+        "velocity_profile.impact_noise_slope": 38.8,
     }),
 }
 """Values a config file sets other than the rows' defaults, and why: puma_sim's calibration of the

@@ -37,6 +37,7 @@ short, no safe speed) the plan is returned, Psi is published and the reason is l
 from __future__ import annotations
 
 import threading
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -59,7 +60,7 @@ from puma_uncertainty.velocity_profile.optimiser import plan_optimised
 from puma_uncertainty.velocity_profile.planner import NEGLIGIBLE, Plan, PlanningProblem, plan_step_by_step
 from puma_uncertainty.velocity_profile.success_map import SuccessMap, success_map
 
-__all__ = ["PARAMS", "PREFIX", "VelocityProfileServer"]
+__all__ = ["PARAMS", "PREFIX", "VelocityProfileServer", "planning_problem"]
 
 PREFIX = "velocity_profile."
 METHODS = ("optimised", "step_by_step")
@@ -97,6 +98,24 @@ PARAMS = [
 ]
 
 
+def planning_problem(v: Mapping[str, Any], distance: float, sigma_c: float, sigma_m: float) -> PlanningProblem:
+    """The problem the planner solves for an approach of ``distance`` [m] with its parameter values
+    ``v`` (:data:`PARAMS`) and the robot's ``sigma_c`` [m], ``sigma_m`` [m^(1/2)]; ValueError when
+    inconsistent."""
+    if v[PREFIX + "target_force"] >= v[PREFIX + "f_max"]:
+        raise ValueError(f"target_force={v[PREFIX + 'target_force']!r} N must be below "
+                         f"f_max={v[PREFIX + 'f_max']!r} N")
+    sensed = float(v[PREFIX + "sensed_distance"])
+    model = ApproachModel(distance, sigma_w0=float(v[PREFIX + "sigma_w0"]), sigma_w=float(v[PREFIX + "sigma_w"]),
+                          sensed_distance=distance if sensed < 0 else sensed, sigma_c=sigma_c, sigma_m=sigma_m)
+    impact = ImpactModel(float(v[PREFIX + "impact_gain"]), float(v[PREFIX + "impact_offset"]),
+                         float(v[PREFIX + "impact_noise"]), float(v[PREFIX + "impact_noise_slope"]))
+    return PlanningProblem(model, impact, tau_max=float(v[PREFIX + "tau_max"]), f_max=float(v[PREFIX + "f_max"]),
+                           v_max=float(v[PREFIX + "v_max"]), a_max=float(v[PREFIX + "a_max"]),
+                           resolution=float(v[PREFIX + "resolution"]),
+                           overshoot_sigmas=float(v[PREFIX + "overshoot_sigmas"]))
+
+
 class VelocityProfileServer:
     """See the module docstring.  ``update_sigmas(sigma_c, sigma_m)`` follows new estimates."""
 
@@ -132,20 +151,7 @@ class VelocityProfileServer:
 
     def problem(self, distance: float) -> PlanningProblem:
         """The planning problem for an approach of ``distance`` [m]; ValueError when inconsistent."""
-        v = self._table.values
-        if v[PREFIX + "target_force"] >= v[PREFIX + "f_max"]:
-            raise ValueError(f"target_force={v[PREFIX + 'target_force']!r} N must be below "
-                             f"f_max={v[PREFIX + 'f_max']!r} N")
-        sensed = float(v[PREFIX + "sensed_distance"])
-        sigma_c, sigma_m = self.sigmas
-        model = ApproachModel(distance, sigma_w0=float(v[PREFIX + "sigma_w0"]), sigma_w=float(v[PREFIX + "sigma_w"]),
-                              sensed_distance=distance if sensed < 0 else sensed, sigma_c=sigma_c, sigma_m=sigma_m)
-        impact = ImpactModel(float(v[PREFIX + "impact_gain"]), float(v[PREFIX + "impact_offset"]),
-                             float(v[PREFIX + "impact_noise"]), float(v[PREFIX + "impact_noise_slope"]))
-        return PlanningProblem(model, impact, tau_max=float(v[PREFIX + "tau_max"]), f_max=float(v[PREFIX + "f_max"]),
-                               v_max=float(v[PREFIX + "v_max"]), a_max=float(v[PREFIX + "a_max"]),
-                               resolution=float(v[PREFIX + "resolution"]),
-                               overshoot_sigmas=float(v[PREFIX + "overshoot_sigmas"]))
+        return planning_problem(self._table.values, distance, *self.sigmas)
 
     def _warn(self, text: str) -> None:
         self._node.get_logger().warning(text, throttle_duration_sec=1.0)

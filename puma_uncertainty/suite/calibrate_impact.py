@@ -39,6 +39,7 @@ __all__ = ["CALIBRATION", "CALIBRATION_SPEEDS", "CALIBRATION_SIM", "HELD_OUT_SPE
 # loops, control noise off (the speed at contact is the commanded one).
 CALIBRATION_SPEEDS = (0.02, 0.035, 0.05, 0.065, 0.08, 0.1, 0.12)
 HELD_OUT_SPEEDS = (0.0275, 0.0575, 0.09)   # [m/s] between the calibration speeds: the model's check
+FIT_SEED, HELD_OUT_SEED = 7, 8             # the trials' seeds: protocols.simulator.trial_seed(seed, k)
 CALIBRATION_SIM: dict[str, Any] = {"compliant": True, "real_time_factor": 0.0, "sigma_w0": 0.001, "sigma_m": 0.0,
                                    "seed": 7}
 # The suite's protocol (TrialProtocol defaults, config/planner.yaml's target force); the peak
@@ -111,10 +112,10 @@ def ros_session(sim: Mapping[str, Any], planner: Mapping[str, Any] | None = None
 
 
 @contextlib.contextmanager
-def impact_trials(sim: Mapping[str, Any], ros: bool = False) -> Iterator[Callable[[Any, Any], TrialRecord]]:
-    """``trial(profile, direction)`` of :data:`CALIBRATION` on puma_sim (config/puma_sim.yaml and
-    ``sim``), in process or (``ros``) through the node; the guard armed per direction, the streams
-    continuing from trial to trial (one seed per session)."""
+def impact_trials(sim: Mapping[str, Any], ros: bool = False) -> Iterator[Callable[[Any, Any, Any], TrialRecord]]:
+    """``trial(profile, direction, seed)`` of :data:`CALIBRATION` on puma_sim (config/puma_sim.yaml
+    and ``sim``), in process or (``ros``) through the node, the same outcomes for a seed; the guard
+    armed per direction."""
     admittance = float({**read_params_file(node_params_file("puma_sim"), "puma_sim"), **sim}["admittance"])
     if ros:
         from puma_uncertainty.clients.velocity_profile import VelocityProfileClient
@@ -134,17 +135,17 @@ def impact_trials(sim: Mapping[str, Any], ros: bool = False) -> Iterator[Callabl
         period = 1.0 / float(local.get_parameters(["publish_rate"])["publish_rate"])
         armed: list[dict] = []
 
-        def trial(profile: Any, direction: Any) -> TrialRecord:
+        def trial(profile: Any, direction: Any, seed: int | None = None) -> TrialRecord:
             settings = approach.guard_parameters(CALIBRATION, direction)
             if settings not in armed[-1:]:
                 local.set_parameters(settings)
                 armed.append(settings)
-            return run_trial(local, profile, direction, CALIBRATION, approach, period)
+            return run_trial(local, profile, direction, CALIBRATION, approach, period, seed)
 
         yield trial
 
 
-def calibrate_main(repetitions: int = 30, held_out_repetitions: int = 20, ros: bool = False) -> int:
+def calibrate_main(repetitions: int = 40, held_out_repetitions: int = 40, ros: bool = False) -> int:
     """Measure impacts at CALIBRATION_SPEEDS, print the fitted coefficients, then the scatter
     ratio on them and on impacts at HELD_OUT_SPEEDS (module docstring)."""
     import numpy as np
@@ -153,8 +154,8 @@ def calibrate_main(repetitions: int = 30, held_out_repetitions: int = 20, ros: b
 
     start = time.monotonic()
     with impact_trials(CALIBRATION_SIM, ros) as trial:
-        data = measure_impacts(trial, CALIBRATION_SPEEDS, repetitions, DISTANCE)
-        held = measure_impacts(trial, HELD_OUT_SPEEDS, held_out_repetitions, DISTANCE)
+        data = measure_impacts(trial, CALIBRATION_SPEEDS, repetitions, DISTANCE, seed=FIT_SEED)
+        held = measure_impacts(trial, HELD_OUT_SPEEDS, held_out_repetitions, DISTANCE, seed=HELD_OUT_SEED)
     wall = time.monotonic() - start
     model = calibrate(data[:, 0], data[:, 1], heteroscedastic=True)
     for rows in (data, held):

@@ -3,13 +3,15 @@ from __future__ import annotations
 
 import json
 import time
+from dataclasses import asdict
 from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
-from puma_uncertainty.figures.velocity_profile import figure_planned_trials
+from puma_uncertainty.figures.velocity_profile import figure_planned_trials, figure_sweep
 from puma_uncertainty.suite.processes import node_params_file, read_params_file
+from puma_uncertainty.suite.vp_sweep import load_table
 from puma_uncertainty.suite.step_api import ClientStep, Context, LatestMessage, StepResult, SuiteError, sim_parameters
 from puma_uncertainty.velocity_profile.success_map import parse_frame_id
 
@@ -63,12 +65,19 @@ class VelocityProfileStep(ClientStep):
     ``/planner/plan_velocity_profile`` (its latched ``~/success_probability`` is the predicted
     Psi{S}, ``~/success_map`` the map of Fig. 6), then run the trials with
     :class:`~puma_uncertainty.clients.velocity_profile.VelocityProfileClient` (the sim
-    re-draws the table at each reset from sigma_w0, the planner's environment model).
+    re-draws the table at each reset from sigma_w0, the planner's environment model: one world,
+    :func:`one_world`).  Then the best constant speed, planned in the core on the planner's
+    problem (``ros.velocity_profile_server.planning_problem`` with the estimate's sigma_c,
+    sigma_m) and run through the same client.  Each row holds the trials that started in contact
+    beside the predicted P(s_c <= 0).  The sweep of 36 scenarios is shown from its cached table
+    (``suite.vp_sweep``: 100 s to compute, not part of the run).
     """
 
     name = "velocity-profile"
     nodes = ("puma_sim", "uncertainty_estimator", "planner")
-    methods = ("optimised", "step_by_step")
+    compared = ("optimised", "step_by_step", "constant")
+    """the planner node's two methods, then the best constant speed, planned in the core on the
+    planner's problem and run through the same client"""
 
     def node_parameters(self, options: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
         planner = _planner_file_parameters()
@@ -115,10 +124,11 @@ class VelocityProfileStep(ClientStep):
         from std_msgs.msg import Float64
 
         from puma_uncertainty.clients.velocity_profile import VelocityProfileClient
-        from puma_uncertainty.ros.parameter_client import set_remote_parameters
-
         from puma_uncertainty.protocols.velocity_profile import TrialProtocol, summarize
+        from puma_uncertainty.ros.parameter_client import set_remote_parameters
         from puma_uncertainty.ros.qos import LATCHED
+        from puma_uncertainty.ros.velocity_profile_server import PARAMS, planning_problem
+        from puma_uncertainty.velocity_profile.planner import best_constant_velocity
 
         planner = dict(context.node_parameters.get("planner", {}))
         sim = dict(context.node_parameters.get("puma_sim", {}))
@@ -131,12 +141,12 @@ class VelocityProfileStep(ClientStep):
                 set_remote_parameters(context.node, name, values)
                 context.log(f"velocity-profile: {name} follows the other side's world: {values}")
         sim.update(to_sim)
-        planner.update(to_planner)
+        planner = {**{row.name: row.default for row in PARAMS}, **planner, **to_planner}
         trials = int(context.options["velocity_profile_trials"])
-        protocol = TrialProtocol(trials=trials, tau_max=float(planner.get(VP + "tau_max", 6.0)),
-                                 f_max=float(planner.get(VP + "f_max", 20.0)),
-                                 target_force=float(planner.get(VP + "target_force", 5.0)), seed=context.seed)
-        context.progress.total(trials * len(self.methods))
+        protocol = TrialProtocol(trials=trials, tau_max=float(planner[VP + "tau_max"]),
+                                 f_max=float(planner[VP + "f_max"]), target_force=float(planner[VP + "target_force"]),
+                                 seed=context.seed)
+        context.progress.total(trials * len(self.compared))
         psi = LatestMessage(context.node, Float64, "/planner/success_probability", LATCHED)
         maps = LatestMessage(context.node, Image, "/planner/success_map", LATCHED)
         client = VelocityProfileClient(context.node, protocol, float(sim.get("admittance", 1e-3)))
@@ -147,12 +157,18 @@ class VelocityProfileStep(ClientStep):
             p = start.pose.position
             # the nominal contact point: straight down onto the nominal table top
             goal = np.array([p.x, p.y, float(sim.get("table_height", p.z - 0.1))])
-            for method in self.methods:
-                set_remote_parameters(context.node, "/planner", {VP + "method": method})
-                seen_psi, seen_map = psi.count, maps.count
-                profile, direction = client.plan(goal, start)
-                predicted = float(psi.wait_newer(seen_psi, 30.0).data)
-                smap = maps.wait_newer(seen_map, 30.0)
+            # the planner's problem in the core, for the constant-speed baseline and Psi{C0}
+            problem = planning_problem(planner, float(p.z - goal[2]), *self.robot_sigmas(context, planner))
+            for method in self.compared:
+                if method == "constant":
+                    plan = best_constant_velocity(problem)
+                    profile, predicted, smap = plan.profile, plan.success, None
+                else:
+                    set_remote_parameters(context.node, "/planner", {VP + "method": method})
+                    seen_psi, seen_map = psi.count, maps.count
+                    profile, direction = client.plan(goal, start)
+                    predicted = float(psi.wait_newer(seen_psi, 30.0).data)
+                    smap = success_map_image(maps.wait_newer(seen_map, 30.0))
                 records = []
                 for _ in range(trials):
                     records.append(client.trial(profile, direction))
@@ -162,7 +178,9 @@ class VelocityProfileStep(ClientStep):
                 summary = summarize(records, predicted)
                 rows.append({"name": method, "predicted": predicted, "trials": summary.trials,
                              "successes": summary.successes, "measured": summary.rate,
-                             "binomial_p_value": summary.p_value, "agrees_3_sigma": summary.agrees})
+                             "binomial_p_value": summary.p_value, "agrees_3_sigma": summary.agrees,
+                             "start_in_contact": summary.start_in_contact,
+                             "predicted_start_in_contact": float(problem.contact.cdf(0.0))})
                 series[method] = (profile, records, smap, predicted)
         finally:
             client.close()   # the guard disarmed, the sim running again
@@ -171,22 +189,46 @@ class VelocityProfileStep(ClientStep):
         data = context.data_dir(self.name)
         (data / "trials.json").write_text(json.dumps({m: [{
             "contact": r.contact, "contact_time": r.contact_time, "contact_position": r.contact_position,
-            "impact_velocity": r.impact_velocity, "peak_force": r.peak_force, "success": r.success}
-            for r in recs] for m, (_, recs, _, _) in series.items()}, indent=1, default=float))
+            "impact_velocity": r.impact_velocity, "peak_force": r.peak_force, "success": r.success,
+            "start_in_contact": r.start_in_contact} for r in recs] for m, (_, recs, _, _) in series.items()},
+            indent=1, default=float))
         figures = {}
         for method, (profile, records, smap, predicted) in series.items():
             path = figure_planned_trials(context.figures_dir / f"velocity_profile_{method}.png", method, profile,
-                                         records, success_map_image(smap), predicted, protocol.f_max, protocol.tau_max)
+                                         records, smap, predicted, protocol.f_max, protocol.tau_max)
             figures[f"{method}: success map, profile and trials (cf. paper Figs. 6-7)"] = context.relative(path)
         results = {"planners": rows, "details": {
             "tau_max [s]": protocol.tau_max, "f_max [N]": protocol.f_max, "target_force [N]": protocol.target_force,
             "trials per planner": trials, "goal [m]": [float(x) for x in goal],
+            "best constant speed [m/s]": float(np.max(series["constant"][0].v)),
             "sigma_w0 (sim) [m]": sim.get("sigma_w0"), "sigma_w0 (planner) [m]": planner.get(VP + "sigma_w0")}}
+        sweep = load_table()
+        if sweep is not None:
+            results["sweep"] = [asdict(r) for r in sweep]
+            path = figure_sweep(context.figures_dir / "velocity_profile_sweep.png", sweep)
+            figures["the sweep of 36 scenarios: each planner's and baseline's Psi{S} (cached: "
+                    "python -m puma_uncertainty.suite.vp_sweep)"] = context.relative(path)
         headline = ", ".join(f"{r['name']}: {r['successes']}/{r['trials']} (pred. {r['predicted']:.2f})"
                              for r in rows)
         return StepResult(results=results, figures=figures, headline=headline)
 
+    @staticmethod
+    def robot_sigmas(context: Context, planner: Mapping[str, Any], timeout: float = 2.0) -> tuple[float, float]:
+        """(sigma_c, sigma_m) the planner plans with: the latched ``/uncertainty/estimate``'s, else
+        (no estimate: the control step did not run) the planner's parameters."""
+        from diagnostic_msgs.msg import DiagnosticArray
 
+        from puma_uncertainty.nodes.planner import sigmas_from_estimate
+        from puma_uncertainty.ros.qos import LATCHED
+
+        estimate = LatestMessage(context.node, DiagnosticArray, "/uncertainty/estimate", LATCHED)
+        try:
+            sigmas = sigmas_from_estimate(estimate.wait_newer(0, timeout))
+        except SuiteError:
+            sigmas = None
+        finally:
+            estimate.close()
+        return sigmas if sigmas is not None else (float(planner[VP + "sigma_c"]), float(planner[VP + "sigma_m"]))
 
 
 def success_map_image(smap: Any) -> tuple[np.ndarray, tuple[float, float, float, float]] | None:
