@@ -125,3 +125,31 @@ def test_in_process_free_start_reads_the_free_tool(seed):
     assert rec.contact and not rec.start_in_contact and rec.impact_velocity > 0.0
     # the mean of the readings at rest: the free tool's weight within 4 standard errors of the noise
     assert abs(np.mean(rest) - approach.free_force) < 4.0 * sigma_force / math.sqrt(len(rest))
+
+
+def test_in_process_a_table_above_the_start_is_a_start_in_contact():
+    """The table drawn 2 mm into the tool (above the start): puma_sim's reset builds it, the wrist reads
+    the press at rest, the trial is a start in contact, and the next world is a normal trial."""
+    pytest.importorskip("pybullet")
+    from puma_uncertainty.suite.processes import node_params_file, read_params_file
+    from puma_uncertainty.transport.in_process import InProcessSim
+
+    params = {**read_params_file(node_params_file("puma_sim"), "puma_sim"), "compliant": True, "sigma_m": 0.0,
+              "real_time_factor": 0.0}
+    nominal = float(params["table_height"])
+    with InProcessSim(params, streams=("wrist_wrench", "tool_pose")) as sim:
+        approach = GuardedApproach(1e-3, free_force=free_force(sim.spec.tool_mass))
+        sim.set_parameters(approach.guard_parameters(PROTOCOL, DOWN))
+        period = 1.0 / float(sim.get_parameters(["publish_rate"])["publish_rate"])
+        profile = impact_profile(0.05, 0.1, 1.0, fast=0.25, slow_from=0.09)
+        sim.set_parameters({"table_height": nominal + 0.102})   # home tool0 is 0.1 m above the nominal top
+        pressed = run_trial(sim, profile, DOWN, PROTOCOL, approach, period, seed=1)
+        sim.set_parameters({"table_height": nominal})
+        free = run_trial(sim, profile, DOWN, PROTOCOL, approach, period, seed=1)
+        # a fixture into the arm beyond the tool is still refused
+        sim.set_parameters({"table_height": nominal + 0.3})
+        with pytest.raises(RuntimeError, match="reset refused"):
+            sim.reset(2)
+    assert pressed.start_in_contact and not pressed.success and math.isnan(pressed.impact_velocity)
+    assert pressed.peak_force > 10 * PROTOCOL.contact_threshold      # k x: ~5e4 N/m x 2 mm
+    assert not free.start_in_contact and free.contact and free.impact_velocity > 0.0

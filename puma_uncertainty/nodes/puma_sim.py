@@ -67,7 +67,7 @@ from puma_uncertainty.sim.config import sim_config_from
 from puma_uncertainty.sim.parameters import (ARM_PARAMS, AT_RESET, SIM_FIELDS, arm_parameter_table, parameter_table,
                                              resolve_robot)
 from puma_uncertainty.sim.simulation import PumaSimulation
-from puma_uncertainty.transport.stepping import SimStepper, Tick
+from puma_uncertainty.transport.stepping import SimStepper, Tick, arm_overlaps
 
 __all__ = ["PumaSim", "arm_parameter_table", "main", "parameter_table", "resolve_robot"]
 
@@ -88,7 +88,7 @@ class PumaSim(Node):
         self.params.values.update(arm_values)
         self._declared = True
         self.sim = PumaSimulation(sim_config_from(self.params.values, self.spec))
-        overlaps = self.sim.fixture_overlaps()
+        overlaps = arm_overlaps(self.sim)
         if overlaps:
             self.sim.close()
             fixture, link = overlaps[0]

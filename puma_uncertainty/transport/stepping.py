@@ -18,7 +18,7 @@ from typing import Any
 from puma_uncertainty.protocols.simulator import SimStatus
 from puma_uncertainty.sim.simulation import PumaSimulation, SimConfig
 
-__all__ = ["SimStepper", "Tick"]
+__all__ = ["SimStepper", "Tick", "arm_overlaps"]
 
 
 @dataclass(frozen=True)
@@ -34,6 +34,14 @@ class Tick:
     clock: bool
     measured: Any = None
     truth: Any = None
+
+
+def arm_overlaps(sim: PumaSimulation) -> list[tuple[str, str]]:
+    """(fixture, link) pairs that intersect the arm at home, the tool beyond the wrist sensor aside: a
+    fixture drawn into the tool is a start in contact, which the sensor reads at rest (a few mm
+    press it with k x, hundreds of N; the velocity-profile trial's ``start_in_contact``)."""
+    tool = {sim.spec.sensor_link, sim.spec.tool_link}
+    return [(fixture, link) for fixture, link in sim.fixture_overlaps() if link not in tool]
 
 
 class SimStepper:
@@ -87,7 +95,7 @@ class SimStepper:
         previous = sim.config
         sim.config = config
         sim.reset(seed=config.seed if seed_changed else None, keep_time=True)
-        overlaps = sim.fixture_overlaps()
+        overlaps = arm_overlaps(sim)
         if overlaps:
             # A world built into the arm pushes it through its joint limits: refuse, keep the old world.
             fixture, link = overlaps[0]

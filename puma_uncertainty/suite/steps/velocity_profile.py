@@ -150,7 +150,7 @@ class VelocityProfileStep(ClientStep):
         psi = LatestMessage(context.node, Float64, "/planner/success_probability", LATCHED)
         maps = LatestMessage(context.node, Image, "/planner/success_map", LATCHED)
         client = VelocityProfileClient(context.node, protocol, float(sim.get("admittance", 1e-3)))
-        rows, series = [], {}
+        rows, series, timing = [], {}, {}
         try:
             # plan from home (where every trial starts after its reset), not where the last step left the arm
             start = self.home_start(context, client)
@@ -169,12 +169,13 @@ class VelocityProfileStep(ClientStep):
                     profile, direction = client.plan(goal, start)
                     predicted = float(psi.wait_newer(seen_psi, 30.0).data)
                     smap = success_map_image(maps.wait_newer(seen_map, 30.0))
-                records = []
+                records, began = [], time.monotonic()
                 for _ in range(trials):
                     records.append(client.trial(profile, direction))
                     context.progress.advance()
                     done = sum(r.success for r in records)
                     context.progress.note(planner=method, success=f"{done}/{len(records)}", predicted=predicted)
+                timing[f"{method}: wall per trial [s]"] = (time.monotonic() - began) / trials
                 summary = summarize(records, predicted)
                 rows.append({"name": method, "predicted": predicted, "trials": summary.trials,
                              "successes": summary.successes, "measured": summary.rate,
@@ -201,7 +202,8 @@ class VelocityProfileStep(ClientStep):
             "tau_max [s]": protocol.tau_max, "f_max [N]": protocol.f_max, "target_force [N]": protocol.target_force,
             "trials per planner": trials, "goal [m]": [float(x) for x in goal],
             "best constant speed [m/s]": float(np.max(series["constant"][0].v)),
-            "sigma_w0 (sim) [m]": sim.get("sigma_w0"), "sigma_w0 (planner) [m]": planner.get(VP + "sigma_w0")}}
+            "sigma_w0 (sim) [m]": sim.get("sigma_w0"), "sigma_w0 (planner) [m]": planner.get(VP + "sigma_w0")},
+            "timing": timing}
         sweep = load_table()
         if sweep is not None:
             results["sweep"] = [asdict(r) for r in sweep]
