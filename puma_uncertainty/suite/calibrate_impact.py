@@ -32,7 +32,7 @@ from puma_uncertainty.protocols.velocity_profile import (GuardedApproach, TrialP
 from puma_uncertainty.suite.processes import NodeProcess, node_params_file, read_params_file
 
 __all__ = ["CALIBRATION", "CALIBRATION_SPEEDS", "CALIBRATION_SIM", "HELD_OUT_SPEEDS", "RosSession", "impact_trials",
-           "ros_session"]
+           "in_process_trials", "ros_session"]
 
 # The impact calibration: puma_sim's defaults (config/puma_sim.yaml) in compliant mode, the table
 # height scattered by 1 mm so that contact falls at every phase of the control and publishing
@@ -116,10 +116,10 @@ def impact_trials(sim: Mapping[str, Any], ros: bool = False) -> Iterator[Callabl
     """``trial(profile, direction, seed)`` of :data:`CALIBRATION` on puma_sim (config/puma_sim.yaml
     and ``sim``), in process or (``ros``) through the node, the same outcomes for a seed; the guard
     armed per direction."""
-    admittance = float({**read_params_file(node_params_file("puma_sim"), "puma_sim"), **sim}["admittance"])
     if ros:
         from puma_uncertainty.clients.velocity_profile import VelocityProfileClient
 
+        admittance = float({**read_params_file(node_params_file("puma_sim"), "puma_sim"), **sim}["admittance"])
         with ros_session(sim, None) as session:
             client = VelocityProfileClient(session.node, CALIBRATION, admittance)
             try:
@@ -127,20 +127,31 @@ def impact_trials(sim: Mapping[str, Any], ros: bool = False) -> Iterator[Callabl
             finally:
                 client.close()
         return
+    with in_process_trials({**read_params_file(node_params_file("puma_sim"), "puma_sim"), **sim},
+                           CALIBRATION) as trial:
+        yield trial
+
+
+@contextlib.contextmanager
+def in_process_trials(sim: Mapping[str, Any],
+                      protocol: TrialProtocol) -> Iterator[Callable[[Any, Any, Any], TrialRecord]]:
+    """``trial(profile, direction, seed)``: :func:`~puma_uncertainty.protocols.velocity_profile.
+    run_trial` of ``protocol`` on puma_sim in process (``transport.in_process.InProcessSim``) with
+    the parameters ``sim`` (its admittance, the tool's weight as the free reading), the guard armed
+    per direction: the outcomes the node gives for the same seed."""
     from puma_uncertainty.transport.in_process import InProcessSim
 
-    with InProcessSim({**read_params_file(node_params_file("puma_sim"), "puma_sim"), **sim},
-                      streams=("wrist_wrench", "tool_pose")) as local:
-        approach = GuardedApproach(admittance, free_force=free_force(local.spec.tool_mass))
+    with InProcessSim(sim, streams=("wrist_wrench", "tool_pose")) as local:
+        approach = GuardedApproach(float(local.values["admittance"]), free_force=free_force(local.spec.tool_mass))
         period = 1.0 / float(local.get_parameters(["publish_rate"])["publish_rate"])
         armed: list[dict] = []
 
         def trial(profile: Any, direction: Any, seed: int | None = None) -> TrialRecord:
-            settings = approach.guard_parameters(CALIBRATION, direction)
+            settings = approach.guard_parameters(protocol, direction)
             if settings not in armed[-1:]:
                 local.set_parameters(settings)
                 armed.append(settings)
-            return run_trial(local, profile, direction, CALIBRATION, approach, period, seed)
+            return run_trial(local, profile, direction, protocol, approach, period, seed)
 
         yield trial
 

@@ -1,6 +1,7 @@
 """The velocity-profile step: each planner's profile executed on puma_sim against the uncertain table."""
 from __future__ import annotations
 
+import contextlib
 import json
 import time
 from dataclasses import asdict
@@ -68,7 +69,9 @@ class VelocityProfileStep(ClientStep):
     re-draws the table at each reset from sigma_w0, the planner's environment model: one world,
     :func:`one_world`).  Then the best constant speed, planned in the core on the planner's
     problem (``ros.velocity_profile_server.planning_problem`` with the estimate's sigma_c,
-    sigma_m) and run through the same client.  Each row holds the trials that started in contact
+    sigma_m), its trials on puma_sim in process with the node's parameters (the same simulator
+    and trial protocol, the node's outcomes for a seed: ~0.3 s a trial instead of ~1 s through
+    ROS, so the run's wall time stays where it was), seeded ``trial_seed(seed, i)``.  Each row holds the trials that started in contact
     beside the predicted P(s_c <= 0).  The sweep of 36 scenarios is shown from its cached table
     (``suite.vp_sweep``: 100 s to compute, not part of the run).
     """
@@ -76,8 +79,7 @@ class VelocityProfileStep(ClientStep):
     name = "velocity-profile"
     nodes = ("puma_sim", "uncertainty_estimator", "planner")
     compared = ("optimised", "step_by_step", "constant")
-    """the planner node's two methods, then the best constant speed, planned in the core on the
-    planner's problem and run through the same client"""
+    """the planner node's two methods, then the best constant speed (planned in the core, run in process)"""
 
     def node_parameters(self, options: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
         planner = _planner_file_parameters()
@@ -124,7 +126,9 @@ class VelocityProfileStep(ClientStep):
         from std_msgs.msg import Float64
 
         from puma_uncertainty.clients.velocity_profile import VelocityProfileClient
+        from puma_uncertainty.protocols.simulator import trial_seed
         from puma_uncertainty.protocols.velocity_profile import TrialProtocol, summarize
+        from puma_uncertainty.suite.calibrate_impact import in_process_trials
         from puma_uncertainty.ros.parameter_client import set_remote_parameters
         from puma_uncertainty.ros.qos import LATCHED
         from puma_uncertainty.ros.velocity_profile_server import PARAMS, planning_problem
@@ -151,6 +155,7 @@ class VelocityProfileStep(ClientStep):
         maps = LatestMessage(context.node, Image, "/planner/success_map", LATCHED)
         client = VelocityProfileClient(context.node, protocol, float(sim.get("admittance", 1e-3)))
         rows, series, timing = [], {}, {}
+        stack = contextlib.ExitStack()
         try:
             # plan from home (where every trial starts after its reset), not where the last step left the arm
             start = self.home_start(context, client)
@@ -163,15 +168,18 @@ class VelocityProfileStep(ClientStep):
                 if method == "constant":
                     plan = best_constant_velocity(problem)
                     profile, predicted, smap = plan.profile, plan.success, None
+                    trial, seeded = stack.enter_context(in_process_trials(sim, protocol)), True
                 else:
                     set_remote_parameters(context.node, "/planner", {VP + "method": method})
                     seen_psi, seen_map = psi.count, maps.count
                     profile, direction = client.plan(goal, start)
                     predicted = float(psi.wait_newer(seen_psi, 30.0).data)
                     smap = success_map_image(maps.wait_newer(seen_map, 30.0))
+                    trial, seeded = client.trial, False
                 records, began = [], time.monotonic()
-                for _ in range(trials):
-                    records.append(client.trial(profile, direction))
+                for i in range(trials):
+                    # the node's trials continue puma_sim's streams; the in-process ones are seeded
+                    records.append(trial(profile, direction, trial_seed(context.seed, i) if seeded else None))
                     context.progress.advance()
                     done = sum(r.success for r in records)
                     context.progress.note(planner=method, success=f"{done}/{len(records)}", predicted=predicted)
@@ -184,6 +192,7 @@ class VelocityProfileStep(ClientStep):
                              "predicted_start_in_contact": float(problem.contact.cdf(0.0))})
                 series[method] = (profile, records, smap, predicted)
         finally:
+            stack.close()
             client.close()   # the guard disarmed, the sim running again
             psi.close()
             maps.close()
