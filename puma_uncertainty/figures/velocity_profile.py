@@ -101,7 +101,8 @@ def figure_planned_trials(path: Path, method: str, profile: VelocityProfile, rec
     top.plot(mid, np.diff(profile.s) / np.diff(profile.t), color="tab:red", label=f"planned ({method})")
     top.set_xlabel("position along the approach s [m]")
     top.set_ylabel("velocity [m/s]")
-    top.set_title(f"success map and profile, predicted Psi{{S}} = {predicted:.3f}")
+    shown = "success map and profile" if success_map_image is not None else "profile (planned in the core)"
+    top.set_title(f"{shown}, predicted Psi{{S}} = {predicted:.3f}")
     top.legend(loc="upper right")
     hits = [r for r in records if r.contact]
     bottom.scatter([r.contact_time for r in hits], [r.peak_force for r in hits],
