@@ -308,12 +308,16 @@ def run_sim_trial(sim, profile: VelocityProfile, direction: np.ndarray, protocol
     ``contact_threshold`` over its value at rest, and from then the compliant command
     ``admittance * target_force`` along the approach holds the target force (the generalized
     damper's equilibrium f = v / admittance).  The peak measured force is taken over
-    ``hold_time`` after contact.  Same protocol as the ROS client, without the middleware.
+    ``hold_time`` after contact; a value at rest above the free tool's weight by more than the
+    threshold is a start in contact.  Same protocol as the ROS client, without the middleware.
     """
     threshold = protocol.contact_threshold if contact_threshold is None else contact_threshold
     d = np.asarray(direction, dtype=float) / np.linalg.norm(direction)
     sim.step(20)
     baseline = float(np.mean([_axial_force(sim.measure().wrench, d) for _ in range(10)]))
+    pressed = baseline - free_force(sim.tool_mass_beyond_sensor)
+    if pressed > threshold:
+        return TrialRecord(True, 0.0, 0.0, math.nan, pressed, False, start_in_contact=True)
     period = sim.control_period
     t0 = sim.time
     contact_t = math.nan
