@@ -23,7 +23,7 @@ pytest.importorskip("rclpy")
 pytest.importorskip("pybullet")
 from puma_uncertainty.suite.processes import node_params_file, read_params_file  # noqa: E402
 from puma_uncertainty.ros.parameter_client import set_remote_parameters  # noqa: E402
-from puma_uncertainty.protocols.velocity_profile import TrialProtocol, measure_impacts  # noqa: E402
+from puma_uncertainty.protocols.velocity_profile import TrialProtocol, impact_profile, measure_impacts  # noqa: E402
 from puma_uncertainty.clients.velocity_profile import VelocityProfileClient, run_trials  # noqa: E402
 from puma_uncertainty.suite.calibrate_impact import (CALIBRATION, CALIBRATION_SPEEDS, DISTANCE,  # noqa: E402
                                                      HELD_OUT_SPEEDS as HELD_OUT, ros_session)
@@ -104,3 +104,23 @@ def test_trials_through_ros_agree_with_predicted_success(session):
     assert ex.contact and ex.trace_force.size > 10 and ex.trace_position.size > 10
     # the measured approach of the example: the tool travelled about the contact position
     assert abs(np.interp(ex.contact_time, ex.trace_position_time, ex.trace_position) - ex.contact_position) < 0.01
+
+
+def test_a_table_above_the_start_is_a_start_in_contact_through_ros(session):
+    """The table 2 mm into the tool: puma_sim builds it, the client (the tool's weight from puma_sim's
+    robot) records a start in contact, not an impact; the table back, a normal impact."""
+    nominal = float(read_params_file(node_params_file("puma_sim"), "puma_sim")["table_height"])
+    client = VelocityProfileClient(session.node, CALIBRATION, ADMITTANCE)
+    profile = impact_profile(0.05, DISTANCE, 1.0, fast=0.25, slow_from=DISTANCE - 0.01)
+    down = np.array([0.0, 0.0, -1.0])
+    try:
+        set_remote_parameters(session.node, "/puma_sim", {"sigma_w0": 0.0, "table_height": nominal + 0.102})
+        pressed = client.trial(profile, down, seed=5)
+        set_remote_parameters(session.node, "/puma_sim", {"table_height": nominal, "sigma_w0": SIGMA_W0})
+        free = client.trial(profile, down, seed=5)
+    finally:
+        set_remote_parameters(session.node, "/puma_sim", {"table_height": nominal, "sigma_w0": SIGMA_W0})
+        client.close()
+    assert pressed.start_in_contact and not pressed.success and np.isnan(pressed.impact_velocity)
+    assert pressed.peak_force > 10 * CALIBRATION.contact_threshold
+    assert free.contact and not free.start_in_contact and free.impact_velocity > 0.0
