@@ -37,7 +37,8 @@ planner:
     # the fit, 1.070 on 120 held-out impacts (40 at each of 0.0275, 0.0575, 0.09 m/s).  Reproduce (about
     # 1 min; --ros: through the node, the same impacts):
     #   ./dev exec python -m puma_uncertainty.suite.calibrate_impact 40 40
-    # Held-out speeds: test/test_velocity_profile_calibration.py.
+    # Held-out speeds: test/test_velocity_profile_calibration.py.  After a change, refresh the cached sweep:
+    #   ./dev exec python -m puma_uncertainty.suite.vp_sweep
     # impact model: peak force per impact speed [N s/m] (sqrt(k m_eff)) [1e-06 .. 10000000.0]
     velocity_profile.impact_gain: 757.4  # the node's default: 400.0
     # impact model: peak force at zero speed [N] [-10000.0 .. 10000.0]

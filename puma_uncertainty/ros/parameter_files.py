@@ -66,7 +66,8 @@ ticks) of the velocity-profile trial (contact threshold 2 N, hold 5 N, puma_sim'
 the fit, 1.070 on 120 held-out impacts (40 at each of 0.0275, 0.0575, 0.09 m/s).  Reproduce (about
 1 min; --ros: through the node, the same impacts):
   ./dev exec python -m puma_uncertainty.suite.calibrate_impact 40 40
-Held-out speeds: test/test_velocity_profile_calibration.py.""", {
+Held-out speeds: test/test_velocity_profile_calibration.py.  After a change, refresh the cached sweep:
+  ./dev exec python -m puma_uncertainty.suite.vp_sweep""", {
         "velocity_profile.impact_gain": 757.4,
         "velocity_profile.impact_offset": -0.07,
         "velocity_profile.impact_noise": 0.0,
