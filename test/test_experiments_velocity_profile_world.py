@@ -38,7 +38,7 @@ def test_both_overridden_alike_is_one_world():
 
 def test_both_overridden_differently_is_refused():
     planner, sim = {**FILE, VP + "sigma_w0": 0.03}, {"sigma_w0": 0.02, "sigma_w": 0.0}
-    with pytest.raises(ValueError, match=r"planner:velocity_profile.sigma_w0:=0.03 and -p puma_sim:sigma_w0:=0.02"):
+    with pytest.raises(ValueError, match=r"planner:velocity_profile.sigma_w0=0.03 and -p puma_sim:sigma_w0=0.02"):
         one_world(FILE, planner, sim)
 
 

@@ -52,8 +52,8 @@ def one_world(file_values: Mapping[str, Any], planner: Mapping[str, Any],
         elif p == filed:
             to_planner[VP + key] = s
         else:
-            raise ValueError(f"one world for the planner and the simulator: -p planner:{VP}{key}:={p} and "
-                             f"-p puma_sim:{key}:={s} differ; override one side only (the other follows) "
+            raise ValueError(f"one world for the planner and the simulator: -p planner:{VP}{key}={p} and "
+                             f"-p puma_sim:{key}={s} differ; override one side only (the other follows) "
                              f"or both alike")
     return to_sim, to_planner
 
