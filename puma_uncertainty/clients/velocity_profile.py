@@ -12,15 +12,15 @@ simulation time, the same at any ``real_time_factor`` whatever the client's late
 puma_sim must run in ``compliant`` mode.
 
 For the suite: :func:`run_trials` (plan once, n trials, the predicted Psi, per-trial records with
-their force and position traces) and :func:`measure_impacts` (impacts at given speeds, for
-calibrating the impact model through the node).
+their force and position traces); :meth:`VelocityProfileClient.trial` is what
+``protocols.velocity_profile.measure_impacts`` calibrates the impact model through.
 """
 from __future__ import annotations
 
 import contextlib
 import threading
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped
@@ -30,13 +30,13 @@ from std_msgs.msg import Float64
 
 from puma_uncertainty.clients.puma_sim import PumaSimClient
 from puma_uncertainty.protocols.velocity_profile import (REACTION_DELAY, GuardedApproach, TrialProtocol, TrialRecord,
-                                                         TrialSummary, impact_profile, run_trial, summarize)
+                                                         TrialSummary, free_force, run_trial, summarize)
 from puma_uncertainty.ros.conversions import pose_to_arrays, to_seconds, to_time
 from puma_uncertainty.ros.qos import LATCHED
 from puma_uncertainty.ros.service_call import call_service
 from puma_uncertainty.velocity_profile.model import VelocityProfile
 
-__all__ = ["TrialSeries", "VelocityProfileClient", "measure_impacts", "run_trials"]
+__all__ = ["TrialSeries", "VelocityProfileClient", "run_trials"]
 
 
 class VelocityProfileClient:
@@ -44,7 +44,8 @@ class VelocityProfileClient:
 
     ``admittance`` [m/(N s)]: puma_sim's; ``lead``, ``baseline_samples``, ``reaction_delay``: the
     trial's :class:`~puma_uncertainty.protocols.velocity_profile.GuardedApproach`; ``timeout``
-    [s wall]: for every wait.  :attr:`sim` is the puma_sim client the trials run on.
+    [s wall]: for every wait.  :attr:`sim` is the puma_sim client the trials run on.  The free
+    tool's reading (the start-in-contact check) is its weight, from puma_sim's ``robot``.
     """
 
     def __init__(self, node: Node, protocol: TrialProtocol, admittance: float, planner: str = "/planner",
@@ -145,6 +146,10 @@ class VelocityProfileClient:
             self._holding = True
         if self._wrench_period is None:
             self._wrench_period = 1.0 / float(self.sim.get_parameters(["publish_rate"])["publish_rate"])
+            from puma_uncertainty.sim.parameters import ARM_PARAMS, resolve_robot
+
+            spec = resolve_robot(self.sim.get_parameters(list(ARM_PARAMS)))
+            self.approach = replace(self.approach, free_force=free_force(spec.tool_mass))
         settings = self.approach.guard_parameters(self.protocol, direction)
         key = tuple((k, tuple(v) if isinstance(v, list) else v) for k, v in settings.items())
         if key != self._armed:
@@ -156,14 +161,14 @@ class VelocityProfileClient:
             self._holding = False
             self.sim.set_paused(False)
 
-    def trial(self, profile: VelocityProfile, direction: np.ndarray) -> TrialRecord:
+    def trial(self, profile: VelocityProfile, direction: np.ndarray, seed: int | None = None) -> TrialRecord:
         """One trial of ``profile`` along the unit ``direction`` (:func:`~puma_uncertainty.protocols.
-        velocity_profile.run_trial`); puma_sim is left paused, guard armed, for the next
-        (:meth:`finish` lets it go)."""
+        velocity_profile.run_trial`; ``seed``: puma_sim's for it, None: its streams continue);
+        puma_sim is left paused, guard armed, for the next (:meth:`finish` lets it go)."""
         d = np.asarray(direction, dtype=float) / np.linalg.norm(direction)
         self._prepare(d)
         try:
-            return run_trial(self.sim, profile, d, self.protocol, self.approach, self._wrench_period)
+            return run_trial(self.sim, profile, d, self.protocol, self.approach, self._wrench_period, seed)
         except BaseException:
             with contextlib.suppress(RuntimeError):   # hold it still for whoever looks next
                 self.sim.set_paused(True)
@@ -244,22 +249,3 @@ def run_trials(node: Node, goal: Sequence[float], protocol: TrialProtocol, admit
             r.trace_time = r.trace_force = r.trace_position_time = r.trace_position = np.zeros(0)
     return TrialSeries(profile, direction, float(predicted), records, summarize(records, float(predicted)),
                        example)
-
-
-def measure_impacts(client: VelocityProfileClient, speeds: Sequence[float], repetitions: int, distance: float,
-                    direction: Sequence[float] = (0.0, 0.0, -1.0), a_max: float = 1.0, fast: float = 0.25,
-                    slow_margin: float = 0.01) -> np.ndarray:
-    """Impacts through ROS for calibrating the impact model: for each speed (in turn,
-    ``repetitions`` rounds) one trial of :func:`~puma_uncertainty.protocols.velocity_profile.impact_profile` (fast to
-    ``distance - slow_margin``, then the constant speed into the surface ``distance`` [m] ahead
-    along ``direction``).  Returns rows (speed [m/s], peak force [N], contact time [s]) of the
-    trials with a contact (a trial without one is dropped)."""
-    d = np.asarray(direction, dtype=float)
-    out = []
-    for _ in range(int(repetitions)):
-        for v in speeds:
-            profile = impact_profile(float(v), distance, a_max, fast=fast, slow_from=max(distance - slow_margin, 0.0))
-            rec = client.trial(profile, d)
-            if rec.contact:
-                out.append((float(v), rec.peak_force, rec.contact_time))
-    return np.array(out).reshape(-1, 3)

@@ -1,16 +1,19 @@
 """The velocity-profile step: each planner's profile executed on puma_sim against the uncertain table."""
 from __future__ import annotations
 
+import contextlib
 import json
 import time
+from dataclasses import asdict
 from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
-from puma_uncertainty.figures.velocity_profile import figure_planned_trials
+from puma_uncertainty.figures.velocity_profile import figure_planned_trials, figure_sweep
 from puma_uncertainty.suite.processes import node_params_file, read_params_file
-from puma_uncertainty.suite.step_api import ClientStep, Context, LatestMessage, StepResult, sim_parameters
+from puma_uncertainty.suite.vp_sweep import load_table
+from puma_uncertainty.suite.step_api import ClientStep, Context, LatestMessage, StepResult, SuiteError, sim_parameters
 from puma_uncertainty.velocity_profile.success_map import parse_frame_id
 
 
@@ -19,6 +22,40 @@ def _planner_file_parameters() -> dict[str, Any]:
 
 
 VP = "velocity_profile."
+WORLD = ("sigma_w0", "sigma_w")
+"""the environment's uncertainty, one parameter of each node: puma_sim's ``<key>`` draws the table,
+the planner's ``velocity_profile.<key>`` is what it plans against"""
+
+
+def one_world(file_values: Mapping[str, Any], planner: Mapping[str, Any],
+              sim: Mapping[str, Any]) -> tuple[dict[str, float], dict[str, float]]:
+    """What to set so that the planner and puma_sim share one environment uncertainty: (puma_sim's
+    updates, the planner's).  ``file_values``: config/planner.yaml's (what :meth:`VelocityProfileStep.
+    node_parameters` gave puma_sim), ``planner`` / ``sim``: the parameters the nodes started with
+    (their files and this run's overrides).  The side whose value differs from the file's was
+    overridden and the other follows it; ValueError when both were, differently, or when puma_sim's
+    ``sigma_w_slope`` (which the planner has no counterpart for) is not 0."""
+    if float(sim.get("sigma_w_slope", 0.0)) != 0.0:
+        raise ValueError(f"puma_sim sigma_w_slope={sim['sigma_w_slope']!r}: the planner models no slope; "
+                         f"leave it 0 for the velocity-profile step")
+    to_sim: dict[str, float] = {}
+    to_planner: dict[str, float] = {}
+    for key in WORLD:
+        if VP + key not in file_values and VP + key not in planner:
+            continue
+        filed = float(file_values.get(VP + key, planner[VP + key]))
+        p, s = float(planner.get(VP + key, filed)), float(sim.get(key, filed))
+        if p == s:
+            continue
+        if s == filed:
+            to_sim[key] = p
+        elif p == filed:
+            to_planner[VP + key] = s
+        else:
+            raise ValueError(f"one world for the planner and the simulator: -p planner:{VP}{key}={p} and "
+                             f"-p puma_sim:{key}={s} differ; override one side only (the other follows) "
+                             f"or both alike")
+    return to_sim, to_planner
 
 
 class VelocityProfileStep(ClientStep):
@@ -29,18 +66,26 @@ class VelocityProfileStep(ClientStep):
     ``/planner/plan_velocity_profile`` (its latched ``~/success_probability`` is the predicted
     Psi{S}, ``~/success_map`` the map of Fig. 6), then run the trials with
     :class:`~puma_uncertainty.clients.velocity_profile.VelocityProfileClient` (the sim
-    re-draws the table at each reset from sigma_w0, the planner's environment model).
+    re-draws the table at each reset from sigma_w0, the planner's environment model: one world,
+    :func:`one_world`).  Then the best constant speed, planned in the core on the planner's
+    problem (``ros.velocity_profile_server.planning_problem`` with the estimate's sigma_c,
+    sigma_m), its trials on puma_sim in process with the node's parameters (the same simulator
+    and trial protocol, the node's outcomes for a seed: ~0.3 s a trial instead of ~1 s through
+    ROS, so the run's wall time stays where it was), seeded ``trial_seed(seed, i)``.  Each row holds the trials that started in contact
+    beside the predicted P(s_c <= 0).  The sweep of 36 scenarios is shown from its cached table
+    (``suite.vp_sweep``: 100 s to compute, not part of the run).
     """
 
     name = "velocity-profile"
     nodes = ("puma_sim", "uncertainty_estimator", "planner")
-    methods = ("optimised", "step_by_step")
+    compared = ("optimised", "step_by_step", "constant")
+    """the planner node's two methods, then the best constant speed (planned in the core, run in process)"""
 
     def node_parameters(self, options: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
         planner = _planner_file_parameters()
         sim = {**sim_parameters(options), "compliant": True}
         # the world the planner believes in: the table's height scatter at the sensed point
-        for key in ("sigma_w0", "sigma_w"):
+        for key in WORLD:
             if VP + key in planner:
                 sim[key] = float(planner[VP + key])
         return {"puma_sim": sim}
@@ -81,68 +126,120 @@ class VelocityProfileStep(ClientStep):
         from std_msgs.msg import Float64
 
         from puma_uncertainty.clients.velocity_profile import VelocityProfileClient
-        from puma_uncertainty.ros.parameter_client import set_remote_parameters
-
+        from puma_uncertainty.protocols.simulator import trial_seed
         from puma_uncertainty.protocols.velocity_profile import TrialProtocol, summarize
+        from puma_uncertainty.suite.calibrate_impact import in_process_trials
+        from puma_uncertainty.ros.parameter_client import set_remote_parameters
         from puma_uncertainty.ros.qos import LATCHED
+        from puma_uncertainty.ros.velocity_profile_server import PARAMS, planning_problem
+        from puma_uncertainty.velocity_profile.planner import best_constant_velocity
 
-        planner = context.node_parameters.get("planner", {})
-        sim = context.node_parameters.get("puma_sim", {})
+        planner = dict(context.node_parameters.get("planner", {}))
+        sim = dict(context.node_parameters.get("puma_sim", {}))
+        try:
+            to_sim, to_planner = one_world(_planner_file_parameters(), planner, sim)
+        except ValueError as error:
+            raise SuiteError(str(error)) from None
+        for name, values in (("/puma_sim", to_sim), ("/planner", to_planner)):
+            if values:   # puma_sim draws the table at each trial's reset: in force from the first
+                set_remote_parameters(context.node, name, values)
+                context.log(f"velocity-profile: {name} follows the other side's world: {values}")
+        sim.update(to_sim)
+        planner = {**{row.name: row.default for row in PARAMS}, **planner, **to_planner}
         trials = int(context.options["velocity_profile_trials"])
-        protocol = TrialProtocol(trials=trials, tau_max=float(planner.get(VP + "tau_max", 6.0)),
-                                 f_max=float(planner.get(VP + "f_max", 20.0)),
-                                 target_force=float(planner.get(VP + "target_force", 5.0)), seed=context.seed)
-        context.progress.total(trials * len(self.methods))
+        protocol = TrialProtocol(trials=trials, tau_max=float(planner[VP + "tau_max"]),
+                                 f_max=float(planner[VP + "f_max"]), target_force=float(planner[VP + "target_force"]),
+                                 seed=context.seed)
+        context.progress.total(trials * len(self.compared))
         psi = LatestMessage(context.node, Float64, "/planner/success_probability", LATCHED)
         maps = LatestMessage(context.node, Image, "/planner/success_map", LATCHED)
         client = VelocityProfileClient(context.node, protocol, float(sim.get("admittance", 1e-3)))
-        rows, series = [], {}
+        rows, series, timing = [], {}, {}
+        stack = contextlib.ExitStack()
         try:
             # plan from home (where every trial starts after its reset), not where the last step left the arm
             start = self.home_start(context, client)
             p = start.pose.position
             # the nominal contact point: straight down onto the nominal table top
             goal = np.array([p.x, p.y, float(sim.get("table_height", p.z - 0.1))])
-            for method in self.methods:
-                set_remote_parameters(context.node, "/planner", {VP + "method": method})
-                seen_psi, seen_map = psi.count, maps.count
-                profile, direction = client.plan(goal, start)
-                predicted = float(psi.wait_newer(seen_psi, 30.0).data)
-                smap = maps.wait_newer(seen_map, 30.0)
-                records = []
-                for _ in range(trials):
-                    records.append(client.trial(profile, direction))
+            # the planner's problem in the core, for the constant-speed baseline and Psi{C0}
+            problem = planning_problem(planner, float(p.z - goal[2]), *self.robot_sigmas(context, planner))
+            for method in self.compared:
+                if method == "constant":
+                    plan = best_constant_velocity(problem)
+                    profile, predicted, smap = plan.profile, plan.success, None
+                    trial, seeded = stack.enter_context(in_process_trials(sim, protocol)), True
+                else:
+                    set_remote_parameters(context.node, "/planner", {VP + "method": method})
+                    seen_psi, seen_map = psi.count, maps.count
+                    profile, direction = client.plan(goal, start)
+                    predicted = float(psi.wait_newer(seen_psi, 30.0).data)
+                    smap = success_map_image(maps.wait_newer(seen_map, 30.0))
+                    trial, seeded = client.trial, False
+                records, began = [], time.monotonic()
+                for i in range(trials):
+                    # the node's trials continue puma_sim's streams; the in-process ones are seeded
+                    records.append(trial(profile, direction, trial_seed(context.seed, i) if seeded else None))
                     context.progress.advance()
                     done = sum(r.success for r in records)
                     context.progress.note(planner=method, success=f"{done}/{len(records)}", predicted=predicted)
+                timing[f"{method}: wall per trial [s]"] = (time.monotonic() - began) / trials
                 summary = summarize(records, predicted)
                 rows.append({"name": method, "predicted": predicted, "trials": summary.trials,
                              "successes": summary.successes, "measured": summary.rate,
-                             "binomial_p_value": summary.p_value, "agrees_3_sigma": summary.agrees})
+                             "binomial_p_value": summary.p_value, "agrees_3_sigma": summary.agrees,
+                             "start_in_contact": summary.start_in_contact,
+                             "predicted_start_in_contact": float(problem.contact.cdf(0.0))})
                 series[method] = (profile, records, smap, predicted)
         finally:
+            stack.close()
             client.close()   # the guard disarmed, the sim running again
             psi.close()
             maps.close()
         data = context.data_dir(self.name)
         (data / "trials.json").write_text(json.dumps({m: [{
             "contact": r.contact, "contact_time": r.contact_time, "contact_position": r.contact_position,
-            "impact_velocity": r.impact_velocity, "peak_force": r.peak_force, "success": r.success}
-            for r in recs] for m, (_, recs, _, _) in series.items()}, indent=1, default=float))
+            "impact_velocity": r.impact_velocity, "peak_force": r.peak_force, "success": r.success,
+            "start_in_contact": r.start_in_contact} for r in recs] for m, (_, recs, _, _) in series.items()},
+            indent=1, default=float))
         figures = {}
         for method, (profile, records, smap, predicted) in series.items():
             path = figure_planned_trials(context.figures_dir / f"velocity_profile_{method}.png", method, profile,
-                                         records, success_map_image(smap), predicted, protocol.f_max, protocol.tau_max)
+                                         records, smap, predicted, protocol.f_max, protocol.tau_max)
             figures[f"{method}: success map, profile and trials (cf. paper Figs. 6-7)"] = context.relative(path)
         results = {"planners": rows, "details": {
             "tau_max [s]": protocol.tau_max, "f_max [N]": protocol.f_max, "target_force [N]": protocol.target_force,
             "trials per planner": trials, "goal [m]": [float(x) for x in goal],
-            "sigma_w0 (sim) [m]": sim.get("sigma_w0"), "sigma_w0 (planner) [m]": planner.get(VP + "sigma_w0")}}
+            "best constant speed [m/s]": float(np.max(series["constant"][0].v)),
+            "sigma_w0 (sim) [m]": sim.get("sigma_w0"), "sigma_w0 (planner) [m]": planner.get(VP + "sigma_w0")},
+            "timing": timing}
+        sweep = load_table()
+        if sweep is not None:
+            results["sweep"] = [asdict(r) for r in sweep]
+            path = figure_sweep(context.figures_dir / "velocity_profile_sweep.png", sweep)
+            figures["the sweep of 36 scenarios: each planner's and baseline's Psi{S} (cached: "
+                    "python -m puma_uncertainty.suite.vp_sweep)"] = context.relative(path)
         headline = ", ".join(f"{r['name']}: {r['successes']}/{r['trials']} (pred. {r['predicted']:.2f})"
                              for r in rows)
         return StepResult(results=results, figures=figures, headline=headline)
 
+    @staticmethod
+    def robot_sigmas(context: Context, planner: Mapping[str, Any], timeout: float = 2.0) -> tuple[float, float]:
+        """(sigma_c, sigma_m) the planner plans with: the latched ``/uncertainty/estimate``'s, else
+        (no estimate: the control step did not run) the planner's parameters."""
+        from diagnostic_msgs.msg import DiagnosticArray
 
+        from puma_uncertainty.nodes.planner import sigmas_from_estimate
+        from puma_uncertainty.ros.qos import LATCHED
+
+        estimate = LatestMessage(context.node, DiagnosticArray, "/uncertainty/estimate", LATCHED)
+        try:
+            sigmas = sigmas_from_estimate(estimate.wait_newer(0, timeout))
+        except SuiteError:
+            sigmas = None
+        finally:
+            estimate.close()
+        return sigmas if sigmas is not None else (float(planner[VP + "sigma_c"]), float(planner[VP + "sigma_m"]))
 
 
 def success_map_image(smap: Any) -> tuple[np.ndarray, tuple[float, float, float, float]] | None:
