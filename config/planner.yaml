@@ -1,4 +1,4 @@
-# GENERATED from the Param rows by `python -m puma_uncertainty.ros.parameter_files`: edit the rows.
+# GENERATED from the Param rows by `python -m puma_uncertainty.nodes.parameter_files`: edit the rows.
 # Parameters of the planner node (ros2 run puma_uncertainty planner --ros-args --params-file config/planner.yaml).
 # Units SI; the sigma convention of docs/ARCHITECTURE.md. Descriptions and ranges: ros2 param describe /planner <name>.
 planner:

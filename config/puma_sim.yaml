@@ -1,4 +1,4 @@
-# GENERATED from the Param rows by `python -m puma_uncertainty.ros.parameter_files`: edit the rows.
+# GENERATED from the Param rows by `python -m puma_uncertainty.nodes.parameter_files`: edit the rows.
 # Parameters of the puma_sim node (ros2 run puma_uncertainty puma_sim --ros-args --params-file config/puma_sim.yaml).
 # Units SI; the sigma convention of docs/ARCHITECTURE.md. Descriptions and ranges: ros2 param describe /puma_sim <name>.
 # The values are the PUMA-560's (robot: puma560); for another robot leave home, sensed_point and the fixtures out: their defaults follow the arm.

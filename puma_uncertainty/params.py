@@ -2,7 +2,7 @@
 
 The rows are the one source of every node parameter: ``ros.parameters`` declares them with
 descriptors, ``sim.config.SimConfig`` takes its defaults from puma_sim's rows, and
-``ros.parameter_files`` writes config/*.yaml and the README's tables from them.
+``nodes.parameter_files`` writes config/*.yaml and the README's tables from them.
 """
 from __future__ import annotations
 

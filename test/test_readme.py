@@ -42,17 +42,17 @@ def test_every_parameter_is_in_the_readme(module, cls):
 
 def test_config_files_and_parameter_tables_are_generated_from_the_rows():
     """config/*.yaml and the README's tables hold what the Param rows say (regenerate them with
-    ``./dev exec python -m puma_uncertainty.ros.parameter_files``)."""
-    from puma_uncertainty.ros.parameter_files import generated
+    ``./dev exec python -m puma_uncertainty.nodes.parameter_files``)."""
+    from puma_uncertainty.nodes.parameter_files import generated
 
     drifted = [str(path.relative_to(ROOT)) for path, text in generated(ROOT).items() if path.read_text() != text]
-    assert not drifted, f"{drifted} drifted from the Param rows: run python -m puma_uncertainty.ros.parameter_files"
+    assert not drifted, f"{drifted} drifted from the Param rows: run python -m puma_uncertainty.nodes.parameter_files"
 
 
 def test_a_changed_row_changes_the_generated_files():
     import dataclasses
 
-    from puma_uncertainty.ros.parameter_files import readme_table, readme_with_tables, yaml_text
+    from puma_uncertainty.nodes.parameter_files import readme_table, readme_with_tables, yaml_text
     from puma_uncertainty.sim.parameters import parameter_table
 
     rows = parameter_table()

@@ -1,7 +1,7 @@
 """puma_sim's parameters as rows (ROS-free): the one source of their names, defaults, ranges and units.
 
 The node declares them (``nodes.puma_sim``), :class:`~puma_uncertainty.sim.config.SimConfig` takes
-its defaults from them (:func:`default`), and ``python -m puma_uncertainty.ros.parameter_files``
+its defaults from them (:func:`default`), and ``python -m puma_uncertainty.nodes.parameter_files``
 writes config/puma_sim.yaml and the README's table from them.  The defaults of ``home``,
 ``sensed_point`` and the fixtures follow the arm (:func:`parameter_table`).
 """

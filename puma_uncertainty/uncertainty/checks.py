@@ -54,6 +54,13 @@ def check_array(value: Any, name: str, *, ndim: tuple[int, ...] | None = None,
     return arr
 
 
+def check_points(value: Any, name: str) -> tuple[np.ndarray, bool]:
+    """``value`` as finite points (..., n), a scalar as one point of one axis: (points, was_scalar),
+    so a function of points can hand a scalar back as a scalar."""
+    points = check_array(value, name)
+    return (points.reshape(1), True) if points.ndim == 0 else (points, False)
+
+
 def check_rng(rng: Any, name: str = "rng") -> np.random.Generator:
     """``numpy.random.Generator`` (seeded by the caller: reproducibility is the caller's job)."""
     if not isinstance(rng, np.random.Generator):

@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 from scipy import special
 
-from .checks import check_array, check_rng, check_sigma, check_sigma_vector
+from .checks import check_array, check_points, check_rng, check_sigma, check_sigma_vector
 
 __all__ = [
     "ControlModel",
@@ -130,12 +130,7 @@ class ControlModel:
         ``dq_c`` [m], shape (n,) or a batch (..., n) (one independent increment per row).
         """
         check_rng(rng)
-        inc = check_array(dq_c, "dq_c")
-        if inc.ndim == 0:
-            inc = inc.reshape(1)
-            scalar = True
-        else:
-            scalar = False
+        inc, scalar = check_points(dq_c, "dq_c")
         self._check_dim(inc.shape[-1], "dq_c.shape[-1]")
         ds = np.linalg.norm(inc, axis=-1, keepdims=True)
         out = inc + self.sigma_m * np.sqrt(ds) * rng.standard_normal(inc.shape)

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from .checks import check_array, check_rng, check_sigma, check_sigma_vector
+from .checks import check_array, check_points, check_rng, check_sigma, check_sigma_vector
 
 __all__ = [
     "SensorModel",
@@ -156,12 +156,7 @@ class SensorModel:
     def sample(self, true: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """One reading per point of ``true`` (shape (..., n) [m]): true + N(0, Sigma), rounded."""
         check_rng(rng)
-        pts = check_array(true, "true")
-        if pts.ndim == 0:
-            pts = pts.reshape(1)
-            scalar = True
-        else:
-            scalar = False
+        pts, scalar = check_points(true, "true")
         self._check_dim(pts.shape[-1], "true.shape[-1]")
         if self._factor is not None:
             noise = rng.standard_normal(pts.shape) @ self._factor.T

@@ -4,8 +4,8 @@ The rows are the one source of every parameter's name, default, range and descri
 file's deliberate other values, with their reason, are :data:`CONFIGURED`); this writes them out
 for users::
 
-    ./dev exec python -m puma_uncertainty.ros.parameter_files          # rewrite the files
-    ./dev exec python -m puma_uncertainty.ros.parameter_files --check  # exit 1 if they drifted
+    ./dev exec python -m puma_uncertainty.nodes.parameter_files          # rewrite the files
+    ./dev exec python -m puma_uncertainty.nodes.parameter_files --check  # exit 1 if they drifted
 
 in the repository root (or the directory given): ``config/puma_sim.yaml``,
 ``config/uncertainty_estimator.yaml``, ``config/planner.yaml`` and the README's
@@ -95,7 +95,7 @@ def description(row: Param) -> str:
 
 def yaml_text(node: str, rows: Sequence[Param]) -> str:
     """The parameter file of ``node``: every row's default, its description and range above it."""
-    lines = [f"# GENERATED from the Param rows by `python -m puma_uncertainty.ros.parameter_files`: edit the rows.",
+    lines = [f"# GENERATED from the Param rows by `python -m puma_uncertainty.nodes.parameter_files`: edit the rows.",
              f"# Parameters of the {node} node (ros2 run puma_uncertainty {node} --ros-args --params-file "
              f"config/{node}.yaml).",
              f"# Units SI; the sigma convention of docs/ARCHITECTURE.md. Descriptions and ranges: ros2 param "
@@ -166,7 +166,7 @@ def generated(root: Path) -> dict[Path, str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m puma_uncertainty.ros.parameter_files", description=__doc__,
+    parser = argparse.ArgumentParser(prog="python -m puma_uncertainty.nodes.parameter_files", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("root", nargs="?", default=".", type=Path, help="the repository root (default: .)")
     parser.add_argument("--check", action="store_true", help="only compare; exit 1 when a file drifted")
