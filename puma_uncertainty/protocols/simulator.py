@@ -50,7 +50,8 @@ class SimStatus:
     """puma_sim's state as data (its latched ``~/status``): ``sim_time`` [s], ``paused``, ``queued``
     (future-stamped commands held), ``resets`` (count) and ``reset_time`` [s] of the last one,
     ``requests`` (reset / pause requests served), the guard's trip (time [s], force.z [N]; NaN
-    when it has not tripped)."""
+    when it has not tripped; a NaN float, e.g. ``reset_time`` before the first reset, is left out of
+    the key values: a status carries finite numbers only)."""
 
     sim_time: float
     paused: bool
@@ -66,13 +67,17 @@ class SimStatus:
         """(key, value) texts: floats in full precision (``repr``), booleans ``true``/``false``."""
         def text(value: Any) -> str:
             return ("true" if value else "false") if isinstance(value, bool) else repr(value)
-        return [(f.name, text(getattr(self, f.name))) for f in fields(self)]
+        return [(f.name, text(value)) for f in fields(self)
+                if not (isinstance(value := getattr(self, f.name), float) and math.isnan(value))]
 
     @classmethod
     def from_key_values(cls, values: Mapping[str, str]) -> SimStatus:
         """The status from its key values; ValueError naming a missing or malformed key."""
         kwargs: dict[str, Any] = {}
         for f in fields(cls):
+            if f.name not in values and f.type == "float":
+                kwargs[f.name] = math.nan   # left out of the key values: not a number yet
+                continue
             if f.name not in values:
                 raise ValueError(f"puma_sim status: no key {f.name!r} (got {sorted(values)})")
             raw = values[f.name]
