@@ -22,7 +22,7 @@ from puma_uncertainty.campaigns.spec import parse_spec
 # core-level velocity-profile trials (~1 ms each) and 2-D peg-in-hole trials (~4 ms each)
 CAMPAIGNS = {
     "vp": {"experiment": "velocity_profile", "seed": 1, "settings": {"sigma_m": 1e-3},
-           "grid": {"tau_max": [4.0, 5.0, 6.0], "f_max": [8.0, 12.0], "planner": ["dp", "constant"]}},
+           "grid": {"tau_max": [4.0, 5.0, 6.0], "f_max": [8.0, 12.0], "planner": ["optimised", "constant"]}},
     "peg": {"experiment": "peg_in_hole", "seed": 1, "settings": {"n_predict": 20_000, "n_samples": 2000},
             "grid": {"geometry": ["notch", "pocket"], "plan": ["optimised", "straight"]}},
 }

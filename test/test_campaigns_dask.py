@@ -24,7 +24,7 @@ from puma_uncertainty.campaigns.spec import parse_spec, trial_seeds
 pytestmark = pytest.mark.slow
 
 SMALL = {"experiment": "velocity_profile", "seed": 11, "trials": 30, "chunk": 7,
-         "settings": {"sigma_m": 1e-3, "tau_max": 5.0}, "grid": {"f_max": [8.0, 12.0], "planner": ["dp", "constant"]}}
+         "settings": {"sigma_m": 1e-3, "tau_max": 5.0}, "grid": {"f_max": [8.0, 12.0], "planner": ["optimised", "constant"]}}
 # slower trials (~0.2 s each), so that a worker can be killed while it runs one
 SLOW = {"experiment": "estimator_coverage", "seed": 5, "trials": 12, "chunk": 2, "grid": {"sigma_m": [1.4e-3]}}
 DASK = Path(sys.executable).parent / "dask"

@@ -15,7 +15,7 @@ from puma_uncertainty.campaigns.spec import SpecError, load_spec, parse_spec, tr
 
 SPECS = Path(__file__).resolve().parent.parent / "config" / "campaigns"
 GOOD = {"experiment": "velocity_profile", "seed": 3, "trials": 20, "chunk": 7,
-        "settings": {"sigma_m": 1e-3, "tau_max": 5.0}, "grid": {"f_max": [8.0, 12.0], "planner": ["dp", "constant"]}}
+        "settings": {"sigma_m": 1e-3, "tau_max": 5.0}, "grid": {"f_max": [8.0, 12.0], "planner": ["optimised", "constant"]}}
 
 
 @pytest.mark.parametrize("path", sorted(SPECS.glob("*.yaml")), ids=lambda p: p.stem)
@@ -30,13 +30,13 @@ def test_the_sweep_has_the_issues_sizes():
     spec = load_spec(SPECS / "velocity_profile_sweep.yaml")
     settings = {(c["tau_max"], c["f_max"], c["sigma_w0"]) for c in spec.cells}
     assert len(settings) >= 12 and spec.trials >= 1000
-    assert {c["planner"] for c in spec.cells} == {"dp", "step_by_step", "constant"}
+    assert {c["planner"] for c in spec.cells} == {"optimised", "step_by_step", "constant"}
 
 
 def test_cells_are_the_grid_product_with_defaults_filled_in():
     spec = parse_spec(GOOD)
-    assert [(c["f_max"], c["planner"]) for c in spec.cells] == [(8.0, "dp"), (8.0, "constant"),
-                                                                (12.0, "dp"), (12.0, "constant")]
+    assert [(c["f_max"], c["planner"]) for c in spec.cells] == [(8.0, "optimised"), (8.0, "constant"),
+                                                                (12.0, "optimised"), (12.0, "constant")]
     defaults = EXPERIMENTS["velocity_profile"].defaults
     assert all(c["tau_max"] == 5.0 and c["a_max"] == defaults["a_max"] for c in spec.cells)
     assert spec.chunks() == [(0, 7), (7, 14), (14, 20)]
@@ -54,7 +54,7 @@ def test_cells_are_the_grid_product_with_defaults_filled_in():
     ({"seed": -1}, ["seed=-1"]),
     ({"chunk": 0}, ["chunk=0"]),
     ({"grid": {"f_max": [8.0, -1.0]}}, ["f_max", "-1.0"]),
-    ({"grid": {"planner": ["dp", "oracle"]}}, ["planner='oracle'"]),
+    ({"grid": {"planner": ["optimised", "oracle"]}}, ["planner='oracle'"]),
     ({"grid": {"tau_max": [1.0]}}, ["both"]),
     ({"trails": 5}, ["'trails'"]),
 ])

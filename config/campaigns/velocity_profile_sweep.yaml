@@ -17,11 +17,11 @@ grid:
   tau_max: [4.0, 5.0, 6.0]      # [s]
   f_max: [8.0, 12.0]            # [N]
   sigma_w0: [0.02, 0.03]        # [m]
-  planner: [dp, step_by_step, constant]
+  planner: [optimised, step_by_step, constant]
 small:
   trials: 40
   chunk: 10
   grid:
     tau_max: [5.0]
     f_max: [8.0, 12.0]
-    planner: [dp, constant]
+    planner: [optimised, constant]

@@ -1,4 +1,7 @@
-"""``puma-uncertainty campaign SPEC.yaml [--workers N] [--scheduler ADDR] [--out DIR] [--small]``.
+"""``puma-uncertainty campaign SPEC.yaml [--workers N] [--scheduler ADDR] [--out DIR] [--small] [--ros-check K]``.
+
+After the campaign, ``K`` trials of each pybullet cell run again through puma_sim over ROS
+(:mod:`.ros_check`); the JSON and the table say how many gave the same outcomes.
 
 The spec is checked whole (and the scheduler reached) before anything runs: a refusal is a
 :class:`~.spec.SpecError`, which the CLI prints in one line with exit code 2.  A campaign that
@@ -16,6 +19,7 @@ from typing import Any
 from puma_uncertainty.paths import share_dir
 
 EXIT_FAILED = 1
+ROS_CHECK = 3   # trials per pybullet cell run again through ROS
 
 
 def add_parser(sub: Any, positive_int: Any, positive_float: Any) -> argparse.ArgumentParser:
@@ -36,6 +40,9 @@ def add_parser(sub: Any, positive_int: Any, positive_float: Any) -> argparse.Arg
     p.add_argument("--connect-timeout", type=positive_float, default=20.0,
                    help="seconds to reach the scheduler and start the workers (default 20)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--ros-check", type=int, default=ROS_CHECK, metavar="K",
+                   help=f"run K trials of each pybullet cell again through puma_sim over ROS and count the "
+                   f"matching outcomes (default {ROS_CHECK}; 0: none)")
     return p
 
 
@@ -50,9 +57,12 @@ def spec_path(text: str) -> Path:
 def run_command(args: argparse.Namespace) -> int:
     """Run the campaign of ``args``; SpecError (bad spec, unreachable scheduler) propagates."""
     from puma_uncertainty.campaigns.report import write_outputs
+    from puma_uncertainty.campaigns.ros_check import ros_check
     from puma_uncertainty.campaigns.runner import CampaignError, connect, run_campaign
-    from puma_uncertainty.campaigns.spec import load_spec
+    from puma_uncertainty.campaigns.spec import SpecError, load_spec
 
+    if args.ros_check < 0:
+        raise SpecError(f"--ros-check={args.ros_check!r}: must be >= 0")
     spec = load_spec(spec_path(args.spec), small=args.small)
     out = args.out or Path("results") / time.strftime("campaign-%Y%m%d-%H%M%S", time.gmtime())
     with connect(args.scheduler, args.workers, args.connect_timeout) as client:
@@ -61,7 +71,8 @@ def run_command(args: argparse.Namespace) -> int:
         except CampaignError as error:
             print(f"campaign: failed: {error}", file=sys.stderr)
             return EXIT_FAILED
-    paths = write_outputs(result, out)
+    checked = ros_check(result, args.ros_check)
+    paths = write_outputs(result, out, checked)
     print(paths["table"].read_text(), end="")
     print("\n".join(str(p) for p in paths.values()))
     return 0

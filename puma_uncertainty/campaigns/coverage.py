@@ -1,7 +1,7 @@
 """The estimator's coverage as a campaign adapter: do its intervals cover the injected sigmas?
 
 A trial is one core-level run of the control-uncertainty protocol
-(``experiments.control_uncertainty.simulate``: ``n_directions`` x ``n_runs`` lines at the first
+(``protocols.control.simulate``: ``n_directions`` x ``n_runs`` lines at the first
 ``n_places`` places, sensor ``sigma_c`` [m] with ``quantization`` [m], control ``sigma_m``
 [m^(1/2)]) fitted by ``method`` (``ml``: maximum likelihood with profile intervals, ``wls`` /
 ``ols``: weighted / plain least squares); its events say whether the ``level`` interval of each
@@ -17,9 +17,8 @@ import numpy as np
 
 from puma_uncertainty.campaigns.experiment import Experiment, Outcome, Prepared, choice
 from puma_uncertainty.estimation.fit import least_squares, maximum_likelihood
-from puma_uncertainty.experiments.control_uncertainty import (DEFAULT_PLACES, NOISE_MODELS,
-                                                              ControlUncertaintyProtocol, effective_sigma_c,
-                                                              simulate)
+from puma_uncertainty.protocols.control import (DEFAULT_PLACES, NOISE_MODELS, ControlUncertaintyProtocol,
+                                                effective_sigma_c, simulate)
 
 METHODS = ("ml", "wls", "ols")
 _PROTOCOL = ControlUncertaintyProtocol()

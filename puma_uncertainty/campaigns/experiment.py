@@ -5,6 +5,11 @@ on a worker); ``trials(cell, prepared, seeds) -> outcomes``: one mapping event -
 seed, each trial drawing its randomness from its own seed only.  ``check(cell)`` raises
 ValueError (naming the parameter and value) for a cell that cannot run; it must be cheap, since
 every cell is checked before anything runs.
+
+An experiment with pybullet cells also gives :class:`SimTrials`: how one of its trials runs on a
+:class:`~puma_uncertainty.protocols.simulator.Simulator`, so that the same trial runs on the
+worker's :class:`~puma_uncertainty.transport.in_process.InProcessSim` and, for the cross-check,
+on puma_sim over ROS (:mod:`.ros_check`).
 """
 from __future__ import annotations
 
@@ -14,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Experiment", "Outcome", "Prepared", "choice", "int_seed"]
+__all__ = ["Experiment", "Outcome", "Prepared", "SimTrials", "choice", "int_seed", "sim_seed"]
 
 Outcome = dict[str, bool]
 
@@ -30,6 +35,17 @@ class Prepared:
 
 
 @dataclass(frozen=True)
+class SimTrials:
+    """An experiment's trials on a simulator: ``applies(cell)``: the cell's trials run on one;
+    ``parameters(cell)``: the puma_sim parameters the cell sets (over puma_sim's parameter file);
+    ``run(sim, cell, prepared, seed)``: one trial, its world and noise drawn from ``seed`` only."""
+
+    applies: Callable[[dict[str, Any]], bool]
+    parameters: Callable[[dict[str, Any]], dict[str, Any]]
+    run: Callable[[Any, dict[str, Any], Prepared, np.random.SeedSequence], Outcome]
+
+
+@dataclass(frozen=True)
 class Experiment:
     name: str
     description: str
@@ -37,6 +53,7 @@ class Experiment:
     check: Callable[[dict[str, Any]], None]
     prepare: Callable[[dict[str, Any]], Prepared]
     trials: Callable[[dict[str, Any], Prepared, Sequence[np.random.SeedSequence]], list[Outcome]]
+    sim_trials: SimTrials | None = None
 
 
 def choice(cell: Mapping[str, Any], name: str, allowed: Sequence[str]) -> str:
@@ -50,3 +67,11 @@ def choice(cell: Mapping[str, Any], name: str, allowed: Sequence[str]) -> str:
 def int_seed(seed: np.random.SeedSequence) -> int:
     """A non-negative 31-bit integer from a trial's seed (for APIs that take an int)."""
     return int(seed.generate_state(1)[0] & 0x7FFFFFFF)
+
+
+def sim_seed(seed: np.random.SeedSequence) -> int:
+    """The simulator's seed of a trial seeded ``SeedSequence(campaign seed, spawn_key=(index,))``
+    (:func:`.spec.trial_seeds`): :func:`~puma_uncertainty.protocols.simulator.trial_seed` of the two."""
+    from puma_uncertainty.protocols.simulator import trial_seed
+
+    return trial_seed(int(seed.entropy), int(seed.spawn_key[-1]))

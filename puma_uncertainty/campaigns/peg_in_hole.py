@@ -6,8 +6,13 @@ paper's, ``pocket``: ours), a belief and motion model (:class:`~.trials.PegModel
 (``optimiser.plan_path``, the paper's per-step criterion) or ``straight`` (the baseline, straight at
 the goal's midpoint).  The prediction is the plan's Monte Carlo success over the model
 (``optimiser.predict_plan_success`` with ``n_predict`` samples and its own fixed seed, so its
-standard error, reported in ``info``, stays well below a campaign's); each trial is one
-``trials.simulate_trials`` run with its own seed.
+standard error, reported in ``info``, stays well below a campaign's).  Trials (``simulator``):
+``core``, one ``trials.simulate_trials`` run with its own seed, or ``pybullet``: the trial the
+ROS path runs (``protocols.peg_in_hole.PegTrial``: the plan's directions open loop on puma_sim's
+fixture) on puma_sim in the worker's process
+(:class:`~puma_uncertainty.transport.in_process.InProcessSim`), the start drawn from the trial's
+seed and the simulator reset with it (:func:`.experiment.sim_seed`); the same trial runs through
+ROS for the cross-check (:mod:`.ros_check`).
 """
 from __future__ import annotations
 
@@ -17,15 +22,18 @@ from typing import Any
 
 import numpy as np
 
-from puma_uncertainty.campaigns.experiment import Experiment, Outcome, Prepared, choice
+from puma_uncertainty.campaigns.experiment import Experiment, Outcome, Prepared, SimTrials, choice, sim_seed
+from puma_uncertainty.campaigns.simulators import fresh_reset, run_in_process
 from puma_uncertainty.peg_in_hole import optimiser as op
 from puma_uncertainty.peg_in_hole import paper_setting as ps
 from puma_uncertainty.peg_in_hole.success import ESTIMATORS
 from puma_uncertainty.peg_in_hole.trials import PegModel, simulate_trials
+from puma_uncertainty.protocols.peg_in_hole import PegTrial
 
 PLANS = ("optimised", "straight")
+SIMULATORS = ("core", "pybullet")
 _MODEL_KEYS = tuple(f.name for f in fields(PegModel))
-DEFAULTS: dict[str, Any] = {"geometry": "notch", "plan": "optimised", "estimator": "ring", "n_samples": 10_000,
+DEFAULTS: dict[str, Any] = {"simulator": "core", "geometry": "notch", "plan": "optimised", "estimator": "ring", "n_samples": 10_000,
                             "max_steps": 6, "n_grid": 72, "hold_moves": 10, "n_predict": 100_000,
                             "predict_seed": 12345, **{k: getattr(ps.PAPER_MODEL, k) for k in _MODEL_KEYS}}
 
@@ -36,6 +44,7 @@ def model(cell: dict[str, Any]) -> PegModel:
 
 def check(cell: dict[str, Any]) -> None:
     choice(cell, "plan", PLANS)
+    pybullet = choice(cell, "simulator", SIMULATORS) == "pybullet"
     choice(cell, "estimator", ESTIMATORS)
     ps.config(str(cell["geometry"]))
     model(cell)
@@ -44,6 +53,8 @@ def check(cell: dict[str, Any]) -> None:
             raise ValueError(f"{name}={cell[name]!r}: must be an integer >= 1")
     if not (isinstance(cell["hold_moves"], int) and cell["hold_moves"] >= 0):
         raise ValueError(f"hold_moves={cell['hold_moves']!r}: must be an integer >= 0")
+    if pybullet:
+        _trial(cell).plane.fixture_polygon(ps.scene(str(cell["geometry"])))   # one polygon, not vanishing
 
 
 def prepare(cell: dict[str, Any]) -> Prepared:
@@ -62,10 +73,33 @@ def prepare(cell: dict[str, Any]) -> Prepared:
 
 
 def trials(cell: dict[str, Any], prepared: Prepared, seeds: Sequence[np.random.SeedSequence]) -> list[Outcome]:
+    if cell["simulator"] == "pybullet":
+        return run_in_process("peg_in_hole", SIM_TRIALS, cell, prepared, seeds)
     scene, m = ps.scene(cell["geometry"]), model(cell)
     return [{"success": bool(simulate_trials(scene, m, scene.start, prepared.payload, 1, np.random.default_rng(s),
                                              hold_moves=cell["hold_moves"]).success[0])} for s in seeds]
 
 
+def _trial(cell: dict[str, Any]) -> PegTrial:
+    return PegTrial(hold_moves=int(cell["hold_moves"]))
+
+
+def sim_parameters(cell: dict[str, Any]) -> dict[str, Any]:
+    """puma_sim's parameters for the cell: the fixture of its geometry, the model's noise and friction."""
+    return _trial(cell).plane.sim_parameters(ps.scene(cell["geometry"]), model(cell))
+
+
+def sim_trial(sim: Any, cell: dict[str, Any], prepared: Prepared, seed: np.random.SeedSequence) -> Outcome:
+    """One trial of the cell's plan on ``sim`` (either transport): the start drawn from ``seed``'s
+    generator (as the ROS client draws it from its own), the simulator reset with ``seed``."""
+    scene, m = ps.scene(cell["geometry"]), model(cell)
+    q0 = scene.start + m.sigma_0 * np.random.default_rng(seed).standard_normal(2)
+    s = sim_seed(seed)
+    fresh_reset(sim, s)
+    record = _trial(cell).run(sim, int(seed.spawn_key[-1]), scene, m, q0, prepared.payload, seed=s)
+    return {"success": bool(record.success)}
+
+
+SIM_TRIALS = SimTrials(lambda cell: cell["simulator"] == "pybullet", sim_parameters, sim_trial)
 EXPERIMENT = Experiment("peg_in_hole", "peg-in-hole plans: predicted success against 2-D compliant trials",
-                        DEFAULTS, check, prepare, trials)
+                        DEFAULTS, check, prepare, trials, SIM_TRIALS)

@@ -1,11 +1,15 @@
 """The velocity-profile experiment as a campaign adapter: plan, then trials of the plan.
 
-A cell plans the approach with ``planner`` (``dp``: the global programme, ``step_by_step``: the
-paper's, ``constant``: the best constant speed; :mod:`puma_uncertainty.velocity_profile.planner`)
+A cell plans the approach with ``planner`` (``optimised``: the planner node's default search,
+:mod:`puma_uncertainty.velocity_profile.optimiser`; ``step_by_step``: the paper's; ``constant``:
+the best constant speed; :mod:`puma_uncertainty.velocity_profile.planner`)
 and its Psi{S} is the prediction.  Trials (``simulator``): ``core``, the core-level 1-D trial
-(``experiments.velocity_profile.simulate_trials``), or ``pybullet``, the ROS-free trial protocol
-on a compliant :class:`~puma_uncertainty.sim.simulation.PumaSimulation` (``run_sim_trial``; one
-simulator per worker process, reset with each trial's seed, so the table is re-drawn from it).
+(``protocols.velocity_profile.simulate_trials``), or ``pybullet``: the trial the ROS path runs
+(``protocols.velocity_profile.run_trial``, puma_sim's guarded move reacting ``REACTION_DELAY``
+after the tripping reading) on puma_sim in the worker's process
+(:class:`~puma_uncertainty.transport.in_process.InProcessSim`, compliant, the cell's sigma_m and
+sigma_w0), reset with each trial's seed (:func:`.experiment.sim_seed`), so the table's height
+is re-drawn from it; the same trial runs through ROS for the cross-check (:mod:`.ros_check`).
 
 Defaults are the planner node's (config/planner.yaml: limits, impact model, environment); the
 tool starts ``distance`` = 0.10 m above the nominal table top of puma_sim's default world, which
@@ -18,18 +22,20 @@ from typing import Any
 
 import numpy as np
 
-from puma_uncertainty.campaigns.experiment import Experiment, Outcome, Prepared, choice, int_seed
-from puma_uncertainty.experiments.processes import read_params_file
-from puma_uncertainty.experiments.velocity_profile import TrialProtocol, run_sim_trial, simulate_trials
+from puma_uncertainty.campaigns.experiment import Experiment, Outcome, Prepared, SimTrials, choice, sim_seed
+from puma_uncertainty.campaigns.simulators import base_parameters, fresh_reset, run_in_process
 from puma_uncertainty.paths import config_file
+from puma_uncertainty.protocols.velocity_profile import GuardedApproach, TrialProtocol, run_trial, simulate_trials
+from puma_uncertainty.suite.processes import read_params_file
 from puma_uncertainty.velocity_profile.impact import ImpactModel
 from puma_uncertainty.velocity_profile.model import ApproachModel
-from puma_uncertainty.velocity_profile.planner import (PlanningProblem, best_constant_velocity, plan_dp,
-                                                       plan_step_by_step)
+from puma_uncertainty.velocity_profile.optimiser import plan_optimised
+from puma_uncertainty.velocity_profile.planner import PlanningProblem, best_constant_velocity, plan_step_by_step
 
-PLANNERS = {"dp": plan_dp, "step_by_step": plan_step_by_step, "constant": best_constant_velocity}
+PLANNERS = {"optimised": plan_optimised, "step_by_step": plan_step_by_step, "constant": best_constant_velocity}
 SIMULATORS = ("core", "pybullet")
 DOWN = (0.0, 0.0, -1.0)   # the approach, base frame: straight down onto the table
+PYBULLET_DISTANCE = 0.10  # [m] home tool0 to the nominal table top of config/puma_sim.yaml
 _PROBLEM_KEYS = ("tau_max", "f_max", "v_max", "a_max", "resolution", "overshoot_sigmas")
 _MODEL_KEYS = ("sigma_w0", "sigma_w", "sigma_c", "sigma_m")
 _IMPACT_KEYS = ("gain", "offset", "noise", "noise_slope")
@@ -39,7 +45,7 @@ def _defaults() -> dict[str, Any]:
     planner = read_params_file(config_file("planner.yaml"), "planner")   # FileNotFoundError says where
     vp = {k.split(".", 1)[1]: v for k, v in planner.items() if k.startswith("velocity_profile.")}
     protocol = TrialProtocol()
-    out: dict[str, Any] = {"planner": "dp", "simulator": "core", "distance": 0.10, "sensed_distance": 0.0}
+    out: dict[str, Any] = {"planner": "optimised", "simulator": "core", "distance": PYBULLET_DISTANCE, "sensed_distance": 0.0}
     out.update({k: float(vp[k]) for k in _PROBLEM_KEYS + _MODEL_KEYS if k in vp})
     out.update({f"impact_{k}": float(vp[f"impact_{k}"]) for k in _IMPACT_KEYS})
     out.update(target_force=float(vp.get("target_force", protocol.target_force)),
@@ -68,6 +74,9 @@ def check(cell: dict[str, Any]) -> None:
             if float(cell[name]) != 0.0:
                 raise ValueError(f"{name}={cell[name]!r}: the pybullet trials draw only sigma_w0 and sigma_m "
                                  f"(the arm starts exactly at home); set it to 0")
+        if float(cell["distance"]) != PYBULLET_DISTANCE:
+            raise ValueError(f"distance={cell['distance']!r}: puma_sim's table top lies {PYBULLET_DISTANCE} m "
+                             f"below home")
     problem(cell)
     protocol(cell)
 
@@ -81,36 +90,35 @@ def prepare(cell: dict[str, Any]) -> Prepared:
 
 def trials(cell: dict[str, Any], prepared: Prepared, seeds: Sequence[np.random.SeedSequence]) -> list[Outcome]:
     """One trial per seed of the planned profile (``core`` or ``pybullet``, module docstring)."""
-    profile = prepared.payload
-    if cell["simulator"] == "core":
-        pb = problem(cell)
-        return [{"success": bool(simulate_trials(pb.model, profile, pb.impact, pb.tau_max, pb.f_max, 1,
-                                                 np.random.default_rng(s))[0].success)} for s in seeds]
-    sim = _simulation(float(cell["sigma_m"]), float(cell["sigma_w0"]))
-    series = protocol(cell)
-    out = []
-    for s in seeds:
-        sim.reset(seed=int_seed(s))       # the table re-drawn from this trial's seed
-        record = run_sim_trial(sim, profile, np.array(DOWN), series, sim.config.admittance)
-        out.append({"success": bool(record.success)})
-    return out
+    if cell["simulator"] == "pybullet":
+        return run_in_process("velocity_profile", SIM_TRIALS, cell, prepared, seeds)
+    pb = problem(cell)
+    return [{"success": bool(simulate_trials(pb.model, prepared.payload, pb.impact, pb.tau_max, pb.f_max, 1,
+                                             np.random.default_rng(s))[0].success)} for s in seeds]
 
 
-_SIMULATIONS: dict[tuple[float, float], Any] = {}
+def _approach() -> tuple[GuardedApproach, float]:
+    """The suite's guarded approach with puma_sim's admittance, and its wrench period [s]."""
+    base = base_parameters()
+    return GuardedApproach(float(base["admittance"])), 1.0 / float(base["publish_rate"])
 
 
-def _simulation(sigma_m: float, sigma_w0: float) -> Any:
-    """The worker process's compliant simulator for these noises (built once: ~0.5 s)."""
-    key = (sigma_m, sigma_w0)
-    if key not in _SIMULATIONS:
-        from puma_uncertainty.sim.simulation import PumaSimulation, SimConfig
-
-        for old in _SIMULATIONS.values():
-            old.close()
-        _SIMULATIONS.clear()
-        _SIMULATIONS[key] = PumaSimulation(SimConfig(compliant=True, sigma_m=sigma_m, sigma_w0=sigma_w0))
-    return _SIMULATIONS[key]
+def sim_parameters(cell: dict[str, Any]) -> dict[str, Any]:
+    """puma_sim's parameters for the cell: compliant, its noises, the guard armed straight down."""
+    approach, _ = _approach()
+    return {"compliant": True, "sigma_m": float(cell["sigma_m"]), "sigma_w0": float(cell["sigma_w0"]),
+            "sigma_w": 0.0, "sigma_w_slope": 0.0, **approach.guard_parameters(protocol(cell), np.array(DOWN))}
 
 
+def sim_trial(sim: Any, cell: dict[str, Any], prepared: Prepared, seed: np.random.SeedSequence) -> Outcome:
+    """One trial of the cell's profile on ``sim`` (either transport), the table drawn from ``seed``."""
+    approach, period = _approach()
+    s = sim_seed(seed)
+    fresh_reset(sim, s)
+    record = run_trial(sim, prepared.payload, np.array(DOWN), protocol(cell), approach, period, seed=s)
+    return {"success": bool(record.success)}
+
+
+SIM_TRIALS = SimTrials(lambda cell: cell["simulator"] == "pybullet", sim_parameters, sim_trial)
 EXPERIMENT = Experiment("velocity_profile", "planned approach profiles: predicted Psi{S} against trials",
-                        _defaults(), check, prepare, trials)
+                        _defaults(), check, prepare, trials, SIM_TRIALS)

@@ -1,0 +1,30 @@
+# Peg-in-hole plans on the pybullet simulator, in process: the trial the ROS path runs
+# (protocols/peg_in_hole.py PegTrial: the plan's directions open loop against puma_sim's fixture)
+# on puma_sim in the worker's process (transport/in_process.py InProcessSim), about 0.4 s a trial.
+#   puma-uncertainty campaign peg_in_hole_pybullet [--ros-check K]
+# The prediction is the 2-D model's (as in peg_in_hole_plans); each trial's start is drawn from its
+# own seed, puma_sim reset with it.
+description: >
+  The optimised plan and the straight baseline on pybullet: the paper's notch at two beliefs and
+  the pocket, start and noise drawn from each trial's seed.
+experiment: peg_in_hole
+seed: 1992
+trials: 200
+chunk: 10
+settings:
+  simulator: pybullet
+grid:
+  geometry: [notch, pocket]
+  sigma_0: [0.05, 0.1]
+  plan: [optimised, straight]
+small:
+  trials: 4
+  chunk: 2
+  settings:
+    simulator: pybullet
+    n_predict: 20000
+    n_samples: 2000
+  grid:
+    geometry: [notch]
+    sigma_0: [0.1]
+    plan: [straight]
