@@ -132,15 +132,19 @@ def test_the_band_is_three_binomial_standard_errors():
 
 
 @pytest.mark.slow
-def test_pybullet_trials_depend_on_their_own_seeds_only():
+@pytest.mark.parametrize("name", ["velocity_profile_pybullet", "peg_in_hole_pybullet"])
+def test_pybullet_trials_depend_on_their_own_seeds_only(name):
     """The worker's simulator is reused across chunks: each reset with a trial's seed re-draws the
-    world from that seed alone, so one chunk or two give the same outcomes."""
+    world from that seed alone, so one chunk or two give the same outcomes, and so does a trial
+    run right after itself (the same seed: the fresh reset restarts the streams)."""
     pytest.importorskip("pybullet")
-    spec = load_spec(SPECS / "velocity_profile_pybullet.yaml", small=True)
+    spec = load_spec(SPECS / f"{name}.yaml", small=True)
     adapter, cell = spec.adapter, spec.cells[0]
+    assert adapter.sim_trials.applies(cell)
     prepared = adapter.prepare(cell)
     assert 0.1 < prepared.predicted["success"] < 0.95
     whole = adapter.trials(cell, prepared, trial_seeds(spec.seed, 0, 4))
+    assert adapter.trials(cell, prepared, trial_seeds(spec.seed, 3, 4)) == whole[3:]
     back = adapter.trials(cell, prepared, trial_seeds(spec.seed, 2, 4))
     front = adapter.trials(cell, prepared, trial_seeds(spec.seed, 0, 2))
     assert whole == front + back
