@@ -262,7 +262,8 @@ def run_trial(sim: Simulator, profile: VelocityProfile, direction: np.ndarray, p
     if math.isnan(contact_t):
         return TrialRecord(False, math.nan, math.nan, 0.0, 0.0, False, **traces)
     s_c = float(np.interp(contact_t, t_nodes, s_nodes))
-    ok = bool(contact_t <= protocol.tau_max and peak <= protocol.f_max)
+    # contacts fall on the reading grid, tau_max often on it too: compared to a stamp's resolution
+    ok = bool(contact_t <= protocol.tau_max + STAMP_EPS and peak <= protocol.f_max)
     return TrialRecord(True, contact_t, s_c, float(profile.velocity_at(s_c)), peak, ok, **traces)
 
 
