@@ -1,38 +1,77 @@
-"""Campaign trials per second on 2 local Dask workers against 1, for the velocity profile and peg-in-hole.
+"""Campaign trials per second on 2 local Dask workers against 1, and against the same trials through ROS,
+for the velocity profile and peg-in-hole.
 
-Both clusters (1 and 2 single-threaded worker processes on 127.0.0.1) are started first and warmed
-up (one untimed campaign imports the modules in every worker); then ``repeats`` rounds, each
-timing the same campaign on 1 worker and on 2 back to back (in alternating order), so a change in
-the machine's load hits both alike.  A campaign's time includes its plans (one task per cell) and
-every trial; the speedup is the median over the rounds of each round's ratio of trials per second.
-Both give the same numbers (the tests check it); here only the time is measured.  On a machine
-that others load, the wall-time speedup falls short of the work's split: ``cpu_speedup`` is the
-busiest worker's CPU time on 1 worker over that on 2 (the speedup on an otherwise idle machine,
-scheduling aside).
+Two kinds of campaign: the fast models (core-level velocity-profile trials, ~1 ms each, and 2-D
+peg-in-hole trials, ~4 ms each) and the pybullet validation (the ROS path's protocols on puma_sim
+in each worker's process: ~0.15 s and ~0.4 s a trial).  Both clusters (1 and 2 single-threaded
+worker processes on 127.0.0.1) are started first and warmed up (one untimed campaign imports the
+modules in every worker and builds its simulators); then ``repeats`` rounds, each timing the same
+campaign on 1 worker and on 2 back to back (in alternating order), so a change in the machine's
+load hits both alike.  A campaign's time includes its plans (one task per cell) and every trial;
+the speedup is the median over the rounds of each round's ratio of trials per second.  On a
+machine that others load, the wall-time speedup falls short of the work's split: ``cpu_speedup``
+is the busiest worker's CPU time on 1 worker over that on 2 (the speedup on an otherwise idle
+machine, scheduling aside).
+
+Through ROS (pybullet campaigns only): every trial of the campaign run again through puma_sim over
+ROS (:func:`~puma_uncertainty.campaigns.ros_check.ros_check`, one node, the trials alone timed: the
+node's start is left out), in the same run; ``over_ros`` is the 2-worker campaign's trials per
+second over that, and ``ros_matched`` the fraction of trials whose outcomes were the same.
 """
 from __future__ import annotations
 
 import time
+from typing import Any
 
 from common import line, spread
 
-from puma_uncertainty.campaigns.runner import connect, run_campaign
-from puma_uncertainty.campaigns.spec import parse_spec
+from puma_uncertainty.campaigns.ros_check import ros_check
+from puma_uncertainty.campaigns.runner import CampaignResult, connect, run_campaign
+from puma_uncertainty.campaigns.spec import CampaignSpec, parse_spec
 
-# core-level velocity-profile trials (~1 ms each) and 2-D peg-in-hole trials (~4 ms each)
 CAMPAIGNS = {
     "vp": {"experiment": "velocity_profile", "seed": 1, "settings": {"sigma_m": 1e-3},
            "grid": {"tau_max": [4.0, 5.0, 6.0], "f_max": [8.0, 12.0], "planner": ["optimised", "constant"]}},
     "peg": {"experiment": "peg_in_hole", "seed": 1, "settings": {"n_predict": 20_000, "n_samples": 2000},
             "grid": {"geometry": ["notch", "pocket"], "plan": ["optimised", "straight"]}},
+    "vp_pybullet": {"experiment": "velocity_profile", "seed": 1,
+                    "settings": {"simulator": "pybullet", "sigma_m": 1e-3, "tau_max": 1.5, "f_max": 14.0,
+                                 "hold_time": 0.1},
+                    "grid": {"planner": ["optimised", "step_by_step"]}},
+    "peg_pybullet": {"experiment": "peg_in_hole", "seed": 1,
+                     "settings": {"simulator": "pybullet", "n_predict": 20_000, "n_samples": 2000},
+                     "grid": {"plan": ["optimised", "straight"]}},
 }
-SIZES = {"vp": (600, 150), "peg": (1000, 125)}     # trials per cell, chunk
-TINY = {"vp": (8, 4), "peg": (4, 2)}
+SIZES = {"vp": (600, 150), "peg": (1000, 125), "vp_pybullet": (40, 5), "peg_pybullet": (16, 2)}  # per cell, chunk
+TINY = {"vp": (8, 4), "peg": (4, 2), "vp_pybullet": (2, 1), "peg_pybullet": (2, 1)}
+ROS_NAMES = {"vp_pybullet": "vp", "peg_pybullet": "peg"}   # the keys of the ROS rows
+
+
+def _paired(spec: CampaignSpec, clients: dict[int, Any], repeats: int
+            ) -> tuple[dict[int, list[float]], dict[int, list[float]], CampaignResult]:
+    """Trials/s and the busiest worker's CPU s per run on 1 and 2 workers, paired rounds; the last result."""
+    rates: dict[int, list[float]] = {1: [], 2: []}
+    busiest: dict[int, list[float]] = {1: [], 2: []}
+    result = None
+    for r in range(repeats):
+        for workers in ((1, 2) if r % 2 == 0 else (2, 1)):
+            client = clients[workers]
+            before = client.run(time.process_time)
+            result = run_campaign(spec, client, progress=False)
+            rates[workers].append(result.trials_per_second)
+            after = client.run(time.process_time)
+            busiest[workers].append(max(after[w] - before[w] for w in after))
+    return rates, busiest, result
 
 
 def run(tiny: bool = False) -> dict[str, float]:
-    repeats = 1 if tiny else 6
+    repeats = 1 if tiny else 2
     out: dict[str, float] = {}
+
+    def put(key: str, value: float, unit: str, note: str = "") -> None:
+        line(key, value, unit, note)
+        out[key] = value
+
     with connect(workers=1) as one, connect(workers=2) as two:
         for name, data in CAMPAIGNS.items():
             trials, chunk = (TINY if tiny else SIZES)[name]
@@ -40,26 +79,25 @@ def run(tiny: bool = False) -> dict[str, float]:
             warm = parse_spec({**data, "trials": 2, "chunk": 1})
             for client in (one, two):
                 run_campaign(warm, client, progress=False)
-            rates: dict[int, list[float]] = {1: [], 2: []}
-            busiest: dict[int, list[float]] = {1: [], 2: []}   # CPU s of the busiest worker per run
-            for r in range(repeats):
-                order = ((1, one), (2, two)) if r % 2 == 0 else ((2, two), (1, one))
-                for workers, client in order:
-                    before = client.run(time.process_time)
-                    rates[workers].append(run_campaign(spec, client, progress=False).trials_per_second)
-                    after = client.run(time.process_time)
-                    busiest[workers].append(max(after[w] - before[w] for w in after))
+            rounds = repeats if name in ROS_NAMES else 3 * repeats
+            rates, busiest, result = _paired(spec, {1: one, 2: two}, rounds)
             (r1, s1), (r2, s2) = spread(rates[1]), spread(rates[2])
             ratio, ratio_spread = spread([b / a for a, b in zip(rates[1], rates[2])])
-            note = f"{len(spec.cells)} cells x {trials} trials, chunks of {chunk}, median of {repeats}"
-            line(f"campaign_{name}_trials_per_s_1_worker", r1, "trials/s", f"+- {s1:.3g}; {note}")
-            line(f"campaign_{name}_trials_per_s_2_workers", r2, "trials/s", f"+- {s2:.3g}")
-            line(f"campaign_{name}_speedup", ratio, "x", f"+- {ratio_spread:.2g}; 2 workers over 1, paired rounds")
+            note = f"{len(spec.cells)} cells x {trials} trials, chunks of {chunk}, median of {rounds}"
+            put(f"campaign_{name}_trials_per_s_1_worker", r1, "trials/s", f"+- {s1:.3g}; {note}")
+            put(f"campaign_{name}_trials_per_s_2_workers", r2, "trials/s", f"+- {s2:.3g}")
+            put(f"campaign_{name}_speedup", ratio, "x", f"+- {ratio_spread:.2g}; 2 workers over 1, paired rounds")
             # the speedup the split of the work allows, whatever else loads the machine
-            cpu_ratio = spread(busiest[1])[0] / spread(busiest[2])[0]
-            line(f"campaign_{name}_cpu_speedup", cpu_ratio, "x", "busiest worker's CPU s, 1 worker over 2")
-            out.update({f"campaign_{name}_trials_per_s_1_worker": r1, f"campaign_{name}_trials_per_s_2_workers": r2,
-                        f"campaign_{name}_speedup": ratio, f"campaign_{name}_cpu_speedup": cpu_ratio})
+            put(f"campaign_{name}_cpu_speedup", spread(busiest[1])[0] / spread(busiest[2])[0], "x",
+                "busiest worker's CPU s, 1 worker over 2")
+            if name in ROS_NAMES:
+                key = f"campaign_{ROS_NAMES[name]}"
+                checked = ros_check(result, trials)
+                put(f"{key}_ros_trials_per_s", checked["trials per second"], "trials/s",
+                    f"the same {checked['checked']} trials through puma_sim over ROS")
+                put(f"{key}_over_ros", r2 / checked["trials per second"], "x", "2 workers over ROS")
+                put(f"{key}_ros_matched", checked["matched"] / checked["checked"], "",
+                    "fraction of trials with the same outcomes through ROS")
     return out
 
 

@@ -29,6 +29,10 @@ GOALS = {
     "suite_s": ("<", 180.0, "puma-uncertainty run, default sizes [s]"),
     "campaign_vp_speedup": (">=", 1.7, "campaign trials/s, 2 Dask workers over 1 (velocity profile)"),
     "campaign_peg_speedup": (">=", 1.7, "campaign trials/s, 2 Dask workers over 1 (peg-in-hole)"),
+    "campaign_vp_pybullet_speedup": (">=", 1.7, "pybullet campaign trials/s, 2 Dask workers over 1 (velocity profile)"),
+    "campaign_peg_pybullet_speedup": (">=", 1.7, "pybullet campaign trials/s, 2 Dask workers over 1 (peg-in-hole)"),
+    "campaign_vp_over_ros": (">=", 4.0, "pybullet campaign trials/s on 2 workers over the same trials through ROS (vp)"),
+    "campaign_peg_over_ros": (">=", 4.0, "pybullet campaign trials/s on 2 workers over the same trials through ROS (peg)"),
     "estimate_read_ratio": ("<", 2.0, "offline estimate / reading and deserializing the bag's two topics"),
     "profile_sweep_shortfall": ("<", 1e-4, "largest Psi{S} a baseline has over the optimiser, 36-scenario sweep"),
 }
