@@ -5,11 +5,12 @@
 # The prediction is the 2-D model's (as in peg_in_hole_plans); each trial's start is drawn from its
 # own seed, puma_sim reset with it.
 description: >
-  The optimised plan and the straight baseline on pybullet: the paper's notch at two beliefs and
-  the pocket, start and noise drawn from each trial's seed.
+  The optimised plan and the straight baseline on pybullet, the notch (the paper's) and the
+  pocket at two beliefs each, 150 trials per plan and setting, start and noise drawn from each
+  trial's seed.
 experiment: peg_in_hole
 seed: 1992
-trials: 200
+trials: 150
 chunk: 10
 settings:
   simulator: pybullet
