@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Experiment", "Outcome", "Prepared", "SimTrials", "choice", "int_seed", "sim_seed"]
+__all__ = ["Experiment", "Outcome", "Prepared", "SimTrials", "choice", "sim_seed"]
 
 Outcome = dict[str, bool]
 
@@ -62,11 +62,6 @@ def choice(cell: Mapping[str, Any], name: str, allowed: Sequence[str]) -> str:
     if value not in allowed:
         raise ValueError(f"{name}={value!r}: expected one of {', '.join(allowed)}")
     return value
-
-
-def int_seed(seed: np.random.SeedSequence) -> int:
-    """A non-negative 31-bit integer from a trial's seed (for APIs that take an int)."""
-    return int(seed.generate_state(1)[0] & 0x7FFFFFFF)
 
 
 def sim_seed(seed: np.random.SeedSequence) -> int:

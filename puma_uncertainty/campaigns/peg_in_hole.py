@@ -33,7 +33,8 @@ from puma_uncertainty.protocols.peg_in_hole import PegTrial
 PLANS = ("optimised", "straight")
 SIMULATORS = ("core", "pybullet")
 _MODEL_KEYS = tuple(f.name for f in fields(PegModel))
-DEFAULTS: dict[str, Any] = {"simulator": "core", "geometry": "notch", "plan": "optimised", "estimator": "ring", "n_samples": 10_000,
+DEFAULTS: dict[str, Any] = {"simulator": "core", "geometry": "notch", "plan": "optimised", "estimator": "ring",
+                            "n_samples": 10_000,
                             "max_steps": 6, "n_grid": 72, "hold_moves": 10, "n_predict": 100_000,
                             "predict_seed": 12345, **{k: getattr(ps.PAPER_MODEL, k) for k in _MODEL_KEYS}}
 

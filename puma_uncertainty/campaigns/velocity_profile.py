@@ -45,7 +45,8 @@ def _defaults() -> dict[str, Any]:
     planner = read_params_file(config_file("planner.yaml"), "planner")   # FileNotFoundError says where
     vp = {k.split(".", 1)[1]: v for k, v in planner.items() if k.startswith("velocity_profile.")}
     protocol = TrialProtocol()
-    out: dict[str, Any] = {"planner": "optimised", "simulator": "core", "distance": PYBULLET_DISTANCE, "sensed_distance": 0.0}
+    out: dict[str, Any] = {"planner": "optimised", "simulator": "core", "distance": PYBULLET_DISTANCE,
+                           "sensed_distance": 0.0}
     out.update({k: float(vp[k]) for k in _PROBLEM_KEYS + _MODEL_KEYS if k in vp})
     out.update({f"impact_{k}": float(vp[f"impact_{k}"]) for k in _IMPACT_KEYS})
     out.update(target_force=float(vp.get("target_force", protocol.target_force)),
