@@ -19,6 +19,8 @@ from typing import Any
 
 import numpy as np
 
+from puma_uncertainty.protocols.simulator import trial_seed
+
 __all__ = ["Experiment", "Outcome", "Prepared", "SimTrials", "choice", "sim_seed"]
 
 Outcome = dict[str, bool]
@@ -67,6 +69,4 @@ def choice(cell: Mapping[str, Any], name: str, allowed: Sequence[str]) -> str:
 def sim_seed(seed: np.random.SeedSequence) -> int:
     """The simulator's seed of a trial seeded ``SeedSequence(campaign seed, spawn_key=(index,))``
     (:func:`.spec.trial_seeds`): :func:`~puma_uncertainty.protocols.simulator.trial_seed` of the two."""
-    from puma_uncertainty.protocols.simulator import trial_seed
-
     return trial_seed(int(seed.entropy), int(seed.spawn_key[-1]))
