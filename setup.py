@@ -37,6 +37,7 @@ setup(
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/config", _files("config")),
+        (f"share/{PACKAGE}/config/campaigns", _files("config/campaigns")),
         (f"share/{PACKAGE}/urdf", _files("urdf")),
         (f"share/{PACKAGE}/launch", _files("launch")),
         (f"lib/{PACKAGE}", [f"scripts/{name}" for name in EXECUTABLES]),
