@@ -21,7 +21,7 @@ from dataclasses import replace
 
 from common import line, spread
 
-from puma_uncertainty.suite.processes import node_params_file, read_params_file
+from puma_uncertainty.paths import node_params_file, read_params_file
 from puma_uncertainty.velocity_profile.impact import ImpactModel
 from puma_uncertainty.velocity_profile.model import ApproachModel
 from puma_uncertainty.velocity_profile.optimiser import plan_optimised

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
+from typing import Any
 
 PACKAGE = "puma_uncertainty"
 
@@ -45,3 +46,27 @@ def urdf_file(name: str = "puma560.urdf") -> Path:
     if not path.is_file():
         raise FileNotFoundError(f"URDF {name!r} not found at {path}")
     return path
+
+
+def node_params_file(name: str) -> Path | None:
+    """The installed parameter file of node ``name`` (share/puma_uncertainty/config/<name>.yaml), None without one."""
+    try:
+        path = share_dir() / "config" / f"{name}.yaml"
+    except FileNotFoundError:
+        return None
+    return path if path.is_file() else None
+
+
+def read_params_file(path: Path | None, node: str) -> dict[str, Any]:
+    """The ``ros__parameters`` of ``node`` in a ROS 2 parameter file (``/**`` too)."""
+    if path is None:
+        return {}
+    import yaml
+
+    data = yaml.safe_load(path.read_text()) or {}
+    params: dict[str, Any] = {}
+    for key in ("/**", node, f"/{node}"):
+        section = data.get(key)
+        if isinstance(section, dict):
+            params.update(section.get("ros__parameters") or {})
+    return params

@@ -16,7 +16,7 @@ import pytest
 pytest.importorskip("pybullet")
 from puma_uncertainty.peg_in_hole import paper_setting as ps  # noqa: E402
 from puma_uncertainty.protocols import peg_in_hole as protocol  # noqa: E402
-from puma_uncertainty.suite.processes import node_params_file, read_params_file  # noqa: E402
+from puma_uncertainty.paths import node_params_file, read_params_file  # noqa: E402
 from puma_uncertainty.suite.steps.peg_in_hole import peg_planning_settings  # noqa: E402
 from puma_uncertainty.transport.in_process import InProcessSim  # noqa: E402
 

@@ -28,7 +28,7 @@ from puma_uncertainty.protocols.simulator import STREAMS, trial_seed  # noqa: E4
 from puma_uncertainty.protocols.velocity_profile import (GuardedApproach, TrialProtocol, impact_profile,  # noqa: E402
                                                          run_trial)
 from puma_uncertainty.suite.calibrate_impact import DISTANCE, ros_session  # noqa: E402
-from puma_uncertainty.suite.processes import node_params_file, read_params_file  # noqa: E402
+from puma_uncertainty.paths import node_params_file, read_params_file  # noqa: E402
 from puma_uncertainty.transport.in_process import InProcessSim  # noqa: E402
 
 SIM = {"compliant": True, "real_time_factor": 0.0, "sigma_w0": 0.002, "sigma_m": 0.002, "seed": 3}

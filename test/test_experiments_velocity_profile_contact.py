@@ -109,7 +109,7 @@ def test_core_trials_start_in_contact_at_the_predicted_rate():
 def test_in_process_free_start_reads_the_free_tool(seed):
     """puma_sim at home, the table 0.1 m below: the baseline is the free tool's weight, no false start."""
     pytest.importorskip("pybullet")
-    from puma_uncertainty.suite.processes import node_params_file, read_params_file
+    from puma_uncertainty.paths import node_params_file, read_params_file
     from puma_uncertainty.transport.in_process import InProcessSim
 
     params = {**read_params_file(node_params_file("puma_sim"), "puma_sim"), "compliant": True, "sigma_m": 0.0,
@@ -131,7 +131,7 @@ def test_in_process_a_table_above_the_start_is_a_start_in_contact():
     """The table drawn 2 mm into the tool (above the start): puma_sim's reset builds it, the wrist reads
     the press at rest, the trial is a start in contact, and the next world is a normal trial."""
     pytest.importorskip("pybullet")
-    from puma_uncertainty.suite.processes import node_params_file, read_params_file
+    from puma_uncertainty.paths import node_params_file, read_params_file
     from puma_uncertainty.transport.in_process import InProcessSim
 
     params = {**read_params_file(node_params_file("puma_sim"), "puma_sim"), "compliant": True, "sigma_m": 0.0,

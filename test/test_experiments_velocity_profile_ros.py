@@ -21,7 +21,7 @@ from scipy import stats
 
 pytest.importorskip("rclpy")
 pytest.importorskip("pybullet")
-from puma_uncertainty.suite.processes import node_params_file, read_params_file  # noqa: E402
+from puma_uncertainty.paths import node_params_file, read_params_file  # noqa: E402
 from puma_uncertainty.ros.parameter_client import set_remote_parameters  # noqa: E402
 from puma_uncertainty.protocols.velocity_profile import TrialProtocol, impact_profile, measure_impacts  # noqa: E402
 from puma_uncertainty.clients.velocity_profile import VelocityProfileClient, run_trials  # noqa: E402

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from puma_uncertainty.suite.processes import node_params_file, read_params_file
+from puma_uncertainty.paths import node_params_file, read_params_file
 from puma_uncertainty.suite.steps.velocity_profile import VP, VelocityProfileStep, one_world
 
 FILE = {VP + "sigma_w0": 0.01, VP + "sigma_w": 0.0}

@@ -20,7 +20,7 @@ from puma_uncertainty.protocols.velocity_profile import (TrialProtocol, measure_
 from puma_uncertainty.sim.simulation import PumaSimulation, SimConfig  # noqa: E402
 from puma_uncertainty.suite.calibrate_impact import (CALIBRATION_SIM, CALIBRATION_SPEEDS, HELD_OUT_SPEEDS,  # noqa: E402
                                                      impact_trials)
-from puma_uncertainty.suite.processes import node_params_file, read_params_file  # noqa: E402
+from puma_uncertainty.paths import node_params_file, read_params_file  # noqa: E402
 from puma_uncertainty.velocity_profile.impact import ImpactModel, calibrate, scatter_ratio  # noqa: E402
 from puma_uncertainty.velocity_profile.model import ApproachModel  # noqa: E402
 from puma_uncertainty.velocity_profile.optimiser import plan_optimised  # noqa: E402

@@ -3,7 +3,7 @@ upper bound against many feasible profiles, limits, degenerate cases, the map, t
 import numpy as np
 import pytest
 
-from puma_uncertainty.suite.processes import node_params_file, read_params_file
+from puma_uncertainty.paths import node_params_file, read_params_file
 from puma_uncertainty.velocity_profile.impact import ImpactModel
 from puma_uncertainty.velocity_profile.model import ApproachModel
 from puma_uncertainty.velocity_profile.optimiser import brake_profiles, plan_optimised, project, upper_bound

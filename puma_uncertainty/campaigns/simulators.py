@@ -32,7 +32,7 @@ def base_parameters() -> dict[str, Any]:
 
 @functools.lru_cache(maxsize=1)
 def _base() -> dict[str, Any]:
-    from puma_uncertainty.suite.processes import node_params_file, read_params_file
+    from puma_uncertainty.paths import node_params_file, read_params_file
 
     return {**read_params_file(node_params_file("puma_sim"), "puma_sim"), **BASE}
 

@@ -26,7 +26,7 @@ from puma_uncertainty.campaigns.experiment import Experiment, Outcome, Prepared,
 from puma_uncertainty.campaigns.simulators import base_parameters, fresh_reset, run_in_process
 from puma_uncertainty.paths import config_file
 from puma_uncertainty.protocols.velocity_profile import GuardedApproach, TrialProtocol, run_trial, simulate_trials
-from puma_uncertainty.suite.processes import read_params_file
+from puma_uncertainty.paths import read_params_file
 from puma_uncertainty.velocity_profile.impact import ImpactModel
 from puma_uncertainty.velocity_profile.model import ApproachModel
 from puma_uncertainty.velocity_profile.optimiser import plan_optimised

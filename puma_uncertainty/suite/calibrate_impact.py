@@ -29,7 +29,8 @@ from typing import Any
 
 from puma_uncertainty.protocols.velocity_profile import (GuardedApproach, TrialProtocol, TrialRecord, free_force,
                                                          measure_impacts, run_trial)
-from puma_uncertainty.suite.processes import NodeProcess, node_params_file, read_params_file
+from puma_uncertainty.paths import node_params_file, read_params_file
+from puma_uncertainty.suite.processes import NodeProcess
 
 __all__ = ["CALIBRATION", "CALIBRATION_SPEEDS", "CALIBRATION_SIM", "HELD_OUT_SPEEDS", "RosSession", "impact_trials",
            "in_process_trials", "ros_session"]

@@ -17,37 +17,14 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from puma_uncertainty.paths import read_params_file
+
 def _param_text(value: Any) -> str:
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, (list, tuple)):
         return "[" + ",".join(_param_text(v) for v in value) + "]"
     return str(value)
-
-
-def node_params_file(name: str) -> Path | None:
-    from puma_uncertainty.paths import share_dir
-
-    try:
-        path = share_dir() / "config" / f"{name}.yaml"
-    except FileNotFoundError:
-        return None
-    return path if path.is_file() else None
-
-
-def read_params_file(path: Path | None, node: str) -> dict[str, Any]:
-    """The ``ros__parameters`` of ``node`` in a ROS 2 parameter file (``/**`` too)."""
-    if path is None:
-        return {}
-    import yaml
-
-    data = yaml.safe_load(path.read_text()) or {}
-    params: dict[str, Any] = {}
-    for key in ("/**", node, f"/{node}"):
-        section = data.get(key)
-        if isinstance(section, dict):
-            params.update(section.get("ros__parameters") or {})
-    return params
 
 
 class NodeProcess:

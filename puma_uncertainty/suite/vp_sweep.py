@@ -19,7 +19,7 @@ from dataclasses import asdict, fields
 from pathlib import Path
 from typing import Any
 
-from puma_uncertainty.suite.processes import node_params_file, read_params_file
+from puma_uncertainty.paths import node_params_file, read_params_file
 from puma_uncertainty.velocity_profile.impact import ImpactModel
 from puma_uncertainty.velocity_profile.sweep import SweepRow, sweep
 

@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from puma_uncertainty.figures.velocity_profile import figure_planned_trials, figure_sweep
-from puma_uncertainty.suite.processes import node_params_file, read_params_file
+from puma_uncertainty.paths import node_params_file, read_params_file
 from puma_uncertainty.suite.vp_sweep import load_table
 from puma_uncertainty.suite.step_api import ClientStep, Context, LatestMessage, StepResult, SuiteError, sim_parameters
 from puma_uncertainty.velocity_profile.success_map import parse_frame_id
