@@ -819,6 +819,7 @@ PEG_START = (-1.2, 1.5)          # peg_in_hole_server's default geometry (notch)
 PEG_GOAL = (0.0, -1.0)           # ... and a point on its goal edge
 # Small planner sizes so that thousands of fuzzed requests stay within CI time.
 FAST_PLANNER = {"peg_in_hole.n_samples": 200, "peg_in_hole.n_grid": 16, "peg_in_hole.max_steps": 3,
+                "peg_in_hole.executed_samples": 200,
                 "velocity_profile.resolution": 0.005, "velocity_profile.map_columns": 20,
                 "velocity_profile.map_rows": 10}
 

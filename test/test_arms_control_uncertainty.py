@@ -151,7 +151,7 @@ def _set_paused(node, paused: bool) -> None:
     node.destroy_client(client)
 
 
-@pytest.mark.parametrize("robot", ["ur5", "panda"])
+@pytest.mark.parametrize("robot", ["ur5", pytest.param("panda", marks=pytest.mark.slow)])  # one arm in CI
 def test_short_control_uncertainty_experiment_recovers_the_sigmas(robot):
     from puma_uncertainty.clients.control import ControlUncertaintyClient
 

@@ -90,9 +90,12 @@ def suite_nodes():
 
     context = rclpy.Context()
     rclpy.init(context=context)
-    nodes = [PumaSim(context=context, parameter_overrides=[Parameter("real_time_factor", value=0.0)]),
+    # real time: at real_time_factor 0 the simulation thread holds the GIL the planner's services need
+    nodes = [PumaSim(context=context, parameter_overrides=[Parameter("real_time_factor", value=1.0)]),
              Planner(context=context, parameter_overrides=[Parameter("peg_in_hole.n_samples", value=400),
-                                                           Parameter("peg_in_hole.n_grid", value=24)]),
+                                                           Parameter("peg_in_hole.n_grid", value=24),
+                                                           Parameter("peg_in_hole.executed_samples", value=200),
+                                                           Parameter("peg_in_hole.max_steps", value=3)]),
              UncertaintyEstimatorNode(context=context)]
     peer = rclpy.create_node("layout_test_peer", context=context)
     executor = MultiThreadedExecutor(num_threads=2, context=context)

@@ -360,7 +360,7 @@ SIM_SETTINGS = {  # name: (sigma_c, sigma_m, quantization, seed)
 
 
 @pytest.mark.parametrize("full", [pytest.param(False, id="ci"), pytest.param(True, id="paper", marks=pytest.mark.slow)])
-@pytest.mark.parametrize("setting", sorted(SIM_SETTINGS))
+@pytest.mark.parametrize("setting", [s if s == "sde" else pytest.param(s, marks=pytest.mark.slow) for s in sorted(SIM_SETTINGS)])
 def test_puma_sim_experiment_recovers_sigmas_and_the_bag_gives_the_same_estimate(ros, tmp_path, setting, full):
     from puma_uncertainty.estimation.offline import estimate_from_bag
 
