@@ -97,12 +97,7 @@ def figure(scene: Scene, model: PegModel, plan: op.Plan, path: str | Path, paper
         if k == 0:
             a.set_ylabel("Psi (eq. 8)")
             a.legend(fontsize=6, loc="upper left")
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def comparison_figure(tables: dict[str, list], path: str | Path, plans: dict[str, op.Plan] | None = None,
@@ -133,6 +128,11 @@ def comparison_figure(tables: dict[str, list], path: str | Path, plans: dict[str
         ax.set_ylabel("P(stuck on the goal)")
         ax.set_title(f"{name}: predicted and measured (2-SE bars)", fontsize=9)
         ax.legend(fontsize=7, loc="lower right")
+    return _save(fig, path)
+
+
+def _save(fig, path: str | Path) -> Path:
+    """Lay ``fig`` out, write it as a PNG at ``path`` (its folder made), close it; the path."""
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
