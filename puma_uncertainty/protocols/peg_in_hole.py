@@ -73,6 +73,7 @@ from puma_uncertainty.peg_in_hole.trials import PegModel, simulate_trials
 from puma_uncertainty.protocols.agreement import agrees, binomial_p_value
 from puma_uncertainty.protocols.simulator import Simulator, trial_seed
 from puma_uncertainty.robot import puma560
+from puma_uncertainty.uncertainty.checks import check_positive_fields
 
 TOOL_DOWN = np.diag([-1.0, 1.0, -1.0])
 """tool0 pointing straight down (base frame), as puma_sim's home."""
@@ -303,10 +304,7 @@ class PegTrial:
     resend: float = 0.25
 
     def __post_init__(self) -> None:
-        for name in ("stuck_window", "stuck_eps", "goal_tol", "lead", "approach_time", "resend"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"{name}={value!r}: must be finite and > 0")
+        check_positive_fields(self, ("stuck_window", "stuck_eps", "goal_tol", "lead", "approach_time", "resend"))
         if not (math.isfinite(self.settle) and self.settle >= 0):
             raise ValueError(f"settle={self.settle!r}: must be finite and >= 0 [s]")
         if self.hold_moves < 0:

@@ -30,6 +30,7 @@ import numpy as np
 from puma_uncertainty.protocols.agreement import agrees, binomial_p_value
 from puma_uncertainty.protocols.simulator import Simulator, trial_seed
 from puma_uncertainty.robot.puma560 import GRAVITY
+from puma_uncertainty.uncertainty.checks import check_positive_fields
 from puma_uncertainty.uncertainty.control import ControlModel
 from puma_uncertainty.velocity_profile.impact import ImpactModel
 from puma_uncertainty.velocity_profile.model import ApproachModel, VelocityProfile
@@ -65,10 +66,7 @@ class TrialProtocol:
     def __post_init__(self) -> None:
         if self.trials < 1:
             raise ValueError(f"trials={self.trials!r}: must be >= 1")
-        for name in ("tau_max", "f_max", "contact_threshold", "hold_time"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"{name}={value!r}: must be finite and > 0")
+        check_positive_fields(self, ("tau_max", "f_max", "contact_threshold", "hold_time"))
         if not (0.0 <= self.target_force < self.f_max):
             raise ValueError(f"target_force={self.target_force!r}: must be in [0, f_max={self.f_max})")
 

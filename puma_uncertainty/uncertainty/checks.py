@@ -61,6 +61,14 @@ def check_points(value: Any, name: str) -> tuple[np.ndarray, bool]:
     return (points.reshape(1), True) if points.ndim == 0 else (points, False)
 
 
+def check_positive_fields(obj: Any, names: tuple[str, ...]) -> None:
+    """ValueError naming the first of ``obj``'s attributes ``names`` that is not finite and > 0."""
+    for name in names:
+        value = getattr(obj, name)
+        if not (math.isfinite(value) and value > 0):
+            raise ValueError(f"{name}={value!r}: must be finite and > 0")
+
+
 def check_rng(rng: Any, name: str = "rng") -> np.random.Generator:
     """``numpy.random.Generator`` (seeded by the caller: reproducibility is the caller's job)."""
     if not isinstance(rng, np.random.Generator):
