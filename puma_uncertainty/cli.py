@@ -53,6 +53,7 @@ def _number(convert: Callable[[str], Any], kind: str, ok: Callable[[Any], bool],
 
 
 _positive_int = _number(int, "an integer", lambda v: v >= 1, "must be at least 1")
+_non_negative_int = _number(int, "an integer", lambda v: v >= 0, "must be at least 0")
 _positive_float = _number(float, "a number", lambda v: 0 < v < math.inf, "must be positive and finite")
 _non_negative_float = _number(float, "a number", lambda v: 0 <= v < math.inf, "must be finite and >= 0")
 _sims = _number(int, "an integer", lambda v: v >= 1, "must be at least 1", prefix="the number of simulators ")
@@ -95,6 +96,14 @@ def _add_suite_options(parser: argparse.ArgumentParser) -> None:
                        help=f"peg-in-hole 2-D trials (core level, fast) per plan (default {D['peg_in_hole_trials']})")
     sizes.add_argument("--peg-in-hole-sim-trials", type=int,
                        help=f"peg-in-hole trials in puma_sim (default {D['peg_in_hole_sim_trials']}; 0: none)")
+    sizes.add_argument("--velocity-profile-in-process-trials", type=_non_negative_int,
+                       help=f"trials per velocity-profile planner in process (pybullet on Dask workers; default "
+                       f"{D['velocity_profile_in_process_trials']}; 0: none)")
+    sizes.add_argument("--peg-in-hole-in-process-trials", type=_non_negative_int,
+                       help=f"trials per peg-in-hole plan in process (pybullet on Dask workers; default "
+                       f"{D['peg_in_hole_in_process_trials']}; 0: none)")
+    sizes.add_argument("--workers", type=_positive_int,
+                       help=f"local Dask worker processes for the in-process trials (default {D['workers']})")
     sizes.add_argument("--peg-in-hole-samples", type=_positive_int,
                        help=f"Monte-Carlo points of eq. 13 (default {D['peg_in_hole_samples']})")
     parser.add_argument("--real-time-factor", type=_non_negative_float, default=None,
@@ -164,7 +173,8 @@ def _suite_options(args: argparse.Namespace) -> dict[str, Any]:
     if args.small:
         options.update(SMALL_OPTIONS)
     for key in ("directions", "places", "runs", "line_length_m", "velocity_profile_trials",
-                "peg_in_hole_trials", "peg_in_hole_samples", "peg_in_hole_sim_trials", "real_time_factor"):
+                "peg_in_hole_trials", "peg_in_hole_samples", "peg_in_hole_sim_trials", "real_time_factor",
+                "velocity_profile_in_process_trials", "peg_in_hole_in_process_trials", "workers"):
         value = getattr(args, key)
         if value is not None:
             options[key] = value

@@ -3,8 +3,9 @@
 A cell takes a geometry of :mod:`puma_uncertainty.peg_in_hole.paper_setting` (``notch``: the
 paper's, ``pocket``: ours), a belief and motion model (:class:`~.trials.PegModel`: ``sigma_0``,
 ``sigma_m``, ``v``, ``dt``, ``mu``; defaults the paper's) and a ``plan``: ``optimised``
-(``optimiser.plan_path``, the paper's per-step criterion) or ``straight`` (the baseline, straight at
-the goal's midpoint).  The prediction is the plan's Monte Carlo success over the model
+(``optimiser.plan_path``, the paper's per-step criterion, eq. 8), ``executed`` (the executed-optimal
+plan searched from it, ``executed.plan_executed`` with ``executed_samples`` and ``plan_seed``, as
+the planner node serves it by default) or ``straight`` (the baseline, straight at the goal's midpoint).  The prediction is the plan's Monte Carlo success over the model
 (``optimiser.predict_plan_success`` with ``n_predict`` samples and its own fixed seed, so its
 standard error, reported in ``info``, stays well below a campaign's).  Trials (``simulator``):
 ``core``, one ``trials.simulate_trials`` run with its own seed, or ``pybullet``: the trial the
@@ -28,14 +29,15 @@ from puma_uncertainty.peg_in_hole import optimiser as op
 from puma_uncertainty.peg_in_hole import paper_setting as ps
 from puma_uncertainty.peg_in_hole.success import ESTIMATORS
 from puma_uncertainty.peg_in_hole.trials import PegModel, simulate_trials
-from puma_uncertainty.protocols.peg_in_hole import PegTrial
+from puma_uncertainty.protocols.peg_in_hole import PegTrial, plans
 
-PLANS = ("optimised", "straight")
+PLANS = ("optimised", "executed", "straight")
 SIMULATORS = ("core", "pybullet")
 _MODEL_KEYS = tuple(f.name for f in fields(PegModel))
 DEFAULTS: dict[str, Any] = {"simulator": "core", "geometry": "notch", "plan": "optimised", "estimator": "ring",
                             "n_samples": 10_000,
                             "max_steps": 6, "n_grid": 72, "hold_moves": 10, "n_predict": 100_000,
+                            "executed_samples": 2000, "plan_seed": 0,
                             "predict_seed": 12345, **{k: getattr(ps.PAPER_MODEL, k) for k in _MODEL_KEYS}}
 
 
@@ -49,11 +51,12 @@ def check(cell: dict[str, Any]) -> None:
     choice(cell, "estimator", ESTIMATORS)
     ps.config(str(cell["geometry"]))
     model(cell)
-    for name in ("n_samples", "max_steps", "n_grid", "n_predict"):
+    for name in ("n_samples", "max_steps", "n_grid", "n_predict", "executed_samples"):
         if not (isinstance(cell[name], int) and cell[name] >= 1):
             raise ValueError(f"{name}={cell[name]!r}: must be an integer >= 1")
-    if not (isinstance(cell["hold_moves"], int) and cell["hold_moves"] >= 0):
-        raise ValueError(f"hold_moves={cell['hold_moves']!r}: must be an integer >= 0")
+    for name in ("hold_moves", "plan_seed"):
+        if not (isinstance(cell[name], int) and cell[name] >= 0):
+            raise ValueError(f"{name}={cell[name]!r}: must be an integer >= 0")
     if pybullet:
         _trial(cell).plane.fixture_polygon(ps.scene(str(cell["geometry"])))   # one polygon, not vanishing
 
@@ -63,8 +66,12 @@ def prepare(cell: dict[str, Any]) -> Prepared:
     scene, m = ps.scene(cell["geometry"]), model(cell)
     if cell["plan"] == "optimised":
         plan = op.plan_path(scene, m, scene.start, estimator=cell["estimator"], n_samples=cell["n_samples"],
-                            max_steps=cell["max_steps"], n_grid=cell["n_grid"])
+                            max_steps=cell["max_steps"], n_grid=cell["n_grid"], seed=cell["plan_seed"])
         directions = plan.directions
+    elif cell["plan"] == "executed":
+        directions = plans(scene, m, scene.start, estimator=cell["estimator"], n_samples=cell["n_samples"],
+                           plan_seed=cell["plan_seed"], max_steps=cell["max_steps"], n_grid=cell["n_grid"],
+                           executed_samples=cell["executed_samples"])[1].directions
     else:
         directions = op.straight_directions(scene, scene.start)
     pred = op.predict_plan_success(scene, m, directions, n=cell["n_predict"], seed=cell["predict_seed"],

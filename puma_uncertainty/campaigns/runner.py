@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
@@ -117,30 +117,38 @@ def connect(scheduler: str | None = None, workers: int = 1, connect_timeout: flo
 
 def run_campaign(spec: CampaignSpec, client: Any = None, *, workers: int = 1, scheduler: str | None = None,
                  progress: bool = True, stall_timeout: float = STALL_TIMEOUT,
-                 on_chunk: Callable[[int, int], None] | None = None) -> CampaignResult:
+                 on_chunk: Callable[[int, int], None] | None = None,
+                 plans: Sequence[Prepared] | None = None) -> CampaignResult:
     """Run every trial of ``spec`` on ``client`` (else on one from :func:`connect`, closed at the end).
 
     ``on_chunk(done, total)`` is called after each finished chunk with the trials done so far.
+    ``plans``: one :class:`Prepared` per cell, planned elsewhere (e.g. by the planner node, so
+    that the trials run exactly the plans it served), instead of the experiment's ``prepare``.
     """
+    if plans is not None and len(plans) != len(spec.cells):
+        raise SpecError(f"plans: {len(plans)} given for {len(spec.cells)} cells")
     if client is not None:
-        return _run(spec, client, progress, stall_timeout, on_chunk)
+        return _run(spec, client, progress, stall_timeout, on_chunk, plans)
     with connect(scheduler, workers) as own:
-        return _run(spec, own, progress, stall_timeout, on_chunk)
+        return _run(spec, own, progress, stall_timeout, on_chunk, plans)
 
 
 def _run(spec: CampaignSpec, client: Any, progress: bool, stall_timeout: float,
-         on_chunk: Callable[[int, int], None] | None) -> CampaignResult:
+         on_chunk: Callable[[int, int], None] | None, given: Sequence[Prepared] | None) -> CampaignResult:
     from distributed import wait
     from tqdm import tqdm
 
     start = time.perf_counter()
     n_workers = len(client.scheduler_info().get("workers", {}))
-    plans = [client.submit(_prepare, spec.experiment, cell, pure=False) for cell in spec.cells]
+    if given is None:
+        plans = [client.submit(_prepare, spec.experiment, cell, pure=False) for cell in spec.cells]
+    else:   # sent to the workers once, not with every chunk
+        plans = client.scatter(list(given), broadcast=True, hash=False)
     pending = {}
     for c, (cell, plan) in enumerate(zip(spec.cells, plans)):
         for a, b in spec.chunks():
             pending[client.submit(_run_chunk, spec.experiment, cell, plan, spec.seed, a, b, pure=False)] = c
-    tasks = len(plans) + len(pending)
+    tasks = (len(plans) if given is None else 0) + len(pending)
     per_cell: list[dict[int, list[dict[str, bool]]]] = [{} for _ in spec.cells]
     done = 0
     bar = tqdm(total=spec.total_trials, unit="trial", desc=spec.experiment, disable=not progress, file=sys.stderr)

@@ -34,6 +34,7 @@ A step is any object with ``name``, ``nodes`` (the nodes it needs), ``node_param
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import platform
@@ -77,9 +78,10 @@ ANNOUNCED_TOPICS = {
 # The paper's sizes for the control experiment (16 directions x 3 places x 15 runs = 720 lines); the
 # trials that run on puma_sim (as fast as it can: a fraction of a second each) number 30 per
 # velocity-profile planner and 30 peg-in-hole trials, enough for the binomial 3-sigma comparison
-# with the prediction.  The peg-in-hole 2-D trials (core level, vectorised) number 10^4 per plan
-# (their predictions from 20 x as many model samples): the executed-optimal plan's lead over eq. 8's
-# is then some 25 standard errors.
+# with the prediction; the same plans run 1,000 times more in process (pybullet on Dask workers, the
+# same trial protocols), so that a measured rate is within ~0.03 of its prediction at 2 sigma.  The
+# peg-in-hole 2-D trials (core level, vectorised) number 10^4 per plan (their predictions from 20 x
+# as many model samples): the executed-optimal plan's lead over eq. 8's is then some 25 standard errors.
 DEFAULT_OPTIONS: dict[str, Any] = {
     "seed": 1992,
     "directions": 16,
@@ -90,6 +92,10 @@ DEFAULT_OPTIONS: dict[str, Any] = {
     "peg_in_hole_trials": 10_000,  # 2-D trials per plan (core level, vectorised: seconds)
     "peg_in_hole_samples": 200,
     "peg_in_hole_sim_trials": 30,  # on puma_sim
+    # the plans run again in process (pybullet, the ROS path's protocols) on Dask workers
+    "velocity_profile_in_process_trials": 1000,  # per planner
+    "peg_in_hole_in_process_trials": 1000,  # per open-loop plan
+    "workers": min(2, os.cpu_count() or 1),  # local Dask worker processes for them
     "real_time_factor": 0.0,  # as fast as possible
     "sims": 1,  # simulators the control experiment's stars are spread over (sim_0 ... sim_{N-1})
     "storage": "mcap",
@@ -98,6 +104,7 @@ DEFAULT_OPTIONS: dict[str, Any] = {
 SMALL_OPTIONS: dict[str, Any] = {
     "directions": 8, "places": 1, "runs": 2, "velocity_profile_trials": 4,
     "peg_in_hole_trials": 10, "peg_in_hole_samples": 50, "peg_in_hole_sim_trials": 2,
+    "velocity_profile_in_process_trials": 4, "peg_in_hole_in_process_trials": 2,
 }
 
 
@@ -460,6 +467,20 @@ class Suite:
 
     # -- steps ---------------------------------------------------------------------------------
     def _run_steps(self) -> None:
+        with contextlib.ExitStack() as stack:
+            clients: list[Any] = []
+
+            def campaigns() -> Any:
+                if not clients:
+                    from puma_uncertainty.campaigns.runner import connect
+
+                    self.log(f"starting {self.config.options['workers']} Dask worker(s) on 127.0.0.1")
+                    clients.append(stack.enter_context(connect(workers=int(self.config.options["workers"]))))
+                return clients[0]
+
+            self._run_steps_with(campaigns)
+
+    def _run_steps_with(self, campaigns: Callable[[], Any]) -> None:
         context, node, executor, _ = self._ros
         done: dict[str, dict[str, Any]] = {}
         for step in self.config.steps:
@@ -468,7 +489,7 @@ class Suite:
             ctx = Context(out_dir=self.work, options=dict(self.config.options), progress=progress,
                           log=lambda text, n=step.name: self.log(f"[{n}] {text}"), results=done,
                           ros_context=context, node=node, executor=executor, wait_recorded=self._wait_recorded,
-                          recorded=self._recorded,
+                          recorded=self._recorded, campaigns=campaigns,
                           node_parameters={n: dict(i.get("parameters") or {}) for n, i in self.data["nodes"].items()})
             self._pace(step, node)
             self.log(f"step {step.name} starts", echo=not self.config.progress)

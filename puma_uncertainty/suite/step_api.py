@@ -85,6 +85,9 @@ class Context:
     nothing records)"""
     recorded: Callable[[], Mapping[str, int]] = dict
     """the run's recorder's latest per-topic counts ({} when nothing records)"""
+    campaigns: Callable[[], Any] = lambda: _no_campaigns()
+    """the run's Dask client for in-process trial campaigns (a local cluster of the run's
+    ``workers`` processes on 127.0.0.1, started at the first call, closed after the last step)"""
 
     @property
     def figures_dir(self) -> Path:
@@ -104,6 +107,10 @@ class Context:
     @property
     def seed(self) -> int:
         return int(self.options["seed"])
+
+
+def _no_campaigns() -> Any:
+    raise SuiteError("this context has no Dask client for in-process trials")
 
 
 class Step(Protocol):

@@ -3,10 +3,15 @@ policy side by side, predicted and measured, and the plan the planner node serve
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Mapping
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
+import numpy as np
+
+from puma_uncertainty.campaigns.experiment import Prepared
+from puma_uncertainty.suite.in_process import plans_campaign, result_rows, run_plans, world_differences
 from puma_uncertainty.suite.step_api import ClientStep, Context, StepResult, sim_parameters
 
 # closed-loop trials per run (prediction and measurement): the policy re-plans every move of every
@@ -24,7 +29,10 @@ class PegInHoleStep(ClientStep):
     sensor) and heading straight to the goal; then the plan from ``/planner/plan_peg_in_hole``
     (the one the node serves, ``peg_in_hole.planner``) is executed in puma_sim (compliant mode,
     fixture = the plan's obstacle) by :func:`~puma_uncertainty.clients.peg_in_hole.run_trials`
-    against its prediction.
+    against its prediction.  Meanwhile the open-loop plans (eq. 8, executed-optimal, straight) run
+    ``peg_in_hole_in_process_trials`` trials each on pybullet on the run's Dask workers
+    (:mod:`puma_uncertainty.suite.in_process`: puma_sim's trial protocol in process, each trial's
+    start and noise from its own seed) against their 2-D predictions.
     """
 
     name = "peg-in-hole"
@@ -54,9 +62,18 @@ class PegInHoleStep(ClientStep):
             context.progress.advance(2)
             served = comparison.served
             context.progress.note(predicted=served.predicted, measured_2d=served.measured)
+            spec, no_in_process = self._in_process_spec(context, planning)
+            if spec is not None:   # while puma_sim's trials through ROS go on
+                context.progress.total(2 + sim_trials + spec.total_trials)
+                campaign = run_plans(context, spec, [_prepared(comparison.row(_ROW_OF[plan]))
+                                                     for plan in spec.grid["plan"]])
             sim = None if running is None else running.result()
         context.progress.advance(sim_trials)
         rows = [_row(r, _LABELS[r.planner]) for r in comparison.rows]
+        if spec is not None:
+            names = [f"{_LABELS[_ROW_OF[plan]]}, pybullet in process" for plan in spec.grid["plan"]]
+            rows += [_in_process_row(r, comparison.row(_ROW_OF[plan]).predicted_se)
+                     for r, plan in zip(result_rows(campaign, names), spec.grid["plan"])]
         sim_row = None
         if sim is not None:
             from puma_uncertainty.peg_in_hole.comparison import Row
@@ -71,8 +88,27 @@ class PegInHoleStep(ClientStep):
             {**comparison.as_dict(), "sim": None if sim is None else sim.as_dict()}, indent=1, default=float))
         figures = self._figures(context, comparison, sim_row, samples)
         details = _details(self.geometry, comparison, planning, samples, model, sim)
+        details["in-process trials"] = no_in_process or (
+            "the 2-D plans' directions open loop on pybullet (the puma_sim trial protocol) on the run's Dask workers")
         return StepResult(results={"side_by_side": rows, "details": details}, figures=figures,
                           headline=_headline(comparison, sim))
+
+    def _in_process_spec(self, context: Context, planning: Mapping[str, Any]) -> tuple[Any, str | None]:
+        """The campaign of the open-loop plans' pybullet trials in process (None and why not)."""
+        n = int(context.options.get("peg_in_hole_in_process_trials", 0))
+        if n <= 0:
+            return None, "not asked for (--peg-in-hole-in-process-trials 0)"
+        settings = {"simulator": "pybullet", "geometry": self.geometry, "estimator": planning["estimator"],
+                    "n_samples": planning["n_samples"], "n_grid": planning["n_grid"],
+                    "max_steps": planning["max_steps"], "executed_samples": planning["executed_samples"],
+                    "plan_seed": planning["plan_seed"]}
+        spec = plans_campaign("peg_in_hole", context.seed, n, settings, "plan", tuple(_ROW_OF))
+        differences = world_differences(context.node_parameters.get("puma_sim", {}), spec, trial_sets_cell=True)
+        if differences:
+            reason = f"puma_sim was started in another world than the workers' simulators: {differences}"
+            context.log(f"peg-in-hole: no in-process trials: {reason}")
+            return None, reason
+        return spec, None
 
     def _figures(self, context: Context, comparison: Any, sim_row: Any, samples: int) -> dict[str, str]:
         figures = {}
@@ -125,6 +161,24 @@ def _headline(comparison: Any, sim: Any) -> str:
             + ("" if sim is None else f", puma_sim {sim.successes}/{sim.trials} (pred. {sim.predicted:.2f})"))
 
 
+_ROW_OF = {"optimised": "eq8", "executed": "executed", "straight": "straight"}
+"""the campaign's open-loop plans and the comparison's rows that hold them"""
+
+
+def _prepared(row: Any) -> Prepared:
+    return Prepared({"success": row.predicted}, {"predicted_se": row.predicted_se},
+                    np.asarray(row.directions, dtype=float))
+
+
+def _in_process_row(row: Mapping[str, Any], predicted_se: float) -> dict[str, Any]:
+    """A side-by-side row of a plan's in-process trials (:func:`.in_process.result_rows`'s row)."""
+    return {"name": row["name"], "trials": row["trials"], "successes": row["successes"],
+            "predicted": row["predicted"], "predicted_se": predicted_se, "measured": row["measured"],
+            "measured_se": math.sqrt(row["measured"] * (1 - row["measured"]) / row["trials"]),
+            "z": (row["measured"] - row["predicted"]) / row["standard_error"] if row["standard_error"] > 0 else 0.0,
+            "binomial_p": row["binomial_p_value"], "agrees": row["agrees_3_sigma"]}
+
+
 _LABELS = {"eq8": "eq. 8 plan (paper)", "executed": "executed-optimal plan", "closed loop": "closed loop",
            "closed loop, sensor": "closed loop, position sensor", "straight": "straight to the goal"}
 
@@ -172,8 +226,6 @@ def peg_planning_settings(planner: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def _largest_difference(a: Any, b: Any) -> float:
-    import numpy as np
-
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     if a.shape != b.shape:
         return float("inf")

@@ -1,17 +1,19 @@
 """The velocity-profile step: each planner's profile executed on puma_sim against the uncertain table."""
 from __future__ import annotations
 
-import contextlib
 import json
 import time
-from dataclasses import asdict
 from collections.abc import Mapping
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import asdict
 from typing import Any
 
 import numpy as np
 
+from puma_uncertainty.campaigns.experiment import Prepared
 from puma_uncertainty.figures.velocity_profile import figure_planned_trials, figure_sweep
 from puma_uncertainty.paths import node_params_file, read_params_file
+from puma_uncertainty.suite.in_process import matched, plans_campaign, result_rows, run_plans, world_differences
 from puma_uncertainty.suite.vp_sweep import load_table
 from puma_uncertainty.suite.step_api import ClientStep, Context, LatestMessage, StepResult, SuiteError, sim_parameters
 from puma_uncertainty.velocity_profile.success_map import parse_frame_id
@@ -22,6 +24,10 @@ def _planner_file_parameters() -> dict[str, Any]:
 
 
 VP = "velocity_profile."
+SETTING = {VP + "tau_max": 2.0, VP + "f_max": 14.0}
+"""The run's limits [s], [N] over config/planner.yaml's (6 s, 20 N, where every planner predicts
+over 0.999 and nothing could disagree): Psi{S} 0.75 optimised, 0.74 step by step, 0.00 at the best
+constant speed (with the estimate's sigma_c, sigma_m at seed 1992)."""
 WORLD = ("sigma_w0", "sigma_w")
 """the environment's uncertainty, one parameter of each node: puma_sim's ``<key>`` draws the table,
 the planner's ``velocity_profile.<key>`` is what it plans against"""
@@ -61,25 +67,28 @@ def one_world(file_values: Mapping[str, Any], planner: Mapping[str, Any],
 class VelocityProfileStep(ClientStep):
     """Velocity profiles: each planner's profile executed on puma_sim against the uncertain table.
 
-    Per planner (``velocity_profile.method`` of the planner node: ``optimised``, the search over
-    brake and Lagrangian profiles, and ``step_by_step``, the paper's per-step choice): set the method, plan through
-    ``/planner/plan_velocity_profile`` (its latched ``~/success_probability`` is the predicted
-    Psi{S}, ``~/success_map`` the map of Fig. 6), then run the trials with
-    :class:`~puma_uncertainty.clients.velocity_profile.VelocityProfileClient` (the sim
+    The setting (:data:`SETTING`, over config/planner.yaml) is one where the planners differ: the
+    optimiser (``velocity_profile.method`` ``optimised``, the search over brake and Lagrangian
+    profiles) and the paper's ``step_by_step`` predict Psi{S} 0.75 and 0.74, the best constant
+    speed 0.00 (it cannot both arrive within tau_max and stay under f_max).  The two methods plan
+    through ``/planner/plan_velocity_profile`` (its latched ``~/success_probability`` is the
+    predicted Psi{S}, ``~/success_map`` the map of Fig. 6); the constant speed is planned in the
+    core on the planner's problem (``ros.velocity_profile_server.planning_problem`` with the
+    estimate's sigma_c, sigma_m).  Every plan then runs ``velocity_profile_trials`` trials through
+    ROS (:class:`~puma_uncertainty.clients.velocity_profile.VelocityProfileClient`; puma_sim
     re-draws the table at each reset from sigma_w0, the planner's environment model: one world,
-    :func:`one_world`).  Then the best constant speed, planned in the core on the planner's
-    problem (``ros.velocity_profile_server.planning_problem`` with the estimate's sigma_c,
-    sigma_m), its trials on puma_sim in process with the node's parameters (the same simulator
-    and trial protocol, the node's outcomes for a seed: ~0.3 s a trial instead of ~1 s through
-    ROS, so the run's wall time stays where it was), seeded ``trial_seed(seed, i)``.  Each row holds the trials that started in contact
-    beside the predicted P(s_c <= 0).  The sweep of 36 scenarios is shown from its cached table
-    (``suite.vp_sweep``: 100 s to compute, not part of the run).
+    :func:`one_world`) and, at the same time, ``velocity_profile_in_process_trials`` more on the
+    run's Dask workers (:mod:`puma_uncertainty.suite.in_process`: the same protocol on puma_sim in
+    process), trial i seeded ``trial_seed(seed, i)`` on both, so the first trials are the same
+    trials and each ROS row says how many outcomes the in-process trials repeated.  Each row holds
+    the trials that started in contact beside the predicted P(s_c <= 0).  The sweep of 36
+    scenarios is shown from its cached table (``suite.vp_sweep``: 100 s to compute, not part of the run).
     """
 
     name = "velocity-profile"
     nodes = ("puma_sim", "uncertainty_estimator", "planner")
     compared = ("optimised", "step_by_step", "constant")
-    """the planner node's two methods, then the best constant speed (planned in the core, run in process)"""
+    """the planner node's two methods, then the best constant speed (planned in the core)"""
 
     def node_parameters(self, options: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
         planner = _planner_file_parameters()
@@ -88,7 +97,7 @@ class VelocityProfileStep(ClientStep):
         for key in WORLD:
             if VP + key in planner:
                 sim[key] = float(planner[VP + key])
-        return {"puma_sim": sim}
+        return {"puma_sim": sim, "planner": dict(SETTING)}
 
     @staticmethod
     def home_start(context: Context, client: Any, timeout: float = 30.0) -> Any:
@@ -122,17 +131,10 @@ class VelocityProfileStep(ClientStep):
         return out
 
     def run(self, context: Context) -> StepResult:
-        from sensor_msgs.msg import Image
-        from std_msgs.msg import Float64
-
         from puma_uncertainty.clients.velocity_profile import VelocityProfileClient
-        from puma_uncertainty.protocols.simulator import trial_seed
-        from puma_uncertainty.protocols.velocity_profile import TrialProtocol, summarize
-        from puma_uncertainty.suite.calibrate_impact import in_process_trials
+        from puma_uncertainty.protocols.velocity_profile import TrialProtocol
         from puma_uncertainty.ros.parameter_client import set_remote_parameters
-        from puma_uncertainty.ros.qos import LATCHED
-        from puma_uncertainty.ros.velocity_profile_server import PARAMS, planning_problem
-        from puma_uncertainty.velocity_profile.planner import best_constant_velocity
+        from puma_uncertainty.ros.velocity_profile_server import PARAMS
 
         planner = dict(context.node_parameters.get("planner", {}))
         sim = dict(context.node_parameters.get("puma_sim", {}))
@@ -150,12 +152,52 @@ class VelocityProfileStep(ClientStep):
         protocol = TrialProtocol(trials=trials, tau_max=float(planner[VP + "tau_max"]),
                                  f_max=float(planner[VP + "f_max"]), target_force=float(planner[VP + "target_force"]),
                                  seed=context.seed)
-        context.progress.total(trials * len(self.compared))
+        client = VelocityProfileClient(context.node, protocol, float(sim.get("admittance", 1e-3)))
+        try:
+            planned, goal, contact = self._plan(context, client, planner, sim)
+            spec, reason = self._in_process_spec(context, protocol, sim)
+            context.progress.total(len(planned) * (trials + (spec.trials if spec is not None else 0)))
+            if spec is not None:
+                context.campaigns()   # started here: a Dask client is closed in the thread that opened it
+            with ThreadPoolExecutor(max_workers=1) as pool:
+                # the Dask workers run the plans' trials in process while puma_sim runs them through ROS
+                running = None if spec is None else pool.submit(
+                    run_plans, context, spec, [Prepared({"success": p}, {}, profile)
+                                               for profile, _, p, _ in planned.values()])
+                series, timing = self._ros_trials(context, client, planned, trials)
+                campaign = None if running is None else running.result()
+        finally:
+            client.close()   # the guard disarmed, the sim running again
+        rows = []
+        for c, (method, (records, summary)) in enumerate(series.items()):
+            row = {"name": method, "transport": "ROS", "predicted": summary.predicted, "trials": summary.trials,
+                   "successes": summary.successes, "measured": summary.rate, "binomial_p_value": summary.p_value,
+                   "agrees_3_sigma": summary.agrees, "start_in_contact": summary.start_in_contact,
+                   "predicted_start_in_contact": contact}
+            if campaign is not None:
+                row["same_outcome_in_process"] = matched(campaign, c, [r.success for r in records])
+            rows.append(row)
+        if campaign is not None:
+            rows += [{**r, "transport": "in process"} for r in
+                     result_rows(campaign, [f"{m}, in process" for m in planned])]
+            timing["in process: trials per second"] = campaign.trials_per_second
+        return self._results(context, protocol, planned, series, rows, timing, goal, sim, planner, reason)
+
+    def _plan(self, context: Context, client: Any, planner: Mapping[str, Any], sim: Mapping[str, Any]
+              ) -> tuple[dict[str, tuple[Any, Any, float, Any]], np.ndarray, float]:
+        """Each compared planner's (profile, direction, predicted Psi{S}, success map or None) from
+        home, the goal, and the predicted P(s_c <= 0)."""
+        from sensor_msgs.msg import Image
+        from std_msgs.msg import Float64
+
+        from puma_uncertainty.ros.parameter_client import set_remote_parameters
+        from puma_uncertainty.ros.qos import LATCHED
+        from puma_uncertainty.ros.velocity_profile_server import planning_problem
+        from puma_uncertainty.velocity_profile.planner import best_constant_velocity
+
         psi = LatestMessage(context.node, Float64, "/planner/success_probability", LATCHED)
         maps = LatestMessage(context.node, Image, "/planner/success_map", LATCHED)
-        client = VelocityProfileClient(context.node, protocol, float(sim.get("admittance", 1e-3)))
-        rows, series, timing = [], {}, {}
-        stack = contextlib.ExitStack()
+        planned = {}
         try:
             # plan from home (where every trial starts after its reset), not where the last step left the arm
             start = self.home_start(context, client)
@@ -164,54 +206,80 @@ class VelocityProfileStep(ClientStep):
             goal = np.array([p.x, p.y, float(sim.get("table_height", p.z - 0.1))])
             # the planner's problem in the core, for the constant-speed baseline and Psi{C0}
             problem = planning_problem(planner, float(p.z - goal[2]), *self.robot_sigmas(context, planner))
-            for method in self.compared:
-                if method == "constant":
-                    plan = best_constant_velocity(problem)
-                    profile, predicted, smap = plan.profile, plan.success, None
-                    trial, seeded = stack.enter_context(in_process_trials(sim, protocol)), True
-                else:
-                    set_remote_parameters(context.node, "/planner", {VP + "method": method})
-                    seen_psi, seen_map = psi.count, maps.count
-                    profile, direction = client.plan(goal, start)
-                    predicted = float(psi.wait_newer(seen_psi, 30.0).data)
-                    smap = success_map_image(maps.wait_newer(seen_map, 30.0))
-                    trial, seeded = client.trial, False
-                records, began = [], time.monotonic()
-                for i in range(trials):
-                    # the node's trials continue puma_sim's streams; the in-process ones are seeded
-                    records.append(trial(profile, direction, trial_seed(context.seed, i) if seeded else None))
-                    context.progress.advance()
-                    done = sum(r.success for r in records)
-                    context.progress.note(planner=method, success=f"{done}/{len(records)}", predicted=predicted)
-                timing[f"{method}: wall per trial [s]"] = (time.monotonic() - began) / trials
-                summary = summarize(records, predicted)
-                rows.append({"name": method, "predicted": predicted, "trials": summary.trials,
-                             "successes": summary.successes, "measured": summary.rate,
-                             "binomial_p_value": summary.p_value, "agrees_3_sigma": summary.agrees,
-                             "start_in_contact": summary.start_in_contact,
-                             "predicted_start_in_contact": float(problem.contact.cdf(0.0))})
-                series[method] = (profile, records, smap, predicted)
+            for method in self.compared[:-1]:
+                set_remote_parameters(context.node, "/planner", {VP + "method": method})
+                seen_psi, seen_map = psi.count, maps.count
+                profile, direction = client.plan(goal, start)
+                planned[method] = (profile, direction, float(psi.wait_newer(seen_psi, 30.0).data),
+                                   success_map_image(maps.wait_newer(seen_map, 30.0)))
+            plan = best_constant_velocity(problem)
+            planned["constant"] = (plan.profile, direction, float(plan.success), None)
         finally:
-            stack.close()
-            client.close()   # the guard disarmed, the sim running again
             psi.close()
             maps.close()
+        return planned, goal, float(problem.contact.cdf(0.0))
+
+    def _in_process_spec(self, context: Context, protocol: Any, sim: Mapping[str, Any]
+                         ) -> tuple[Any, str | None]:
+        """The campaign of the plans' in-process trials (None and why not, when there is none)."""
+        n = int(context.options.get("velocity_profile_in_process_trials", 0))
+        if n <= 0:
+            return None, "not asked for (--velocity-profile-in-process-trials 0)"
+        settings = {"simulator": "pybullet", "sigma_m": float(sim.get("sigma_m", 0.0)),
+                    "sigma_w0": float(sim.get("sigma_w0", 0.0)), "tau_max": protocol.tau_max,
+                    "f_max": protocol.f_max, "target_force": protocol.target_force,
+                    "contact_threshold": protocol.contact_threshold, "hold_time": protocol.hold_time}
+        try:
+            spec = plans_campaign("velocity_profile", context.seed, n, settings, "planner", self.compared)
+        except ValueError as error:
+            return None, f"not runnable in process: {error}"
+        differences = world_differences(sim, spec)
+        if differences:
+            reason = f"puma_sim was started in another world than the workers' simulators: {differences}"
+            context.log(f"velocity-profile: no in-process trials: {reason}")
+            return None, reason
+        return spec, None
+
+    def _ros_trials(self, context: Context, client: Any, planned: Mapping[str, Any], trials: int
+                    ) -> tuple[dict[str, Any], dict[str, float]]:
+        """Each plan's trials on puma_sim through ROS, trial i seeded ``trial_seed(seed, i)`` as the
+        in-process campaign's trial i: {method: (records, summary)} and the wall time per trial."""
+        from puma_uncertainty.protocols.simulator import trial_seed
+        from puma_uncertainty.protocols.velocity_profile import summarize
+
+        series, timing = {}, {}
+        for method, (profile, direction, predicted, _) in planned.items():
+            records, began = [], time.monotonic()
+            for i in range(trials):
+                records.append(client.trial(profile, direction, trial_seed(context.seed, i)))
+                context.progress.advance()
+                done = sum(r.success for r in records)
+                context.progress.note(planner=method, success=f"{done}/{len(records)}", predicted=predicted)
+            timing[f"{method}: wall per trial through ROS [s]"] = (time.monotonic() - began) / max(trials, 1)
+            series[method] = (records, summarize(records, predicted))
+        return series, timing
+
+    def _results(self, context: Context, protocol: Any, planned: Mapping[str, Any], series: Mapping[str, Any],
+                 rows: list[dict[str, Any]], timing: dict[str, float], goal: np.ndarray, sim: Mapping[str, Any],
+                 planner: Mapping[str, Any], no_in_process: str | None) -> StepResult:
         data = context.data_dir(self.name)
         (data / "trials.json").write_text(json.dumps({m: [{
             "contact": r.contact, "contact_time": r.contact_time, "contact_position": r.contact_position,
             "impact_velocity": r.impact_velocity, "peak_force": r.peak_force, "success": r.success,
-            "start_in_contact": r.start_in_contact} for r in recs] for m, (_, recs, _, _) in series.items()},
+            "start_in_contact": r.start_in_contact} for r in recs] for m, (recs, _) in series.items()},
             indent=1, default=float))
         figures = {}
-        for method, (profile, records, smap, predicted) in series.items():
+        for method, (profile, _, predicted, smap) in planned.items():
             path = figure_planned_trials(context.figures_dir / f"velocity_profile_{method}.png", method, profile,
-                                         records, smap, predicted, protocol.f_max, protocol.tau_max)
+                                         series[method][0], smap, predicted, protocol.f_max, protocol.tau_max)
             figures[f"{method}: success map, profile and trials (cf. paper Figs. 6-7)"] = context.relative(path)
         results = {"planners": rows, "details": {
             "tau_max [s]": protocol.tau_max, "f_max [N]": protocol.f_max, "target_force [N]": protocol.target_force,
-            "trials per planner": trials, "goal [m]": [float(x) for x in goal],
-            "best constant speed [m/s]": float(np.max(series["constant"][0].v)),
-            "sigma_w0 (sim) [m]": sim.get("sigma_w0"), "sigma_w0 (planner) [m]": planner.get(VP + "sigma_w0")},
+            "trials per planner through ROS": protocol.trials, "goal [m]": [float(x) for x in goal],
+            "best constant speed [m/s]": float(np.max(planned["constant"][0].v)),
+            "sigma_w0 (sim) [m]": sim.get("sigma_w0"), "sigma_w0 (planner) [m]": planner.get(VP + "sigma_w0"),
+            "in-process trials": no_in_process or "pybullet on the run's Dask workers, trial i seeded as "
+                                                  "trial i through ROS"},
             "timing": timing}
         sweep = load_table()
         if sweep is not None:
