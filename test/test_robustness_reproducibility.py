@@ -1,7 +1,8 @@
 """Reproducibility (issue 9): ``puma-uncertainty run`` twice with the same seed gives the same numbers.
 
-Two runs of the whole suite at tiny sizes (3 lines, 1 velocity-profile trial per planner, 2
-peg-in-hole trials, no puma_sim peg trials, as fast as possible) with one seed; compared:
+Two runs of the whole suite at tiny sizes (3 lines, 1 velocity-profile trial per planner through
+ROS and 3 in process, 2 peg-in-hole 2-D trials and 1 in process per plan, no puma_sim peg trials,
+as fast as possible) with one seed, at the same time in two ROS domains; compared:
 
 * results.json: every experiment's status, headline, results and figures, and the options,
   exactly (floats included);
@@ -22,6 +23,7 @@ import shutil
 import signal
 import subprocess
 import sys
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
@@ -41,11 +43,15 @@ IGNORED_KEYS = {"created_utc", "wall_time_s", "wall_window_ns", "environment", "
                 "timing"}
 
 
-def run_suite(out: Path) -> tuple[dict, str]:
+TIMEOUT = 360.0   # [s] per run, the two sharing the machine
+
+
+def run_suite(out: Path, domain: int) -> tuple[dict, str]:
     cmd = [sys.executable, "-m", "puma_uncertainty.cli", "run", "--out", str(out), "--seed", str(SEED), *TINY]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True,
+                            env={**os.environ, "ROS_DOMAIN_ID": str(domain)})
     try:
-        output, _ = proc.communicate(timeout=240)
+        output, _ = proc.communicate(timeout=TIMEOUT)
     except subprocess.TimeoutExpired:
         os.killpg(proc.pid, signal.SIGINT)
         try:
@@ -53,7 +59,7 @@ def run_suite(out: Path) -> tuple[dict, str]:
         except subprocess.TimeoutExpired:
             os.killpg(proc.pid, signal.SIGKILL)
             output, _ = proc.communicate()
-        pytest.fail(f"puma-uncertainty run did not finish within 240 s:\n{output.decode()[-3000:]}")
+        pytest.fail(f"puma-uncertainty run did not finish within {TIMEOUT:.0f} s:\n{output.decode()[-3000:]}")
     finally:
         try:
             os.killpg(proc.pid, signal.SIGKILL)
@@ -112,8 +118,12 @@ def report_numbers(text: str) -> list[str]:
 def test_same_seed_same_numbers(tmp_path):
     if shutil.which("puma-uncertainty") is None and not Path(sys.executable).with_name("puma-uncertainty").exists():
         pytest.skip("the CLI is not installed")
-    first, report_1 = run_suite(tmp_path / "first")
-    second, report_2 = run_suite(tmp_path / "second")
+    # two domains of their own (the test run's and the next), so that the runs do not meet
+    domain = int(os.environ.get("ROS_DOMAIN_ID") or 0)
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        runs = [pool.submit(run_suite, tmp_path / name, (domain + k) % 200 + 1)
+                for k, name in enumerate(("first", "second"))]
+        (first, report_1), (second, report_2) = (run.result() for run in runs)
     assert first["options"]["seed"] == SEED
     for name, entry in first["experiments"].items():
         assert entry.get("status") in ("ok", "failed"), f"{name}: {entry.get('status')}"

@@ -9,6 +9,7 @@ import subprocess
 import sys
 import textwrap
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
@@ -240,12 +241,13 @@ def test_puma_uncertainty_run_small(tmp_path: Path) -> None:
     assert "control" in stdout
 
 
-def _control(tmp_path: Path, sims: int) -> tuple[int, dict, str]:
+def _control(tmp_path: Path, sims: int, domain: int) -> tuple[int, dict, str]:
     out = tmp_path / f"sims_{sims}"
     proc = subprocess.Popen([sys.executable, "-m", "puma_uncertainty.cli", "experiment", "control", "--no-progress",
                              "--out", str(out), "--seed", "11", "--directions", "8", "--places", "1", "--runs", "3",
                              "--sims", str(sims), "--no-record"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            env={**os.environ, "ROS_DOMAIN_ID": str(domain)})
     try:
         _, stderr = proc.communicate(timeout=600)
     finally:
@@ -263,8 +265,11 @@ def _control(tmp_path: Path, sims: int) -> tuple[int, dict, str]:
 def test_one_and_three_simulators_give_identical_estimates(tmp_path: Path) -> None:
     """Issue 10: the stars spread over 3 simulator processes (sim_0..sim_2), per-star seeds, one merged estimate."""
     results = {}
-    for sims in (1, 3):
-        code, data, stderr = _control(tmp_path, sims)
+    domain = int(os.environ.get("ROS_DOMAIN_ID") or 0)
+    with ThreadPoolExecutor(max_workers=2) as pool:   # at once, each in a ROS domain of its own
+        runs = {sims: pool.submit(_control, tmp_path, sims, (domain + sims) % 200 + 1) for sims in (1, 3)}
+    for sims, run in runs.items():
+        code, data, stderr = run.result()
         assert code == 0, stderr[-3000:]
         entry = data["experiments"]["control"]
         assert entry["status"] == "ok"

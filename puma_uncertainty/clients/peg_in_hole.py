@@ -45,7 +45,7 @@ class PegInHoleSimClient:
     def configure(self, scene: Scene, model: PegModel) -> dict[str, Any]:
         """Set puma_sim's and the planner's parameters for the task; returns puma_sim's old values."""
         sim_values = self.plane.sim_parameters(scene, model)
-        old = self.sim.get_parameters(list(sim_values) + ["seed"])
+        old = self.sim.get_parameters(list(sim_values) + ["seed", "home"])   # each trial resets at its start
         self.sim.set_parameters(sim_values)
         planner = {"peg_in_hole.geometry": json.dumps(scene.to_config()), "peg_in_hole.mu": float(model.mu),
                    "peg_in_hole.v": float(model.v), "peg_in_hole.dt": float(model.dt),

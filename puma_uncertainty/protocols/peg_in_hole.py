@@ -37,12 +37,11 @@ of the timing contract.  The closed-loop policy is measured in the 2-D trials (:
 :func:`sim_trials` runs the trials on any simulator; 300 of them in process agree with the
 prediction (test_experiments_peg_in_hole_sim.py).
 
-**A trial** (:class:`PegTrial`).  Pause the sim, reset it (at sim time t_r), draw the start
+**A trial** (:class:`PegTrial`).  Pause the sim, draw the start
 offset from N(0, sigma_0^2 I) with the client's seeded RNG (the paper's start drawn from
-N(q_t, sigma_t^2)), queue a joint move (IK, tool pointing down) through a point
-12 cm above the start to the start, ``settle`` s to come to rest there (the arm lags the
-linear joint-space path by up to ~0.1 s: 0.1 s left 2 of 300 starts more than 1 mm off, 0.2 s
-none more than 1 um), then the moves' ``cmd_vel`` (each re-sent every
+N(q_t, sigma_t^2)), reset it (at sim time t_r) with the arm at the start (its ``home`` the IK
+solution there, tool pointing down: no approach through the fixture to simulate), ``settle`` s
+to come to rest, then the moves' ``cmd_vel`` (each re-sent every
 ``resend`` s of sim time, shorter than ``cmd_vel_timeout``), all stamped after t_r; resume.  The
 trial ends at the first *stick*, the guarded move's termination predicate of the 2-D model:
 the ground-truth tool axis stays within ``stuck_eps`` plan units for ``stuck_window`` s of sim
@@ -286,9 +285,8 @@ class SimTrials:
 @dataclass(frozen=True)
 class PegTrial:
     """How a pybullet trial runs the plan's directions open loop on a simulator (times in s of sim
-    time): a ``joint_trajectory`` ``lead`` after the reset through a point 12 cm above the start to
-    the start, reached ``approach_time`` later, ``settle`` to come to rest, then each direction at
-    ``v`` for ``dt`` (re-sent every ``resend``, shorter than ``cmd_vel_timeout``), the last held
+    time): a reset with the arm at the start (puma_sim's ``home``), ``settle`` to come to rest,
+    then each direction at ``v`` for ``dt`` (re-sent every ``resend``, shorter than ``cmd_vel_timeout``), the last held
     ``hold_moves`` more moves.  The trial ends at the first stick (the ground-truth tool axis within
     ``stuck_eps`` plan units for ``stuck_window``) or after the last move; it succeeds when stuck
     within ``goal_tol`` plan units of the goal edge."""
@@ -298,13 +296,11 @@ class PegTrial:
     stuck_window: float = 0.2
     stuck_eps: float = 0.01
     goal_tol: float = 0.05
-    lead: float = 0.2
-    approach_time: float = 1.0
     settle: float = 0.25
     resend: float = 0.25
 
     def __post_init__(self) -> None:
-        check_positive_fields(self, ("stuck_window", "stuck_eps", "goal_tol", "lead", "approach_time", "resend"))
+        check_positive_fields(self, ("stuck_window", "stuck_eps", "goal_tol", "resend"))
         if not (math.isfinite(self.settle) and self.settle >= 0):
             raise ValueError(f"settle={self.settle!r}: must be finite and >= 0 [s]")
         if self.hold_moves < 0:
@@ -315,7 +311,7 @@ class PegTrial:
         """One trial from the drawn start ``q0`` (plan units) on ``sim`` (``seed``: the simulator's
         for this trial); the simulator is configured with :meth:`PlaneMap.sim_parameters`."""
         from puma_uncertainty.robot.kinematics import inverse_kinematics
-        from puma_uncertainty.sim.simulation import HOME, JOINT_NAMES
+        from puma_uncertainty.sim.simulation import HOME
 
         plane = self.plane
         if bool(scene.inside(q0[None])[0]):  # the 2-D model counts it a failure without moving
@@ -323,13 +319,11 @@ class PegTrial:
         xy = plane.to_sim(q0)
         p_start = np.array([xy[0], xy[1], plane.z])
         q_start = inverse_kinematics(p_start, TOOL_DOWN, q0=np.array(HOME), restarts=0)
-        q_via = inverse_kinematics(p_start + np.array([0.0, 0.0, 0.12]), TOOL_DOWN, q0=np.array(HOME), restarts=0)
-        if not (q_start.success and q_via.success):
+        if not q_start.success:
             raise RuntimeError(f"start {p_start.round(4).tolist()} m not reachable with the tool pointing down")
+        sim.set_parameters({"home": [float(q) for q in q_start.q]})
         t_r = sim.reset(seed)
-        sim.send_joint_move(JOINT_NAMES, [(q_via.q, 0.6 * self.approach_time), (q_start.q, self.approach_time)],
-                            t_r + self.lead)
-        t0 = t_r + self.lead + self.approach_time + self.settle
+        t0 = t_r + self.settle
         schedule = list(directions) + [directions[-1]] * self.hold_moves
         v, dt = plane.sim_model(model)["v"], model.dt
         per_move = max(1, math.ceil(dt / self.resend - 1e-9))
@@ -338,7 +332,7 @@ class PegTrial:
                 sim.send_twist((v * math.cos(phi), v * math.sin(phi), 0.0), t0 + k * dt + j * dt / per_move)
         t_end = t0 + len(schedule) * dt
         sim.send_twist((0.0, 0.0, 0.0), t_end)
-        sim.deliver(2 + len(schedule) * per_move)
+        sim.deliver(1 + len(schedule) * per_move)
         sim.set_paused(False)
         stuck, end = self.watch(sim, t0, t_end)
         sim.send_twist((0.0, 0.0, 0.0), 0.0)  # now: drop what is still queued
@@ -349,7 +343,7 @@ class PegTrial:
         if first is None or np.hypot(first.values[0] - p_start[0], first.values[1] - p_start[1]) > 1e-3:
             got = None if first is None else np.round(first.values[:3], 4).tolist()
             raise RuntimeError(f"trial {index}: the tool was not at the start {p_start.round(4).tolist()} m when the "
-                               f"moves began (got {got}): commands arrived late, or the approach had not settled?")
+                               f"moves began (got {got}): commands arrived late, or the arm had not settled?")
         q_end = plane.to_plan(np.array([x, y]))
         success = stuck and bool(scene.on_goal(q_end[None], self.goal_tol)[0])
         moves = min(len(schedule), int((t_s - t0) // dt) + 1)
