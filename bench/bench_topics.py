@@ -26,7 +26,7 @@ def _measure(duration: float) -> dict[str, float]:
     from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import JointState
 
-    from puma_uncertainty.suite.processes import NodeProcess
+    from puma_uncertainty.clients.processes import NodeProcess
     from puma_uncertainty.ros.dds import apply_dds_profile
     from puma_uncertainty.ros.qos import SENSOR_STREAM
 

@@ -36,7 +36,7 @@ import threading
 import time
 from pathlib import Path
 
-from puma_uncertainty.suite.processes import NodeProcess
+from puma_uncertainty.clients.processes import NodeProcess
 
 NODES = ("puma_sim", "uncertainty_estimator", "planner")
 

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from puma_uncertainty.suite.processes import NodeProcess
+from puma_uncertainty.clients.processes import NodeProcess
 
 JOINT_NAMES = tuple(f"joint_{i}" for i in range(1, 7))
 UNKNOWN_JOINTS = ("joint_7", "joint_0", "JOINT_1", "", "joint_1 ", "élbow")

@@ -27,7 +27,8 @@ from puma_uncertainty.protocols.peg_in_hole import PegTrial  # noqa: E402
 from puma_uncertainty.protocols.simulator import STREAMS, trial_seed  # noqa: E402
 from puma_uncertainty.protocols.velocity_profile import (GuardedApproach, TrialProtocol, impact_profile,  # noqa: E402
                                                          run_trial)
-from puma_uncertainty.suite.calibrate_impact import DISTANCE, ros_session  # noqa: E402
+from puma_uncertainty.clients.session import ros_session  # noqa: E402
+from puma_uncertainty.suite.calibrate_impact import DISTANCE  # noqa: E402
 from puma_uncertainty.paths import node_params_file, read_params_file  # noqa: E402
 from puma_uncertainty.transport.in_process import InProcessSim  # noqa: E402
 

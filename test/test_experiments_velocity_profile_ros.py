@@ -25,8 +25,9 @@ from puma_uncertainty.paths import node_params_file, read_params_file  # noqa: E
 from puma_uncertainty.ros.parameter_client import set_remote_parameters  # noqa: E402
 from puma_uncertainty.protocols.velocity_profile import TrialProtocol, impact_profile, measure_impacts  # noqa: E402
 from puma_uncertainty.clients.velocity_profile import VelocityProfileClient, run_trials  # noqa: E402
+from puma_uncertainty.clients.session import ros_session  # noqa: E402
 from puma_uncertainty.suite.calibrate_impact import (CALIBRATION, CALIBRATION_SPEEDS, DISTANCE,  # noqa: E402
-                                                     HELD_OUT_SPEEDS as HELD_OUT, ros_session)
+                                                     HELD_OUT_SPEEDS as HELD_OUT)
 from puma_uncertainty.velocity_profile.impact import ImpactModel  # noqa: E402
 
 pytestmark = pytest.mark.ros  # starts ROS 2 nodes

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from puma_uncertainty.bag.reader import read_messages, topics
-from puma_uncertainty.suite.processes import NodeProcess
+from puma_uncertainty.clients.processes import NodeProcess
 from puma_uncertainty.suite.results import summary_table
 from puma_uncertainty.suite.runner import DEFAULT_OPTIONS, Suite, SuiteConfig
 from puma_uncertainty.suite.step_api import StepResult, SuiteError

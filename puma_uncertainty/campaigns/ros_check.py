@@ -1,7 +1,7 @@
 """The campaign's cross-check through ROS: a sample of its pybullet trials run again on puma_sim.
 
 For each pybullet cell, ``per_cell`` trials spread over its trial indices run through a puma_sim
-node (a :class:`~puma_uncertainty.suite.processes.NodeProcess`, started from the same parameters
+node (a :class:`~puma_uncertainty.clients.processes.NodeProcess`, started from the same parameters
 as the workers' in-process simulators: :func:`.simulators.base_parameters`) driven by
 :class:`~puma_uncertainty.clients.puma_sim.PumaSimClient` with the same protocol, cell
 parameters, seeds and world draws (:class:`.experiment.SimTrials`); each trial's outcomes are
@@ -44,7 +44,7 @@ def ros_check(result: CampaignResult, per_cell: int, timeout: float = 60.0) -> d
     if cells and per_cell > 0:
         from puma_uncertainty.clients.puma_sim import PumaSimClient
         from puma_uncertainty.protocols.simulator import STREAMS
-        from puma_uncertainty.suite.calibrate_impact import ros_session
+        from puma_uncertainty.clients.session import ros_session
 
         with ros_session(BASE, planner=None, timeout=timeout) as session:
             sim = PumaSimClient(session.node, "/puma_sim", streams=STREAMS, timeout=timeout)

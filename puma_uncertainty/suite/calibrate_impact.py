@@ -1,11 +1,4 @@
-"""The impact model's calibration (config/planner.yaml), and puma_sim + planner as child processes
-with a client node for the velocity-profile trials through ROS (the tests, ``--ros``).
-
-``with ros_session(sim_params, planner_params) as session:`` starts ``puma_sim`` and ``planner``
-as :class:`~.processes.NodeProcess` es (config/<name>.yaml and ``-p k:=v`` overrides, each in its
-own process group, output in a temporary log), an rclpy context with a client node spun by an
-executor thread, waits until the services are up, and on exit stops everything.
-``session.node`` is the client node.
+"""The impact model's calibration (config/planner.yaml).
 
 Calibration (``python -m puma_uncertainty.suite.calibrate_impact [REPETITIONS [HELD_OUT_REPETITIONS]] [--ros]``): impacts
 at ``CALIBRATION_SPEEDS`` on puma_sim in process (``transport.in_process.InProcessSim``: the same
@@ -19,21 +12,17 @@ from __future__ import annotations
 
 import contextlib
 import sys
-import tempfile
 import time
-import uuid
 from collections.abc import Callable, Iterator, Mapping
-from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
+from puma_uncertainty.clients.session import ros_session
 from puma_uncertainty.protocols.velocity_profile import (GuardedApproach, TrialProtocol, TrialRecord, free_force,
                                                          measure_impacts, run_trial)
 from puma_uncertainty.paths import node_params_file, read_params_file
-from puma_uncertainty.suite.processes import NodeProcess
 
-__all__ = ["CALIBRATION", "CALIBRATION_SPEEDS", "CALIBRATION_SIM", "HELD_OUT_SPEEDS", "RosSession", "impact_trials",
-           "in_process_trials", "ros_session"]
+__all__ = ["CALIBRATION", "CALIBRATION_SPEEDS", "CALIBRATION_SIM", "HELD_OUT_SPEEDS", "impact_trials",
+           "in_process_trials"]
 
 # The impact calibration: puma_sim's defaults (config/puma_sim.yaml) in compliant mode, the table
 # height scattered by 1 mm so that contact falls at every phase of the control and publishing
@@ -48,68 +37,6 @@ CALIBRATION_SIM: dict[str, Any] = {"compliant": True, "real_time_factor": 0.0, "
 CALIBRATION = TrialProtocol(trials=1, tau_max=10.0, f_max=1e3, target_force=5.0, contact_threshold=2.0,
                             hold_time=0.1)
 DISTANCE = 0.1   # home tool0 to the nominal table top [m] (config/puma_sim.yaml)
-
-
-@dataclass
-class RosSession:
-    node: Any
-    context: Any
-    processes: dict[str, NodeProcess]
-
-
-@contextlib.contextmanager
-def ros_session(sim: Mapping[str, Any], planner: Mapping[str, Any] | None = None, params_files: bool = True,
-                timeout: float = 60.0) -> Iterator[RosSession]:
-    """puma_sim (+ planner unless ``planner`` is None) and a client node (module docstring)."""
-    from puma_uncertainty.ros.dds import apply_dds_profile
-
-    apply_dds_profile()
-    import rclpy
-    from nav_msgs.srv import GetPlan
-    from rclpy.executors import SingleThreadedExecutor
-    from std_srvs.srv import Trigger
-
-    from puma_uncertainty.ros.spinning import spin_in_thread
-
-    logdir = Path(tempfile.mkdtemp(prefix="vp_ros_"))
-    procs: dict[str, NodeProcess] = {}
-    context = rclpy.Context()
-    executor = thread = node = None
-    try:
-        for name, params in (("puma_sim", sim), ("planner", planner)):
-            if params is None:
-                continue
-            procs[name] = NodeProcess(name, f"puma_uncertainty.nodes.{name}", logdir / f"{name}.log", params,
-                                      node_params_file(name) if params_files else None)
-            procs[name].start()
-        rclpy.init(context=context)
-        node = rclpy.create_node(f"vp_client_{uuid.uuid4().hex[:8]}", context=context)
-        executor = SingleThreadedExecutor(context=context)
-        executor.add_node(node)
-        thread = spin_in_thread(executor)
-        waits = [node.create_client(Trigger, "/puma_sim/reset")]
-        if planner is not None:
-            waits.append(node.create_client(GetPlan, "/planner/plan_velocity_profile"))
-        deadline = time.monotonic() + timeout
-        for cli in waits:
-            while not cli.wait_for_service(timeout_sec=0.5):
-                dead = [n for n, p in procs.items() if not p.alive()]
-                if dead or time.monotonic() > deadline:
-                    why = "; ".join(f"{n}: {procs[n].log_tail()}" for n in (dead or procs))
-                    raise RuntimeError(f"nodes not ready ({cli.srv_name}): {why}")
-            node.destroy_client(cli)
-        yield RosSession(node, context, procs)
-    finally:
-        for proc in procs.values():
-            proc.stop(grace=5.0)
-        if executor is not None:
-            executor.shutdown(timeout_sec=5.0)
-        if thread is not None:
-            thread.join(timeout=10.0)
-        if node is not None:
-            node.destroy_node()
-        with contextlib.suppress(Exception):
-            rclpy.shutdown(context=context)
 
 
 @contextlib.contextmanager

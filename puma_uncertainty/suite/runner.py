@@ -52,7 +52,7 @@ from typing import Any
 
 
 from puma_uncertainty.paths import node_params_file, read_params_file
-from puma_uncertainty.suite.processes import NodeProcess, namespaced, namespaced_params_file
+from puma_uncertainty.clients.processes import NodeProcess, namespaced, namespaced_params_file
 from puma_uncertainty.suite.results import (choose_domain_id, finish_out_dir, jsonable, prepare_out_dir,
                                             software_versions)
 from puma_uncertainty.suite.step_api import Context, LatestMessage, OwnNode, Progress, Step, SuiteError
