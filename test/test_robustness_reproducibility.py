@@ -33,7 +33,7 @@ pytestmark = pytest.mark.ros  # starts ROS 2 nodes
 SEED = 11
 TINY = ["--directions", "3", "--places", "1", "--runs", "1", "--velocity-profile-trials", "1",
         "--peg-in-hole-trials", "2", "--peg-in-hole-sim-trials", "0", "--peg-in-hole-samples", "20",
-        "--velocity-profile-in-process-trials", "3", "--peg-in-hole-in-process-trials", "1",
+        "--velocity-profile-in-process-trials", "3", "--peg-in-hole-in-process-trials", "1", "--workers", "1",
         "--no-progress",
         # 3 lines give 3 displacements per circle: let the estimator fit with them
         "-p", "uncertainty_estimator:min_samples=2"]

@@ -22,7 +22,8 @@ from puma_uncertainty.campaigns.simulators import base_parameters
 from puma_uncertainty.campaigns.spec import CampaignSpec, parse_spec
 from puma_uncertainty.suite.step_api import Context
 
-__all__ = ["CHUNK", "matched", "plans_campaign", "result_rows", "run_plans", "world_differences"]
+__all__ = ["CHUNK", "in_process_spec", "matched", "plans_campaign", "result_rows", "run_plans",
+           "world_differences"]
 
 CHUNK = 25   # trials per task: ~5 s of a worker, so a lost worker costs little
 _PER_RUN = ("seed", "real_time_factor", "start_paused")
@@ -58,6 +59,27 @@ def world_differences(node: Mapping[str, Any], spec: CampaignSpec, trial_sets_ce
             if not np.array_equal(np.asarray(value, dtype=object), np.asarray(theirs, dtype=object)):
                 out[name] = (value, theirs)
     return out
+
+
+def in_process_spec(context: Context, option: str, experiment: str, settings: Mapping[str, Any], axis: str,
+                    labels: Sequence[str], node: Mapping[str, Any], trial_sets_cell: bool = False
+                    ) -> tuple[CampaignSpec | None, str | None]:
+    """The step's campaign of ``context.options[option]`` trials per plan (:func:`plans_campaign`),
+    or None and why not: none asked for, a setting the experiment refuses, or the run's puma_sim
+    node (parameters ``node``) in another world (:func:`world_differences`)."""
+    n = int(context.options.get(option, 0))
+    if n <= 0:
+        return None, f"not asked for ({option} = 0)"
+    try:
+        spec = plans_campaign(experiment, context.seed, n, settings, axis, labels)
+    except ValueError as error:
+        return None, f"not runnable in process: {error}"
+    differences = world_differences(node, spec, trial_sets_cell)
+    if differences:
+        reason = f"puma_sim was started in another world than the workers' simulators: {differences}"
+        context.log(f"no in-process trials: {reason}")
+        return None, reason
+    return spec, None
 
 
 def run_plans(context: Context, spec: CampaignSpec, plans: Sequence[Prepared]) -> CampaignResult:

@@ -475,7 +475,9 @@ class Suite:
                     from puma_uncertainty.campaigns.runner import connect
 
                     self.log(f"starting {self.config.options['workers']} Dask worker(s) on 127.0.0.1")
-                    clients.append(stack.enter_context(connect(workers=int(self.config.options["workers"]))))
+                    # the workers start beside the nodes: as long as a node may take to come up
+                    clients.append(stack.enter_context(connect(workers=int(self.config.options["workers"]),
+                                                               connect_timeout=self.config.ready_timeout)))
                 return clients[0]
 
             self._run_steps_with(campaigns)

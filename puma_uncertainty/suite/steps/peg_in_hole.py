@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from puma_uncertainty.campaigns.experiment import Prepared
-from puma_uncertainty.suite.in_process import plans_campaign, result_rows, run_plans, world_differences
+from puma_uncertainty.suite.in_process import in_process_spec, result_rows, run_plans
 from puma_uncertainty.suite.step_api import ClientStep, Context, StepResult, sim_parameters
 
 # closed-loop trials per run (prediction and measurement): the policy re-plans every move of every
@@ -95,20 +95,13 @@ class PegInHoleStep(ClientStep):
 
     def _in_process_spec(self, context: Context, planning: Mapping[str, Any]) -> tuple[Any, str | None]:
         """The campaign of the open-loop plans' pybullet trials in process (None and why not)."""
-        n = int(context.options.get("peg_in_hole_in_process_trials", 0))
-        if n <= 0:
-            return None, "not asked for (--peg-in-hole-in-process-trials 0)"
         settings = {"simulator": "pybullet", "geometry": self.geometry, "estimator": planning["estimator"],
                     "n_samples": planning["n_samples"], "n_grid": planning["n_grid"],
                     "max_steps": planning["max_steps"], "executed_samples": planning["executed_samples"],
                     "plan_seed": planning["plan_seed"]}
-        spec = plans_campaign("peg_in_hole", context.seed, n, settings, "plan", tuple(_ROW_OF))
-        differences = world_differences(context.node_parameters.get("puma_sim", {}), spec, trial_sets_cell=True)
-        if differences:
-            reason = f"puma_sim was started in another world than the workers' simulators: {differences}"
-            context.log(f"peg-in-hole: no in-process trials: {reason}")
-            return None, reason
-        return spec, None
+        # the trial sets its fixture, noise and friction on puma_sim itself
+        return in_process_spec(context, "peg_in_hole_in_process_trials", "peg_in_hole", settings, "plan",
+                               tuple(_ROW_OF), context.node_parameters.get("puma_sim", {}), trial_sets_cell=True)
 
     def _figures(self, context: Context, comparison: Any, sim_row: Any, samples: int) -> dict[str, str]:
         figures = {}

@@ -13,7 +13,7 @@ import numpy as np
 from puma_uncertainty.campaigns.experiment import Prepared
 from puma_uncertainty.figures.velocity_profile import figure_planned_trials, figure_sweep
 from puma_uncertainty.paths import node_params_file, read_params_file
-from puma_uncertainty.suite.in_process import matched, plans_campaign, result_rows, run_plans, world_differences
+from puma_uncertainty.suite.in_process import in_process_spec, matched, result_rows, run_plans
 from puma_uncertainty.suite.vp_sweep import load_table
 from puma_uncertainty.suite.step_api import ClientStep, Context, LatestMessage, StepResult, SuiteError, sim_parameters
 from puma_uncertainty.velocity_profile.success_map import parse_frame_id
@@ -222,23 +222,12 @@ class VelocityProfileStep(ClientStep):
     def _in_process_spec(self, context: Context, protocol: Any, sim: Mapping[str, Any]
                          ) -> tuple[Any, str | None]:
         """The campaign of the plans' in-process trials (None and why not, when there is none)."""
-        n = int(context.options.get("velocity_profile_in_process_trials", 0))
-        if n <= 0:
-            return None, "not asked for (--velocity-profile-in-process-trials 0)"
         settings = {"simulator": "pybullet", "sigma_m": float(sim.get("sigma_m", 0.0)),
                     "sigma_w0": float(sim.get("sigma_w0", 0.0)), "tau_max": protocol.tau_max,
                     "f_max": protocol.f_max, "target_force": protocol.target_force,
                     "contact_threshold": protocol.contact_threshold, "hold_time": protocol.hold_time}
-        try:
-            spec = plans_campaign("velocity_profile", context.seed, n, settings, "planner", self.compared)
-        except ValueError as error:
-            return None, f"not runnable in process: {error}"
-        differences = world_differences(sim, spec)
-        if differences:
-            reason = f"puma_sim was started in another world than the workers' simulators: {differences}"
-            context.log(f"velocity-profile: no in-process trials: {reason}")
-            return None, reason
-        return spec, None
+        return in_process_spec(context, "velocity_profile_in_process_trials", "velocity_profile", settings,
+                               "planner", self.compared, sim)
 
     def _ros_trials(self, context: Context, client: Any, planned: Mapping[str, Any], trials: int
                     ) -> tuple[dict[str, Any], dict[str, float]]:
