@@ -3,7 +3,7 @@ for the velocity profile and peg-in-hole.
 
 Two kinds of campaign: the fast models (core-level velocity-profile trials, ~1 ms each, and 2-D
 peg-in-hole trials, ~4 ms each) and the pybullet validation (the ROS path's protocols on puma_sim
-in each worker's process: ~0.15 s and ~0.4 s a trial).  Both clusters (1 and 2 single-threaded
+in each worker's process: ~0.15 s and ~0.25 s a trial).  Both clusters (1 and 2 single-threaded
 worker processes on 127.0.0.1) are started first and warmed up (one untimed campaign imports the
 modules in every worker and builds its simulators); then ``repeats`` rounds, each timing the same
 campaign on 1 worker and on 2 back to back (in alternating order), so a change in the machine's
@@ -42,7 +42,8 @@ CAMPAIGNS = {
                      "settings": {"simulator": "pybullet", "n_predict": 20_000, "n_samples": 2000},
                      "grid": {"plan": ["optimised", "straight"]}},
 }
-SIZES = {"vp": (600, 150), "peg": (1000, 125), "vp_pybullet": (40, 5), "peg_pybullet": (16, 2)}  # per cell, chunk
+# enough trials per cell that they, not its plan (one task of up to seconds before them), set the time
+SIZES = {"vp": (2000, 250), "peg": (1000, 125), "vp_pybullet": (40, 5), "peg_pybullet": (64, 4)}  # per cell, chunk
 TINY = {"vp": (8, 4), "peg": (4, 2), "vp_pybullet": (2, 1), "peg_pybullet": (2, 1)}
 ROS_NAMES = {"vp_pybullet": "vp", "peg_pybullet": "peg"}   # the keys of the ROS rows
 

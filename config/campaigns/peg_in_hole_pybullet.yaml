@@ -1,6 +1,6 @@
 # Peg-in-hole plans on the pybullet simulator, in process: the trial the ROS path runs
 # (protocols/peg_in_hole.py PegTrial: the plan's directions open loop against puma_sim's fixture)
-# on puma_sim in the worker's process (transport/in_process.py InProcessSim), about 0.4 s a trial.
+# on puma_sim in the worker's process (transport/in_process.py InProcessSim), about 0.25 s a trial.
 #   puma-uncertainty campaign peg_in_hole_pybullet [--ros-check K]
 # The prediction is the 2-D model's (as in peg_in_hole_plans); each trial's start is drawn from its
 # own seed, puma_sim reset with it.
