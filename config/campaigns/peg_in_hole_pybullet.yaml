@@ -2,8 +2,11 @@
 # (protocols/peg_in_hole.py PegTrial: the plan's directions open loop against puma_sim's fixture)
 # on puma_sim in the worker's process (transport/in_process.py InProcessSim), about 0.4 s a trial.
 #   puma-uncertainty campaign peg_in_hole_pybullet [--ros-check K]
-# The prediction is the 2-D model's (as in peg_in_hole_plans); each trial's start is drawn from its
-# own seed, puma_sim reset with it.
+# The prediction is the 2-D model's on the scene the tool's axis meets (the fixture's C-space: the
+# obstacle's convex corners rounded by the tool radius, PlaneMap.configuration_space); each trial's
+# start is drawn from its own seed, puma_sim reset with it.  plane_scale 0.08 m per plan unit: at
+# PlaneMap's 0.05 the tool (10 mm radius, 0.2 units) is as wide as the pocket's lip (0.4 units) and
+# the fixture would lose it (PlaneMap.fixture_polygon refuses).
 description: >
   The optimised plan and the straight baseline on pybullet, the notch (the paper's) and the
   pocket at two beliefs each, 150 trials per plan and setting, start and noise drawn from each
@@ -14,6 +17,7 @@ trials: 150
 chunk: 10
 settings:
   simulator: pybullet
+  plane_scale: 0.08
 grid:
   geometry: [notch, pocket]
   sigma_0: [0.05, 0.1]

@@ -6,7 +6,9 @@ paper's, ``pocket``: ours), a belief and motion model (:class:`~.trials.PegModel
 (``optimiser.plan_path``, the paper's per-step criterion) or ``straight`` (the baseline, straight at
 the goal's midpoint).  The prediction is the plan's Monte Carlo success over the model
 (``optimiser.predict_plan_success`` with ``n_predict`` samples and its own fixed seed, so its
-standard error, reported in ``info``, stays well below a campaign's).  Trials (``simulator``):
+standard error, reported in ``info``, stays well below a campaign's); a pybullet cell's is on the
+scene the tool meets there (``PlaneMap.configuration_space``: the fixture built at ``plane_scale``
+[m per plan unit] has the obstacle's convex corners rounded by the tool's radius).  Trials (``simulator``):
 ``core``, one ``trials.simulate_trials`` run with its own seed, or ``pybullet``: the trial the
 ROS path runs (``protocols.peg_in_hole.PegTrial``: the plan's directions open loop on puma_sim's
 fixture) on puma_sim in the worker's process
@@ -28,7 +30,7 @@ from puma_uncertainty.peg_in_hole import optimiser as op
 from puma_uncertainty.peg_in_hole import paper_setting as ps
 from puma_uncertainty.peg_in_hole.success import ESTIMATORS
 from puma_uncertainty.peg_in_hole.trials import PegModel, simulate_trials
-from puma_uncertainty.protocols.peg_in_hole import PegTrial
+from puma_uncertainty.protocols.peg_in_hole import PegTrial, PlaneMap
 
 PLANS = ("optimised", "straight")
 SIMULATORS = ("core", "pybullet")
@@ -36,7 +38,8 @@ _MODEL_KEYS = tuple(f.name for f in fields(PegModel))
 DEFAULTS: dict[str, Any] = {"simulator": "core", "geometry": "notch", "plan": "optimised", "estimator": "ring",
                             "n_samples": 10_000,
                             "max_steps": 6, "n_grid": 72, "hold_moves": 10, "n_predict": 100_000,
-                            "predict_seed": 12345, **{k: getattr(ps.PAPER_MODEL, k) for k in _MODEL_KEYS}}
+                            "predict_seed": 12345, "plane_scale": PlaneMap.scale,
+                            **{k: getattr(ps.PAPER_MODEL, k) for k in _MODEL_KEYS}}
 
 
 def model(cell: dict[str, Any]) -> PegModel:
@@ -54,8 +57,9 @@ def check(cell: dict[str, Any]) -> None:
             raise ValueError(f"{name}={cell[name]!r}: must be an integer >= 1")
     if not (isinstance(cell["hold_moves"], int) and cell["hold_moves"] >= 0):
         raise ValueError(f"hold_moves={cell['hold_moves']!r}: must be an integer >= 0")
-    if pybullet:
-        _trial(cell).plane.fixture_polygon(ps.scene(str(cell["geometry"])))   # one polygon, not vanishing
+    trial = _trial(cell)  # plane_scale > 0
+    if pybullet:  # one polygon, no part of it thinner than the tool
+        trial.plane.fixture_polygon(ps.scene(str(cell["geometry"])))
 
 
 def prepare(cell: dict[str, Any]) -> Prepared:
@@ -67,7 +71,9 @@ def prepare(cell: dict[str, Any]) -> Prepared:
         directions = plan.directions
     else:
         directions = op.straight_directions(scene, scene.start)
-    pred = op.predict_plan_success(scene, m, directions, n=cell["n_predict"], seed=cell["predict_seed"],
+    # on pybullet the tool's axis meets the fixture's C-space, the scene with rounded convex corners
+    world = _trial(cell).plane.configuration_space(scene) if cell["simulator"] == "pybullet" else scene
+    pred = op.predict_plan_success(world, m, directions, n=cell["n_predict"], seed=cell["predict_seed"],
                                    hold_moves=cell["hold_moves"], start=scene.start)
     info = {"directions [rad]": [float(d) for d in directions], "predicted_se": pred.se}
     return Prepared({"success": pred.rate}, info, np.asarray(directions, dtype=float))
@@ -82,7 +88,7 @@ def trials(cell: dict[str, Any], prepared: Prepared, seeds: Sequence[np.random.S
 
 
 def _trial(cell: dict[str, Any]) -> PegTrial:
-    return PegTrial(hold_moves=int(cell["hold_moves"]))
+    return PegTrial(plane=PlaneMap(scale=float(cell["plane_scale"])), hold_moves=int(cell["hold_moves"]))
 
 
 def sim_parameters(cell: dict[str, Any]) -> dict[str, Any]:

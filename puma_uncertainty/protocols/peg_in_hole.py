@@ -68,6 +68,7 @@ from puma_uncertainty.peg_in_hole import comparison as cmp
 from puma_uncertainty.peg_in_hole import executed as ex
 from puma_uncertainty.peg_in_hole import optimiser as op
 from puma_uncertainty.peg_in_hole import paper_setting as ps
+from puma_uncertainty.peg_in_hole import round_tool
 from puma_uncertainty.peg_in_hole.geometry import Scene
 from puma_uncertainty.peg_in_hole.trials import PegModel, simulate_trials
 from puma_uncertainty.protocols.agreement import agrees, binomial_p_value
@@ -200,18 +201,18 @@ class PlaneMap:
                 "v": self.scale * model.v, "dt": model.dt}
 
     def fixture_polygon(self, scene: Scene) -> list[float]:
-        """``hole_polygon`` (x0, y0, x1, y1, ... [m], in the frame at ``origin``) of the single obstacle."""
+        """``hole_polygon`` (x0, y0, x1, y1, ... [m], in the frame at ``origin``) of the single
+        obstacle: its :func:`~puma_uncertainty.peg_in_hole.round_tool.fixture` for the tool, scaled."""
         if len(scene.obstacles) != 1:
             raise ValueError(f"geometry {scene.name!r}: the sim's fixture is one polygon, got {len(scene.obstacles)}")
-        v = scene.obstacles[0].vertices
-        if self.tool_radius > 0:
-            from shapely.geometry import Polygon as ShapelyPolygon
-
-            shrunk = ShapelyPolygon(v).buffer(-self.tool_radius / self.scale, join_style="mitre")
-            if shrunk.is_empty or shrunk.geom_type != "Polygon":
-                raise ValueError(f"tool_radius={self.tool_radius}: the fixture vanishes or splits when shrunk")
-            v = np.asarray(shrunk.exterior.coords)[:-1]
+        v = round_tool.fixture(scene.obstacles[0], self.tool_radius / self.scale, f"geometry {scene.name!r}")
         return [float(c) for c in (self.scale * v).ravel()]
+
+    def configuration_space(self, scene: Scene) -> Scene:
+        """The plan-unit scene the tool's axis really meets on the fixture (convex corners rounded
+        with the tool radius, :func:`~puma_uncertainty.peg_in_hole.round_tool.configuration_space`):
+        the scene a trial on the sim is predicted on."""
+        return round_tool.configuration_space(scene, self.tool_radius / self.scale)
 
     def sim_parameters(self, scene: Scene, model: PegModel) -> dict[str, Any]:
         """puma_sim parameters of the task (the fixture at the next ~/reset, the rest at once).
@@ -383,7 +384,8 @@ def sim_trials(sim: Simulator, scene: Scene, model: PegModel, directions: np.nda
                progress: Any = None) -> SimTrials:
     """``n_trials`` trials (:class:`PegTrial`) of the plan ``directions`` from ``scene.start`` on
     ``sim`` (set up with the trial's :meth:`PlaneMap.sim_parameters`), against the plan's predicted
-    success (``n_predict`` model samples): starts drawn from the RNG seeded with ``seed``, the
+    success (``n_predict`` model samples on the scene the tool meets there,
+    :meth:`PlaneMap.configuration_space`): starts drawn from the RNG seeded with ``seed``, the
     simulator's noise streams restarted per trial from ``trial_seed(seed, i)``, so a trial's noise
     does not depend on how long the sim ran on after the previous one (a client's latency).
     ``progress(record)`` after each trial; ``waypoints``: the plan's, recorded."""
@@ -393,8 +395,8 @@ def sim_trials(sim: Simulator, scene: Scene, model: PegModel, directions: np.nda
         raise ValueError(f"n_trials={n_trials!r}: must be >= 1")
     trial = trial or PegTrial()
     directions = np.asarray(directions, dtype=float)
-    pred = op.predict_plan_success(scene, model, directions, n=n_predict, seed=seed + 1, hold_moves=trial.hold_moves,
-                                   start=scene.start)
+    pred = op.predict_plan_success(trial.plane.configuration_space(scene), model, directions, n=n_predict,
+                                   seed=seed + 1, hold_moves=trial.hold_moves, start=scene.start)
     rng = np.random.default_rng(seed)
     records = []
     for i in range(n_trials):
