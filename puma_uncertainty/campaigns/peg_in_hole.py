@@ -8,7 +8,8 @@ the goal's midpoint).  The prediction is the plan's Monte Carlo success over the
 (``optimiser.predict_plan_success`` with ``n_predict`` samples and its own fixed seed, so its
 standard error, reported in ``info``, stays well below a campaign's); a pybullet cell's is on the
 scene the tool meets there (``PlaneMap.configuration_space``: the fixture built at ``plane_scale``
-[m per plan unit] has the obstacle's convex corners rounded by the tool's radius).  Trials (``simulator``):
+[m per plan unit] has the obstacle's convex corners rounded by the tool's radius; ``settle`` [s]:
+the trial's rest at the start).  Trials (``simulator``):
 ``core``, one ``trials.simulate_trials`` run with its own seed, or ``pybullet``: the trial the
 ROS path runs (``protocols.peg_in_hole.PegTrial``: the plan's directions open loop on puma_sim's
 fixture) on puma_sim in the worker's process
@@ -38,7 +39,7 @@ _MODEL_KEYS = tuple(f.name for f in fields(PegModel))
 DEFAULTS: dict[str, Any] = {"simulator": "core", "geometry": "notch", "plan": "optimised", "estimator": "ring",
                             "n_samples": 10_000,
                             "max_steps": 6, "n_grid": 72, "hold_moves": 10, "n_predict": 100_000,
-                            "predict_seed": 12345, "plane_scale": PlaneMap.scale,
+                            "predict_seed": 12345, "plane_scale": PlaneMap.scale, "settle": PegTrial.settle,
                             **{k: getattr(ps.PAPER_MODEL, k) for k in _MODEL_KEYS}}
 
 
@@ -57,7 +58,7 @@ def check(cell: dict[str, Any]) -> None:
             raise ValueError(f"{name}={cell[name]!r}: must be an integer >= 1")
     if not (isinstance(cell["hold_moves"], int) and cell["hold_moves"] >= 0):
         raise ValueError(f"hold_moves={cell['hold_moves']!r}: must be an integer >= 0")
-    trial = _trial(cell)  # plane_scale > 0
+    trial = _trial(cell)  # plane_scale > 0, settle >= 0
     if pybullet:  # one polygon, no part of it thinner than the tool
         trial.plane.fixture_polygon(ps.scene(str(cell["geometry"])))
 
@@ -88,7 +89,8 @@ def trials(cell: dict[str, Any], prepared: Prepared, seeds: Sequence[np.random.S
 
 
 def _trial(cell: dict[str, Any]) -> PegTrial:
-    return PegTrial(plane=PlaneMap(scale=float(cell["plane_scale"])), hold_moves=int(cell["hold_moves"]))
+    return PegTrial(plane=PlaneMap(scale=float(cell["plane_scale"])), hold_moves=int(cell["hold_moves"]),
+                    settle=float(cell["settle"]))
 
 
 def sim_parameters(cell: dict[str, Any]) -> dict[str, Any]:
