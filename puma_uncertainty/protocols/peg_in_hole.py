@@ -16,7 +16,9 @@ plane of the sim: ``xy = origin + scale q`` [m] (q in plan units; default (0.6, 
 The fixture (``hole_polygon``, ``hole_position = origin``, ``hole_yaw = 0``) is the plan's single
 obstacle shrunk by the tool's radius (``puma560.TOOL.radius`` = 10 mm, a mitred inward offset)
 and scaled, so that the C-obstacle of the tool's axis is the plan's obstacle (exactly along edges
-and at concave corners; convex corners are rounded with the tool radius, 0.2 plan units).  It is
+and at concave corners; convex corners are rounded with the tool radius, 0.2 plan units: the
+trials are predicted on that C-space, :meth:`PlaneMap.configuration_space`; an obstacle with a part
+thinner than the tool is refused, :func:`~puma_uncertainty.peg_in_hole.round_tool.fixture`).  It is
 extruded ``hole_height`` = 0.1 m up from the table top and the tool tip moves at
 ``tip_height`` = 0.05 m above the table: its side touches the walls, its tip clears the table,
 and the wider F/T sensor above the tool clears the fixture's top, each by 5 cm (the control
