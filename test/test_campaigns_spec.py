@@ -67,6 +67,30 @@ def test_bad_specs_are_refused_with_the_reason(change, words):
         assert word in message, (word, message)
 
 
+def test_a_pybullet_peg_cell_is_predicted_on_the_tools_configuration_space():
+    """The fixture the tool meets has the notch's rim rounded by the tool radius (0.2 plan units at
+    0.05 m per unit): the straight plan's prediction there is the model's on that C-space (the same
+    samples), far above the sharp notch's (0.41: more than 10 standard errors of 2 10^4 samples);
+    the pocket's lip (0.4 units) is as thin as the tool at that scale and refused before anything runs."""
+    from puma_uncertainty.peg_in_hole import optimiser as op
+    from puma_uncertainty.peg_in_hole import paper_setting as ps
+    from puma_uncertainty.protocols.peg_in_hole import PlaneMap
+
+    peg = {"experiment": "peg_in_hole", "seed": 1, "trials": 4,
+           "settings": {"plan": "straight", "n_predict": 20_000}, "grid": {"simulator": ["core", "pybullet"]}}
+    core, pybullet = (EXPERIMENTS["peg_in_hole"].prepare(c) for c in parse_spec(peg).cells)
+    scene = ps.scene("notch")
+    world = PlaneMap(scale=0.05).configuration_space(scene)
+    expected = op.predict_plan_success(world, ps.PAPER_MODEL, pybullet.payload, n=20_000, seed=12345,
+                                       start=scene.start)
+    assert pybullet.predicted["success"] == expected.rate
+    assert pybullet.predicted["success"] - core.predicted["success"] > 10 * pybullet.info["predicted_se"]
+    with pytest.raises(SpecError, match="thinner than the tool"):
+        parse_spec({**peg, "settings": {"geometry": "pocket", "simulator": "pybullet"}, "grid": {"sigma_0": [0.1]}})
+    parse_spec({**peg, "settings": {"geometry": "pocket", "simulator": "pybullet", "plane_scale": 0.08},
+                "grid": {"sigma_0": [0.1]}})
+
+
 def _one_line(err: str, *words: str) -> None:
     lines = [line for line in err.splitlines() if line.strip()]
     assert len(lines) == 1, err
