@@ -83,3 +83,15 @@ def test_the_rounded_rim_lets_a_peg_slide_in_where_the_sharp_one_sticks():
     rounded = simulate_trials(round_tool.configuration_space(scene, R), model, start, np.array([phi]), 1, 0)
     np.testing.assert_allclose(sharp.final[0], [-0.5, 0.0], atol=1e-9)
     assert not sharp.success[0] and rounded.success[0]
+
+
+def test_a_sharp_convex_corner_is_kept_not_refused():
+    """A 16-degree spike (mitre ratio 7.2, past shapely's default limit of 5, which would bevel it back
+    and lose 1.7e-3 of area) is no lost part."""
+    from puma_uncertainty.peg_in_hole.geometry import Polygon
+
+    tip = (4 * math.cos(math.radians(5)), 4 * math.sin(math.radians(5)))
+    spike = Polygon.from_points([[0, -1], [1, -1], [1, 0], tip, [0, 1]])[0]
+    shrunk = ShapelyPolygon(round_tool.fixture(spike, 0.05))
+    assert shrunk.buffer(0.05, join_style="mitre", mitre_limit=1e9).symmetric_difference(
+        ShapelyPolygon(spike.vertices)).area < 1e-9

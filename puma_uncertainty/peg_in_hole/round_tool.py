@@ -25,10 +25,10 @@ ARC_SEGMENTS = 16
 1.2e-3 r, far below any sigma of the task."""
 
 
-def _shapely(polygon: Polygon):
+def _shapely(vertices: np.ndarray):
     from shapely.geometry import Polygon as ShapelyPolygon
 
-    return ShapelyPolygon(polygon.vertices)
+    return ShapelyPolygon(vertices)
 
 
 def _check_radius(radius: float) -> float:
@@ -45,11 +45,12 @@ def fixture(obstacle: Polygon, radius: float, name: str = "obstacle") -> np.ndar
     radius = _check_radius(radius)
     if radius == 0:
         return obstacle.vertices.copy()
-    shape = _shapely(obstacle)
+    shape = _shapely(obstacle.vertices)
     shrunk = shape.buffer(-radius, join_style="mitre")
     if shrunk.is_empty or shrunk.geom_type != "Polygon":
         raise ValueError(f"{name}: vanishes or splits when shrunk by the tool radius {radius:g}")
-    lost = shrunk.buffer(radius, join_style="mitre").symmetric_difference(shape).area
+    # no mitre limit: a sharp convex corner grown back must not be bevelled (that is no lost part)
+    lost = shrunk.buffer(radius, join_style="mitre", mitre_limit=1e9).symmetric_difference(shape).area
     if lost > 1e-9 * shape.area:
         raise ValueError(f"{name}: a part thinner than the tool's diameter {2 * radius:g} vanishes when shrunk by "
                          f"its radius (area {lost:.4g} of {shape.area:.4g} lost): the fixture would not have it")
@@ -67,11 +68,9 @@ def configuration_space(scene: Scene, radius: float, arc_segments: int = ARC_SEG
         raise ValueError(f"arc_segments={arc_segments!r}: must be an integer >= 1")
     if radius == 0:
         return scene
-    from shapely.geometry import Polygon as ShapelyPolygon
-
     obstacles = []
     for k, polygon in enumerate(scene.obstacles):
-        grown = ShapelyPolygon(fixture(polygon, radius, f"obstacles[{k}]")).buffer(
+        grown = _shapely(fixture(polygon, radius, f"obstacles[{k}]")).buffer(
             radius, quad_segs=arc_segments, join_style="round")
         obstacles.append(np.asarray(grown.exterior.coords)[:-1].tolist())
     return Scene.from_config({**scene.to_config(), "obstacles": obstacles})
