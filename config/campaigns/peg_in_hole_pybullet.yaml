@@ -6,8 +6,7 @@
 # obstacle's convex corners rounded by the tool radius, PlaneMap.configuration_space); each trial's
 # start is drawn from its own seed, puma_sim reset with it.  plane_scale 0.08 m per plan unit: at
 # PlaneMap's 0.05 the tool (10 mm radius, 0.2 units) is as wide as the pocket's lip (0.4 units) and
-# the fixture would lose it (PlaneMap.fixture_polygon refuses).  settle 0.6 s: at this scale some
-# starts are still ~2 mm off after PegTrial's 0.25 s (the trial then refuses to run).
+# the fixture would lose it (PlaneMap.fixture_polygon refuses).
 description: >
   The optimised plan and the straight baseline on pybullet, the notch (the paper's) and the
   pocket at two beliefs each, 150 trials per plan and setting, start and noise drawn from each
@@ -19,7 +18,6 @@ chunk: 10
 settings:
   simulator: pybullet
   plane_scale: 0.08
-  settle: 0.6
 grid:
   geometry: [notch, pocket]
   sigma_0: [0.05, 0.1]

@@ -79,7 +79,14 @@ def prepare(cell: dict[str, Any]) -> Prepared:
                            executed_samples=cell["executed_samples"])[1].directions
     else:
         directions = op.straight_directions(scene, scene.start)
-    # on pybullet the tool's axis meets the fixture's C-space, the scene with rounded convex corners
+    return predicted(cell, directions)
+
+
+def predicted(cell: dict[str, Any], directions: Any) -> Prepared:
+    """The plan ``directions`` [rad] of ``cell`` with its predicted success: ``n_predict`` model
+    trials from the geometry's start (``predict_seed``); on pybullet on the scene the tool's axis
+    meets, the fixture's C-space with its convex corners rounded."""
+    scene, m = ps.scene(cell["geometry"]), model(cell)
     world = _trial(cell).plane.configuration_space(scene) if cell["simulator"] == "pybullet" else scene
     pred = op.predict_plan_success(world, m, directions, n=cell["n_predict"], seed=cell["predict_seed"],
                                    hold_moves=cell["hold_moves"], start=scene.start)

@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from puma_uncertainty.campaigns.experiment import Prepared
+from puma_uncertainty.campaigns import peg_in_hole as peg_adapter
 from puma_uncertainty.suite.in_process import in_process_spec, result_rows, run_plans
 from puma_uncertainty.suite.step_api import ClientStep, Context, StepResult, sim_parameters
 
@@ -32,7 +32,8 @@ class PegInHoleStep(ClientStep):
     against its prediction.  Meanwhile the open-loop plans (eq. 8, executed-optimal, straight) run
     ``peg_in_hole_in_process_trials`` trials each on pybullet on the run's Dask workers
     (:mod:`puma_uncertainty.suite.in_process`: puma_sim's trial protocol in process, each trial's
-    start and noise from its own seed) against their 2-D predictions.
+    start and noise from its own seed) against the 2-D model's predictions on the scene the round
+    tool meets there (the fixture's C-space, as the served plan's trials through ROS).
     """
 
     name = "peg-in-hole"
@@ -65,15 +66,16 @@ class PegInHoleStep(ClientStep):
             spec, no_in_process = self._in_process_spec(context, planning)
             if spec is not None:   # while puma_sim's trials through ROS go on
                 context.progress.total(2 + sim_trials + spec.total_trials)
-                campaign = run_plans(context, spec, [_prepared(comparison.row(_ROW_OF[plan]))
-                                                     for plan in spec.grid["plan"]])
+                # predicted on the scene the round tool meets in pybullet (its C-space), not the 2-D trials'
+                campaign = run_plans(context, spec, [peg_adapter.predicted(cell, comparison.row(_ROW_OF[cell["plan"]])
+                                                                           .directions) for cell in spec.cells])
             sim = None if running is None else running.result()
         context.progress.advance(sim_trials)
         rows = [_row(r, _LABELS[r.planner]) for r in comparison.rows]
         if spec is not None:
             names = [f"{_LABELS[_ROW_OF[plan]]}, pybullet in process" for plan in spec.grid["plan"]]
-            rows += [_in_process_row(r, comparison.row(_ROW_OF[plan]).predicted_se)
-                     for r, plan in zip(result_rows(campaign, names), spec.grid["plan"])]
+            rows += [_in_process_row(r, cell.prepared.info["predicted_se"])
+                     for r, cell in zip(result_rows(campaign, names), campaign.cells)]
         sim_row = None
         if sim is not None:
             from puma_uncertainty.peg_in_hole.comparison import Row
@@ -95,10 +97,11 @@ class PegInHoleStep(ClientStep):
 
     def _in_process_spec(self, context: Context, planning: Mapping[str, Any]) -> tuple[Any, str | None]:
         """The campaign of the open-loop plans' pybullet trials in process (None and why not)."""
+        n = int(context.options.get("peg_in_hole_in_process_trials", 0))
         settings = {"simulator": "pybullet", "geometry": self.geometry, "estimator": planning["estimator"],
                     "n_samples": planning["n_samples"], "n_grid": planning["n_grid"],
                     "max_steps": planning["max_steps"], "executed_samples": planning["executed_samples"],
-                    "plan_seed": planning["plan_seed"]}
+                    "plan_seed": planning["plan_seed"], "n_predict": max(20 * n, 2000)}
         # the trial sets its fixture, noise and friction on puma_sim itself
         return in_process_spec(context, "peg_in_hole_in_process_trials", "peg_in_hole", settings, "plan",
                                tuple(_ROW_OF), context.node_parameters.get("puma_sim", {}), trial_sets_cell=True)
@@ -156,11 +159,6 @@ def _headline(comparison: Any, sim: Any) -> str:
 
 _ROW_OF = {"optimised": "eq8", "executed": "executed", "straight": "straight"}
 """the campaign's open-loop plans and the comparison's rows that hold them"""
-
-
-def _prepared(row: Any) -> Prepared:
-    return Prepared({"success": row.predicted}, {"predicted_se": row.predicted_se},
-                    np.asarray(row.directions, dtype=float))
 
 
 def _in_process_row(row: Mapping[str, Any], predicted_se: float) -> dict[str, Any]:
