@@ -7,11 +7,12 @@ e.g. the control experiment's simulators in namespaces ``sim_<i>``; stopped when
 """
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
 import threading
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -163,6 +164,22 @@ class LatestMessage:
 
     def close(self) -> None:
         self._node.destroy_subscription(self._subscription)
+
+
+@contextlib.contextmanager
+def paused_sim(node: Any, sim: str = "/puma_sim", timeout: float = 30.0) -> Iterator[None]:
+    """puma_sim ``sim`` paused for the block (through a client on ``node``), running again after it."""
+    from puma_uncertainty.clients.puma_sim import PumaSimClient
+
+    client = PumaSimClient(node, sim, timeout=timeout)
+    try:
+        client.set_paused(True)
+        yield
+    finally:
+        try:
+            client.set_paused(False)
+        finally:
+            client.close()
 
 
 def sim_parameters(options: Mapping[str, Any]) -> dict[str, Any]:

@@ -12,7 +12,7 @@ import numpy as np
 
 from puma_uncertainty.campaigns import peg_in_hole as peg_adapter
 from puma_uncertainty.suite.in_process import in_process_spec, result_rows, run_plans
-from puma_uncertainty.suite.step_api import ClientStep, Context, StepResult, sim_parameters
+from puma_uncertainty.suite.step_api import ClientStep, Context, StepResult, paused_sim, sim_parameters
 
 # closed-loop trials per run (prediction and measurement): the policy re-plans every move of every
 # trial, about 100 x the cost of an open-loop 2-D trial
@@ -29,7 +29,7 @@ class PegInHoleStep(ClientStep):
     sensor) and heading straight to the goal; then the plan from ``/planner/plan_peg_in_hole``
     (the one the node serves, ``peg_in_hole.planner``) is executed in puma_sim (compliant mode,
     fixture = the plan's obstacle) by :func:`~puma_uncertainty.clients.peg_in_hole.run_trials`
-    against its prediction.  Meanwhile the open-loop plans (eq. 8, executed-optimal, straight) run
+    against its prediction.  Then the open-loop plans (eq. 8, executed-optimal, straight) run
     ``peg_in_hole_in_process_trials`` trials each on pybullet on the run's Dask workers
     (:mod:`puma_uncertainty.suite.in_process`: puma_sim's trial protocol in process, each trial's
     start and noise from its own seed) against the 2-D model's predictions on the scene the round
@@ -63,14 +63,16 @@ class PegInHoleStep(ClientStep):
             context.progress.advance(2)
             served = comparison.served
             context.progress.note(predicted=served.predicted, measured_2d=served.measured)
-            spec, no_in_process = self._in_process_spec(context, planning)
-            if spec is not None:   # while puma_sim's trials through ROS go on
-                context.progress.total(2 + sim_trials + spec.total_trials)
+            sim = None if running is None else running.result()
+        context.progress.advance(sim_trials)
+        spec, no_in_process = self._in_process_spec(context, planning)
+        if spec is not None:
+            context.progress.total(2 + sim_trials + spec.total_trials)
+            # puma_sim paused meanwhile: idle at real_time_factor 0 it would take a core from the workers
+            with paused_sim(context.node):
                 # predicted on the scene the round tool meets in pybullet (its C-space), not the 2-D trials'
                 campaign = run_plans(context, spec, [peg_adapter.predicted(cell, comparison.row(_ROW_OF[cell["plan"]])
                                                                            .directions) for cell in spec.cells])
-            sim = None if running is None else running.result()
-        context.progress.advance(sim_trials)
         rows = [_row(r, _LABELS[r.planner]) for r in comparison.rows]
         if spec is not None:
             names = [f"{_LABELS[_ROW_OF[plan]]}, pybullet in process" for plan in spec.grid["plan"]]
