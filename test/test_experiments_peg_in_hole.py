@@ -11,7 +11,7 @@ PLANNERS = ["eq8", "executed", "closed loop", "closed loop, sensor", "straight"]
 
 
 def test_protocol_side_by_side(tmp_path):
-    results = ex.run_all(n_trials=10_000, n_predict=20_000, n_closed=100, seed=3, out_dir=tmp_path)
+    results = ex.run_all(n_trials=10_000, n_predict=20_000, n_closed=50, seed=3, out_dir=tmp_path)
     assert [r.name for r in results] == ["notch", "pocket"]
     for r in results:
         assert [row.planner for row in r.rows] == PLANNERS

@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 import rclpy
 from rclpy.executors import MultiThreadedExecutor
+from rclpy.parameter import Parameter
 
 from puma_uncertainty.clients import peg_in_hole as pc
 from puma_uncertainty.nodes.planner import Planner
@@ -45,7 +46,9 @@ def ros_nodes(tmp_path):
     rclpy.init(context=context)
     planner = client = executor = thread = None
     try:
-        planner = Planner(context=context)
+        # a smaller planning sample than the node's default: the test is the trials against the plan's prediction
+        planner = Planner(context=context, parameter_overrides=[
+            Parameter("peg_in_hole.n_samples", value=2000), Parameter("peg_in_hole.executed_samples", value=500)])
         client = rclpy.create_node("peg_in_hole_ros_test", context=context)
         executor = MultiThreadedExecutor(num_threads=2, context=context)
         executor.add_node(planner)

@@ -97,9 +97,15 @@ def test_control_lines_agree(both):
         base, end = runner.last_segment_base, done[-1].t_end
         poses.append([(s.stamp - base, s.values) for s in sim.collected("tool_pose") if s.stamp <= end])
     ros, local = poses
-    assert len(ros) == len(local) > 100
-    np.testing.assert_allclose([t for t, _ in ros], [t for t, _ in local], rtol=0, atol=TIME_TOL)
-    assert [v for _, v in ros] == [v for _, v in local]
+    assert len(local) > 100
+    # the sensor stream through ROS is best effort: a reading may be lost, or the last one still in
+    # flight when the sim pauses (809 of 810 once in CI), so the poses are matched by their stamps
+    assert 0 <= len(local) - len(ros) <= 2, (len(ros), len(local))
+    stamps = np.array([t for t, _ in local])
+    for t, values in ros:
+        i = int(np.argmin(np.abs(stamps - t)))
+        assert abs(stamps[i] - t) <= TIME_TOL, t
+        assert values == local[i][1], t
 
 
 def test_peg_in_hole_trials_agree(both):

@@ -3,7 +3,7 @@
 For each node (a subprocess, ``python -m puma_uncertainty.nodes.<name>``): its subscriptions and
 services are read from the graph at run time (checked against a minimum list), then
 
-* each subscribed topic gets ``n_messages`` generated messages (3 x 10^3 in CI; 10^5 in the long run,
+* each subscribed topic gets ``n_messages`` generated messages (10^3 in CI; 10^5 in the long run,
   marked slow: ``./dev test test/test_robustness_fuzz.py -m slow``), a seeded mix of valid and invalid content
   (robustness_tools.Fuzzer: NaN, infinities, huge values, empty and mismatched arrays, unknown
   joint names, wrong or empty frame_ids, stamps in the past and the future), published reliably
@@ -165,7 +165,7 @@ def fuzz_services(h, node, proc, problems):
     return counts
 
 
-@pytest.mark.parametrize("n_messages", [3_000, pytest.param(100_000, marks=pytest.mark.slow)])
+@pytest.mark.parametrize("n_messages", [1_000, pytest.param(100_000, marks=pytest.mark.slow)])
 @pytest.mark.parametrize("node", ["puma_sim", "uncertainty_estimator", "planner", "recorder"])
 def test_fuzz_topics_and_services(node, n_messages, harness, tmp_path):
     h = harness

@@ -36,7 +36,10 @@ TINY = ["--directions", "3", "--places", "1", "--runs", "1", "--velocity-profile
         "--velocity-profile-in-process-trials", "3", "--peg-in-hole-in-process-trials", "1", "--workers", "1",
         "--no-progress",
         # 3 lines give 3 displacements per circle: let the estimator fit with them
-        "-p", "uncertainty_estimator:min_samples=2"]
+        "-p", "uncertainty_estimator:min_samples=2",
+        # small peg-in-hole plans (the suite plans as the planner node does): seconds, not tens
+        "-p", "planner:peg_in_hole.n_samples=500", "-p", "planner:peg_in_hole.executed_samples=200",
+        "-p", "planner:peg_in_hole.n_grid=24"]
 IGNORED_KEYS = {"created_utc", "wall_time_s", "wall_window_ns", "environment", "software", "command", "bag",
                 "log", "logs", "params_file", "state_file",
                 # a step's wall-clock figures and bookkeeping (absolute simulation times), not results
