@@ -96,13 +96,10 @@ def run_plans(context: Context, spec: CampaignSpec, plans: Sequence[Prepared]) -
 
 def result_rows(result: CampaignResult, names: Sequence[str]) -> list[dict[str, Any]]:
     """The campaign's rows (:func:`.campaigns.report.rows`) named for the step's table, one per cell."""
-    out = []
-    for row, name in zip(campaign_rows(result), names):
-        out.append({"name": name, "predicted": row["predicted"], "trials": row["trials"],
-                    "successes": row["successes"], "measured": row["measured"],
-                    "standard_error": row["standard_error"], "binomial_p_value": row["binomial_p_value"],
-                    "agrees_3_sigma": row["agrees_3_sigma"], "band_3_sigma": row["band"]})
-    return out
+    keys = ("predicted", "trials", "successes", "measured", "standard_error", "z", "binomial_p_value",
+            "agrees_3_sigma")
+    return [{"name": name, **{k: row[k] for k in keys}, "band_3_sigma": row["band"]}
+            for row, name in zip(campaign_rows(result), names)]
 
 
 def matched(result: CampaignResult, cell: int, successes: Sequence[bool]) -> int:

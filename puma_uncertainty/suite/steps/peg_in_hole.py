@@ -168,8 +168,7 @@ def _in_process_row(row: Mapping[str, Any], predicted_se: float) -> dict[str, An
     return {"name": row["name"], "trials": row["trials"], "successes": row["successes"],
             "predicted": row["predicted"], "predicted_se": predicted_se, "measured": row["measured"],
             "measured_se": math.sqrt(row["measured"] * (1 - row["measured"]) / row["trials"]),
-            "z": (row["measured"] - row["predicted"]) / row["standard_error"] if row["standard_error"] > 0 else 0.0,
-            "binomial_p": row["binomial_p_value"], "agrees": row["agrees_3_sigma"]}
+            "z": row["z"], "binomial_p": row["binomial_p_value"], "agrees": row["agrees_3_sigma"]}
 
 
 _LABELS = {"eq8": "eq. 8 plan (paper)", "executed": "executed-optimal plan", "closed loop": "closed loop",
