@@ -3,9 +3,11 @@ import math
 
 import numpy as np
 import pytest
+from scipy import stats
 
 from puma_uncertainty.sim.control import (ContactPatch, ResolvedRateController, damper_velocity, dls_pinv,
                                           quaternion_error)
+from puma_uncertainty.sim.setpoint import NormalStream, ToolSetpoint
 from puma_uncertainty.uncertainty.control import ControlModel
 
 
@@ -97,14 +99,43 @@ def test_damper_corner_sticks():
     assert state == "stick"
 
 
-def test_inlined_sde_step_is_control_model_perturb_bit_for_bit():
-    sigma = 3e-3
-    dq = np.array([1e-4, -2e-4, 0.5e-4])
-    a = ControlModel(sigma).perturb(dq, np.random.default_rng(5))
-    # the simulation's float version (simulation.PumaSimulation._control)
-    dx, dy, dz = dq.tolist()
-    ds = math.sqrt(dx * dx + dy * dy + dz * dz)
-    k = sigma * math.sqrt(ds)
-    xi = np.random.default_rng(5).standard_normal(3).tolist()
-    b = np.array([dx + k * xi[0], dy + k * xi[1], dz + k * xi[2]])
-    assert np.array_equal(a, b)
+def test_the_setpoints_sde_step_is_control_model_perturb_bit_for_bit():
+    """The simulation's inlined eq. 1 step (sim.setpoint, normals drawn in blocks) is
+    ControlModel.perturb of the same displacement on the same generator, step after step."""
+    sigma, period = 3e-3, 0.004
+    v = (0.025, -0.05, 0.0125)
+    sp = ToolSetpoint()
+    sp.start_at(np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]))
+    normals = NormalStream(np.random.default_rng(5), block=7)   # blocks that split the draws of three
+    reference, rng = np.zeros(3), np.random.default_rng(5)
+    for _ in range(20):
+        sp.advance(v, v, period, False, sigma, None, normals)
+        reference = reference + ControlModel(sigma).perturb(np.array(v) * period, rng)
+    assert np.array_equal(np.array(sp.position), reference)
+    assert sp.path_length == pytest.approx(20 * period * math.sqrt(sum(x * x for x in v)), rel=1e-12)
+
+
+def test_an_aimed_command_ends_where_eq7_puts_it():
+    """``aimed``: a command's error is drawn when it takes effect and scaled so that after its
+    path length L it is sigma_m^2 L per axis away from the commanded end (chi-square over 400
+    commands), moving in a straight line meanwhile."""
+    sigma, period, duration = 0.05, 0.004, 0.4
+    v = np.array([0.08, 0.0, 0.0])
+    rng, ends = np.random.default_rng(11), []
+    for _ in range(400):
+        sp = ToolSetpoint()
+        sp.start_at(np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]))
+        sp.command(v, np.zeros(3), 10**6)
+        sp.v_eff = tuple(v)
+        sp.aim_command(sigma, duration, rng.standard_normal(3).tolist())
+        path = []
+        for _ in range(int(round(duration / period))):
+            sp.advance(sp.motion(), sp.v_eff, period, False, None, None, None)
+            path.append(list(sp.position))
+        path = np.array(path)
+        assert np.allclose(np.cross(path[1:], path[-1]), 0.0, atol=1e-15)   # a straight line
+        ends.append(path[-1] - v * duration)
+    length = 0.08 * duration
+    chi2 = float(np.sum(np.array(ends) ** 2) / (sigma**2 * length))
+    dof = 3 * 400
+    assert stats.chi2.ppf(0.001, dof) < chi2 < stats.chi2.ppf(0.999, dof)

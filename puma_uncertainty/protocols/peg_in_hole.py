@@ -292,7 +292,9 @@ class PegTrial:
     then each direction at ``v`` for ``dt`` (re-sent every ``resend``, shorter than ``cmd_vel_timeout``), the last held
     ``hold_moves`` more moves.  The trial ends at the first stick (the ground-truth tool axis within
     ``stuck_eps`` plan units for ``stuck_window``) or after the last move; it succeeds when stuck
-    within ``goal_tol`` plan units of the goal edge."""
+    within ``goal_tol`` plan units of the goal edge.  ``early_stop``: the trial also ends, a
+    failure, once the tool has left the scene in the held direction so far that it comes back
+    with a probability below :data:`RETURN_PROBABILITY` (:func:`cannot_return`)."""
 
     plane: PlaneMap = field(default_factory=PlaneMap)
     hold_moves: int = 10
@@ -301,6 +303,7 @@ class PegTrial:
     goal_tol: float = 0.05
     settle: float = 0.25
     resend: float = 0.25
+    early_stop: bool = False
 
     def __post_init__(self) -> None:
         check_positive_fields(self, ("stuck_window", "stuck_eps", "goal_tol", "resend"))
@@ -337,7 +340,12 @@ class PegTrial:
         sim.send_twist((0.0, 0.0, 0.0), t_end)
         sim.deliver(1 + len(schedule) * per_move)
         sim.set_paused(False)
-        stuck, end = self.watch(sim, t0, t_end)
+        gone = None
+        if self.early_stop:   # from the last planned move on the direction is held to the end
+            held = directions[-1]
+            gone = (t0 + (len(directions) - 1) * dt, scene_box(scene), (math.cos(held), math.sin(held)),
+                    model.sigma_m)
+        stuck, end = self.watch(sim, t0, t_end, gone)
         sim.send_twist((0.0, 0.0, 0.0), 0.0)  # now: drop what is still queued
         t_s, (x, y, z) = end.stamp, end.values[:3]
         # where the tool was when the moves began: the last pose at or before t0 (the next one may
@@ -353,8 +361,11 @@ class PegTrial:
         return TrialRecord(index, q0.tolist(), list(first.values[:3]), q_end.tolist(), [x, y, z], stuck, success,
                            t_s - t0, moves)
 
-    def watch(self, sim: Simulator, t0: float, t_end: float) -> tuple[bool, Any]:
-        """The first stick after ``t0`` (or ``t_end`` + window): (stuck, the ground-truth pose sample that ended it)."""
+    def watch(self, sim: Simulator, t0: float, t_end: float, gone: tuple | None = None) -> tuple[bool, Any]:
+        """The first stick after ``t0`` (or ``t_end`` + window): (stuck, the ground-truth pose sample
+        that ended it).  ``gone``: (from when [s], scene box, held direction, sigma_m) of
+        :func:`cannot_return`: the first pose from then on from which the tool cannot come back
+        ends it, not stuck."""
         window, eps = self.stuck_window, self.stuck_eps * self.plane.scale
         seen: list[Any] = []
         stamps: list[float] = []
@@ -370,9 +381,42 @@ class PegTrial:
             x, y = pose.values[:2]
             if covered and all(math.hypot(p.values[0] - x, p.values[1] - y) <= eps for p in inside):
                 return True, pose
+            if gone is not None and pose.stamp >= gone[0] - 1e-9 and cannot_return(
+                    self.plane.to_plan(np.array([x, y])), *gone[1:]):
+                return False, pose
             if pose.stamp >= t_end + window - 1e-9:
                 return False, pose
         raise RuntimeError("ground_truth/tool_pose ended")  # samples() does not end: it raises when none comes
+
+
+RETURN_PROBABILITY = 1e-9
+"""An early-stopped peg-in-hole trial's outcome differs from the whole trial's with at most this probability."""
+
+
+def scene_box(scene: Scene) -> tuple[float, float, float, float]:
+    """(xmin, xmax, ymin, ymax) [plan units] holding the scene's bounds, obstacles and goal."""
+    points = np.vstack([np.array(scene.bounds).reshape(2, 2).T, scene.goal]
+                       + [poly.vertices for poly in scene.obstacles])
+    (x0, y0), (x1, y1) = points.min(axis=0), points.max(axis=0)
+    return float(x0), float(x1), float(y0), float(y1)
+
+
+def cannot_return(q: np.ndarray, box: tuple[float, float, float, float], direction: tuple[float, float],
+                  sigma_m: float, probability: float = RETURN_PROBABILITY) -> bool:
+    """Whether a tool at ``q`` (plan units) moving freely along the unit ``direction`` under eq. 1's
+    noise (``sigma_m`` [units^(1/2)]) re-enters ``box`` with a probability of at most
+    ``probability``.  Outside the box the motion projected on a face's outward normal is a
+    Brownian motion in the path length with drift c = direction . n and variance sigma_m^2 per
+    unit; from a distance d beyond the face it ever comes back with probability exp(-2 c d /
+    sigma_m^2) when c > 0 (and the box cannot be re-entered without crossing that face)."""
+    x, y = float(q[0]), float(q[1])
+    x0, x1, y0, y1 = box
+    ux, uy = direction
+    limit = -math.log(probability) * sigma_m * sigma_m / 2.0   # c d must exceed this
+    for d, c in ((x0 - x, -ux), (x - x1, ux), (y0 - y, -uy), (y - y1, uy)):
+        if d > 0.0 and c > 0.0 and c * d > limit:
+            return True
+    return False
 
 
 def sim_trials(sim: Simulator, scene: Scene, model: PegModel, directions: np.ndarray, n_trials: int, seed: int = 0,

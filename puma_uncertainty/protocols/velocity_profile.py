@@ -52,7 +52,9 @@ class TrialProtocol:
 
     ``contact_threshold`` [N]: a contact is detected when the measured force along the approach
     exceeds it; ``target_force`` [N]: held after contact (must be < f_max); ``hold_time`` [s]:
-    how long the force is held and watched after contact; ``seed``: first trial's seed.
+    how long the force is held and watched after contact; ``seed``: first trial's seed;
+    ``early_stop``: a trial on a simulator ends as soon as its outcome is decided (no contact by
+    tau_max, or a force over f_max): the same outcome, a shorter record (:func:`run_trial`).
     """
 
     trials: int = 500
@@ -62,6 +64,7 @@ class TrialProtocol:
     contact_threshold: float = 2.0
     hold_time: float = 0.3
     seed: int = 0
+    early_stop: bool = False
 
     def __post_init__(self) -> None:
         if self.trials < 1:
@@ -229,9 +232,12 @@ def run_trial(sim: Simulator, profile: VelocityProfile, direction: np.ndarray, p
 
     A baseline above ``approach.free_force`` by more than ``contact_threshold`` ends the trial
     after step 3, before the tool moves: it started in contact (a failure, ``start_in_contact``).
-    A trial succeeds when contact happens within tau_max and the peak stays <= f_max.  Traces:
-    the force minus the baseline and the measured position along the approach up to the last
-    reading, stamps from t0.
+    A trial succeeds when contact happens within tau_max and the peak stays <= f_max.  With
+    ``protocol.early_stop`` it ends at the first reading that decides a failure: one after tau_max
+    with no contact yet (recorded as no contact), a contact after tau_max, or a force over f_max
+    after the contact (its force the recorded peak); a success is still watched for the whole hold.  Traces: the force minus
+    the baseline and the measured position along the approach up to the last reading, stamps
+    from t0.
     """
     d = np.asarray(direction, dtype=float) / np.linalg.norm(direction)
     n = approach.baseline_samples
@@ -278,8 +284,12 @@ def run_trial(sim: Simulator, profile: VelocityProfile, direction: np.ndarray, p
             peak = max(peak, f)
             if stamp - t0 - contact_t >= protocol.hold_time - STAMP_EPS:
                 break
+            if protocol.early_stop and (peak > protocol.f_max or contact_t > protocol.tau_max + STAMP_EPS):
+                break   # a failure whatever the rest of the hold shows
         elif stamp - end > 0.2 + STAMP_EPS:
             break
+        elif protocol.early_stop and stamp - t0 > protocol.tau_max + STAMP_EPS:
+            break   # no contact within tau_max: a later one fails too
     sim.set_paused(True)
     pos = [s for s in sim.collected("tool_pose") if s.stamp <= stamp]
     pt = np.array([s.stamp - t0 for s in pos])

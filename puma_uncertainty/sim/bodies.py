@@ -160,17 +160,21 @@ def sensor_wrench(arm: ArmBody, raw: Sequence[float]) -> list[float]:
     return [fx, fy, fz, mx + ry * fz - rz * fy, my + rz * fx - rx * fz, mz + rx * fy - ry * fx]
 
 
-def build_fixtures(cid: int, fixtures: Sequence[Fixture], env: EnvironmentModel, rng: np.random.Generator,
-                   gui: bool) -> tuple[list[FixtureState], dict[int, str]]:
-    """Each fixture at its nominal pose plus an offset drawn from ``env`` (in order), as static
-    bodies: (their states, body id -> fixture name)."""
+def draw_fixtures(fixtures: Sequence[Fixture], env: EnvironmentModel, rng: np.random.Generator) -> list[FixtureState]:
+    """Each fixture at its nominal pose plus an offset drawn from ``env`` (in order)."""
     states: list[FixtureState] = []
-    bodies: dict[int, str] = {}
     for nominal in fixtures:
         offset = env.sample_offset(np.asarray(nominal.position, dtype=float), rng)
-        true = nominal.moved(offset)
-        states.append(FixtureState(nominal.name, nominal, true, offset))
-        for piece in fixture_bodies(true):
+        states.append(FixtureState(nominal.name, nominal, nominal.moved(offset), offset))
+    return states
+
+
+def build_fixtures(cid: int, states: Sequence[FixtureState], gui: bool) -> dict[int, str]:
+    """The fixtures of ``states`` where they were drawn, as static bodies: body id -> fixture name
+    (in :func:`~puma_uncertainty.sim.fixture_poses.fixture_bodies` order, as :func:`move_fixtures` takes them)."""
+    bodies: dict[int, str] = {}
+    for state in states:
+        for piece in fixture_bodies(state.true):
             if piece.kind == "box":
                 shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=piece.geometry.tolist(), physicsClientId=cid)
                 visual = p.createVisualShape(p.GEOM_BOX, halfExtents=piece.geometry.tolist(),
@@ -186,8 +190,18 @@ def build_fixtures(cid: int, fixtures: Sequence[Fixture], env: EnvironmentModel,
                 # Convex hulls get an outward collision margin (~1 mm) by default: the
                 # surface must be where the polygon says.
                 p.changeDynamics(body, -1, collisionMargin=MESH_MARGIN, physicsClientId=cid)
-            bodies[body] = nominal.name
-    return states, bodies
+            bodies[body] = state.name
+    return bodies
+
+
+def move_fixtures(cid: int, bodies: dict[int, str], states: Sequence[FixtureState]) -> None:
+    """Put the bodies :func:`build_fixtures` made (of fixtures with the same shapes) where ``states`` has them."""
+    pieces = [piece for state in states for piece in fixture_bodies(state.true)]
+    if len(pieces) != len(bodies):
+        raise ValueError(f"{len(pieces)} fixture pieces for {len(bodies)} bodies: the fixtures' shapes changed")
+    for body, piece in zip(bodies, pieces):
+        p.resetBasePositionAndOrientation(body, piece.position.tolist(), piece.orientation.tolist(),
+                                          physicsClientId=cid)
 
 
 def apply_contact_dynamics(cid: int, robot: int, bodies: dict[int, str], friction: float, stiffness: float,
@@ -201,11 +215,17 @@ def apply_contact_dynamics(cid: int, robot: int, bodies: dict[int, str], frictio
         p.changeDynamics(robot, link, lateralFriction=1.0, restitution=0.0, physicsClientId=cid)
 
 
+NO_CONTACT = ContactState(False, 0.0, np.zeros(3), (), (), 0)
+NO_CONTACT.force.setflags(write=False)
+
+
 def contact_state(cid: int, robot: int, bodies: dict[int, str]) -> ContactState:
     """Contacts of the arm with the fixtures (normals clustered within 20 degrees)."""
     points = p.getContactPoints(bodyA=robot, physicsClientId=cid)
+    if not points:
+        return NO_CONTACT   # the common case in free motion: nothing to sum
     clusters: list[list[Any]] = []   # [normal sum, force sum, first normal]
-    force = np.zeros(3)
+    fx = fy = fz = 0.0
     total = 0.0
     touched: set[str] = set()
     count = 0
@@ -218,18 +238,30 @@ def contact_state(cid: int, robot: int, bodies: dict[int, str]) -> ContactState:
             continue  # within the contact threshold but not touching
         count += 1
         touched.add(name)
-        n = np.array(pt[7])
+        n, f1, d1, f2, d2 = pt[7], pt[10], pt[11], pt[12], pt[13]
         total += fn
-        force += fn * n + pt[10] * np.array(pt[11]) + pt[12] * np.array(pt[13])
+        fx += fn * n[0] + f1 * d1[0] + f2 * d2[0]
+        fy += fn * n[1] + f1 * d1[1] + f2 * d2[1]
+        fz += fn * n[2] + f1 * d1[2] + f2 * d2[2]
+        w = max(fn, 1e-9)
         for cl in clusters:
-            if float(np.dot(cl[2], n)) > 0.94:
-                cl[0] += n * max(fn, 1e-9)
+            c = cl[2]
+            if c[0] * n[0] + c[1] * n[1] + c[2] * n[2] > 0.94:
+                s = cl[0]
+                s[0] += w * n[0]
+                s[1] += w * n[1]
+                s[2] += w * n[2]
                 cl[1] += fn
                 break
         else:
-            clusters.append([n * max(fn, 1e-9), fn, n])
-    patches = tuple(ContactPatch(cl[0] / np.linalg.norm(cl[0]), cl[1]) for cl in clusters)
-    return ContactState(count > 0, total, force, patches, tuple(sorted(touched)), count)
+            clusters.append([[w * n[0], w * n[1], w * n[2]], fn, n])
+    if count == 0:
+        return NO_CONTACT
+    patches = []
+    for (sx, sy, sz), fn, _ in clusters:
+        norm = math.sqrt(sx * sx + sy * sy + sz * sz)
+        patches.append(ContactPatch((sx / norm, sy / norm, sz / norm), fn))
+    return ContactState(True, total, np.array([fx, fy, fz]), tuple(patches), tuple(sorted(touched)), count)
 
 
 def fixture_overlaps(cid: int, robot: int, bodies: dict[int, str], link_index: dict[str, int],

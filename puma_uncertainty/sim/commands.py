@@ -47,6 +47,10 @@ class CommandQueue:
     def pop(self) -> Command:
         return heapq.heappop(self._heap)
 
+    def next_step(self) -> int | None:
+        """The step at which the next queued command takes effect (None: none queued)."""
+        return self._heap[0].step if self._heap else None
+
     def drop_from(self, step: int) -> None:
         """Drop the commands that would take effect at ``step`` or later."""
         self._heap = [cmd for cmd in self._heap if cmd.step < step]
@@ -63,29 +67,42 @@ def to_step(t: float | None, now: int, dt: float) -> int:
     return max(now, int(math.ceil(t / dt - 1e-6)))
 
 
+def _vector(values: Sequence[float]) -> tuple[float, float, float] | None:
+    """Three finite floats, or None."""
+    try:
+        x, y, z = values   # the common case: three numbers
+        out = (float(x), float(y), float(z))
+    except (TypeError, ValueError):
+        try:
+            out = tuple(float(c) for c in np.asarray(values, dtype=float).reshape(-1))
+        except (TypeError, ValueError):
+            return None
+    return out if len(out) == 3 and all(math.isfinite(x) for x in out) else None  # type: ignore[return-value]
+
+
+def _limited(v: tuple[float, float, float], limit: float) -> tuple[tuple[float, float, float], bool]:
+    norm = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    if norm <= limit:
+        return v, False
+    k = limit / norm
+    return (v[0] * k, v[1] * k, v[2] * k), True
+
+
 def velocity_command(linear: Sequence[float], angular: Sequence[float], start_time: float | None,
                      timeout: float, max_speed: float, max_angular_speed: float, now: int,
-                     dt: float) -> tuple[int, tuple[np.ndarray, np.ndarray, int], bool]:
-    """(start step, payload, clamped) of a tool velocity command (``PumaSimulation.set_tool_velocity``)."""
-    v = np.asarray(linear, dtype=float).reshape(-1)
-    w = np.asarray(angular, dtype=float).reshape(-1)
-    if v.shape != (3,) or w.shape != (3,):
-        raise ValueError(f"tool velocity must be 3 + 3 numbers, got {linear!r}, {angular!r}")
-    if not (np.all(np.isfinite(v)) and np.all(np.isfinite(w))):
-        raise ValueError(f"tool velocity must be finite, got linear={v.tolist()!r} angular={w.tolist()!r}")
+                     dt: float) -> tuple[int, tuple[tuple[float, ...], tuple[float, ...], int], bool]:
+    """(start step, payload (v, w, until step), clamped) of a tool velocity command
+    (``PumaSimulation.set_tool_velocity``)."""
+    v, w = _vector(linear), _vector(angular)
+    if v is None or w is None:
+        raise ValueError(f"tool velocity must be 3 + 3 finite numbers, got linear={linear!r} angular={angular!r}")
     if start_time is not None and not math.isfinite(start_time):
         raise ValueError(f"start_time={start_time!r}: must be finite")
     if not (math.isfinite(timeout) and timeout > 0.0):
         raise ValueError(f"timeout={timeout!r}: must be positive")
-    clamped = False
-    speed = float(np.linalg.norm(v))
-    if speed > max_speed:
-        v = v * (max_speed / speed)
-        clamped = True
-    rate = float(np.linalg.norm(w))
-    if rate > max_angular_speed:
-        w = w * (max_angular_speed / rate)
-        clamped = True
+    v, clamped_v = _limited(v, max_speed)
+    w, clamped_w = _limited(w, max_angular_speed)
+    clamped = clamped_v or clamped_w
     start = to_step(start_time, now, dt)
     # The timeout counts from the command's own stamp (a stale command expires at once).
     stamped = start if start_time is None or start_time <= 0.0 else int(math.ceil(start_time / dt - 1e-6))

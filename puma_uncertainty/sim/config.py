@@ -42,7 +42,7 @@ class SimConfig:
     sigma_torque: float = default("sigma_torque")  # [N m]
     # control
     sigma_m: float = default("sigma_m")  # [m^(1/2)]
-    noise_model: str = default("noise_model")  # "sde" | "uniform_cone"
+    noise_model: str = default("noise_model")  # "sde" | "aimed" | "uniform_cone"
     cone_reference_length: float = default("cone_reference_length")
     # environment
     sigma_w0: float = default("sigma_w0")  # [m]

@@ -105,6 +105,7 @@ class ResolvedRateController:
         self.refresh = float(refresh)
         self._q_at: list[float] | None = None
         self._pinv: np.ndarray | None = None
+        self._rows: list[list[float]] = []
         self.saturated = False
 
     def invalidate(self) -> None:
@@ -123,7 +124,14 @@ class ResolvedRateController:
 
     def set_jacobian(self, q: Sequence[float], jacobian: np.ndarray) -> None:
         self._pinv = dls_pinv(jacobian, self.damping, self.threshold)
+        self._rows = self._pinv.tolist()
         self._q_at = [float(x) for x in q]
+
+    def apply(self, e: Sequence[float]) -> list[float]:
+        """The cached inverse times the 6-vector ``e`` (plain floats: numpy's call costs more than
+        the 6 n products)."""
+        e0, e1, e2, e3, e4, e5 = e
+        return [r[0] * e0 + r[1] * e1 + r[2] * e2 + r[3] * e3 + r[4] * e4 + r[5] * e5 for r in self._rows]
 
     @property
     def pinv(self) -> np.ndarray:
@@ -167,21 +175,21 @@ class ResolvedRateController:
         """:meth:`joint_velocity` for a plain list ``pose_error`` (the simulation's hot path; the
         same numbers)."""
         inv = 1.0 / period
-        return self._limit([x * inv for x in (self.pinv @ np.array(pose_error)).tolist()], q, period)
+        return self._limit([x * inv for x in self.apply(pose_error)], q, period)
 
 
 @dataclass(frozen=True)
 class ContactPatch:
-    """One contact (or a cluster with a common normal): outward unit ``normal`` (from the
+    """One contact (or a cluster with a common normal): outward unit ``normal`` (x, y, z, from the
     environment to the tool, base frame), the total ``normal_force`` [N] >= 0 on the tool."""
 
-    normal: np.ndarray
+    normal: Sequence[float]
     normal_force: float
 
 
-def damper_velocity(v_cmd: np.ndarray, contacts: Sequence[ContactPatch], mu: float,
-                    admittance: float) -> tuple[np.ndarray, str]:
-    """The generalized damper's set-point velocity [m/s] and the contact state.
+def damper_velocity(v_cmd: Sequence[float], contacts: Sequence[ContactPatch], mu: float,
+                    admittance: float) -> tuple[tuple[float, float, float], str]:
+    """The generalized damper's set-point velocity [m/s] (x, y, z) and the contact state.
 
     Returns (v, state), state one of ``free`` (no active contact), ``stick``, ``slide``,
     ``leave`` (in contact, commanded away from every surface).  ``mu`` >= 0 the friction
@@ -190,36 +198,33 @@ def damper_velocity(v_cmd: np.ndarray, contacts: Sequence[ContactPatch], mu: flo
     admittance term -v_in n + A f_n n; the tangential remainder sticks inside the friction cone
     and slides, reduced by the Coulomb friction, outside it.  Patches are treated in the order
     of decreasing inward speed (a corner: the second wall acts on what slides along the first).
+    Plain floats: the simulation calls it every control period in contact.
     """
-    v = np.asarray(v_cmd, dtype=float)
+    tx, ty, tz = (float(x) for x in v_cmd)
     if not contacts:
-        return v.copy(), "free"
-    order = sorted(contacts, key=lambda c: float(np.dot(v, c.normal)))
-    tangential = v.copy()
-    normal_part = np.zeros(3)
+        return (tx, ty, tz), "free"
+    order = sorted(contacts, key=lambda c: tx * c.normal[0] + ty * c.normal[1] + tz * c.normal[2])
+    px = py = pz = 0.0   # the normal part
     state = "leave"
-    stuck = False
     for patch in order:
-        n = patch.normal
-        v_in = -float(np.dot(tangential, n))
+        nx, ny, nz = patch.normal
+        v_in = -(tx * nx + ty * ny + tz * nz)
         if v_in <= 0.0:
             # Moving away from (or along) this surface: the admittance only lets it go.
-            normal_part += admittance * patch.normal_force * n
+            a = admittance * patch.normal_force
+            px, py, pz = px + a * nx, py + a * ny, pz + a * nz
             continue
-        vt = tangential + v_in * n
-        speed_t = float(np.linalg.norm(vt))
-        normal_part += (-v_in + admittance * patch.normal_force) * n
+        vx, vy, vz = tx + v_in * nx, ty + v_in * ny, tz + v_in * nz
+        speed_t = math.sqrt(vx * vx + vy * vy + vz * vz)
+        a = -v_in + admittance * patch.normal_force
+        px, py, pz = px + a * nx, py + a * ny, pz + a * nz
         if speed_t <= mu * v_in:
-            stuck = True
-            tangential = np.zeros(3)
-            state = "stick"
-            break
-        tangential = vt * (1.0 - mu * v_in / speed_t)
+            # Stuck: keep only the normal regulation of each pressed surface.
+            return (px, py, pz), "stick"
+        k = 1.0 - mu * v_in / speed_t
+        tx, ty, tz = vx * k, vy * k, vz * k
         state = "slide"
-    if stuck:
-        # Stuck: keep only the normal regulation of each pressed surface.
-        return normal_part, state
-    return tangential + normal_part, state
+    return (tx + px, ty + py, tz + pz), state
 
 
 def quat_multiply(a: Sequence[float], b: Sequence[float]) -> tuple[float, float, float, float]:

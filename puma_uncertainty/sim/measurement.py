@@ -10,7 +10,7 @@ the node publishes every reading.
 """
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,10 +33,11 @@ class Measurement:
 
 
 def noisy_reading(truth: tuple[Sequence[float], ...], xi: list[float], sigma_c: float, c: SimConfig,
-                  pinv: np.ndarray) -> tuple[Sequence[float], ...]:
+                  inverse: Callable[[Sequence[float]], list[float]]) -> tuple[Sequence[float], ...]:
     """The measured (joint positions, velocities, efforts, tool position, quaternion xyzw, wrench)
     of ``truth`` (the same tuple, true) with the 12 standard normals ``xi``: 3 position, 3
-    orientation, 6 wrench; ``pinv`` is the damped pseudo-inverse of the tool Jacobian at the true q."""
+    orientation, 6 wrench; ``inverse(e)``: the damped pseudo-inverse of the tool Jacobian at the
+    true q applied to a pose error e (``ResolvedRateController.apply``)."""
     q, qd, eff, pos, quat, wrench = truth
     pos_m = [pos[0] + xi[0] * sigma_c, pos[1] + xi[1] * sigma_c, pos[2] + xi[2] * sigma_c]
     step = c.quantization
@@ -44,9 +45,8 @@ def noisy_reading(truth: tuple[Sequence[float], ...], xi: list[float], sigma_c: 
         pos_m = [step * round(x / step) for x in pos_m]
     so = c.sigma_c_orientation
     rot = [xi[3] * so, xi[4] * so, xi[5] * so]
-    quat_m = list(normalize(quat_multiply(rotvec_quat(rot), quat)))
-    dq = (pinv @ np.array([pos_m[0] - pos[0], pos_m[1] - pos[1], pos_m[2] - pos[2],
-                           rot[0], rot[1], rot[2]])).tolist()
+    quat_m = list(normalize(quat_multiply(rotvec_quat(rot), quat))) if so > 0.0 else list(quat)
+    dq = inverse([pos_m[0] - pos[0], pos_m[1] - pos[1], pos_m[2] - pos[2], rot[0], rot[1], rot[2]])
     q_m = [a + b for a, b in zip(q, dq)]
     sf, st = c.sigma_force, c.sigma_torque
     wrench_m = [wrench[0] + xi[6] * sf, wrench[1] + xi[7] * sf, wrench[2] + xi[8] * sf,

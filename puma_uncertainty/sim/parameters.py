@@ -16,7 +16,7 @@ from puma_uncertainty.robot.arms import resolve_arm
 from puma_uncertainty.sim.arm_world import home_problem, home_tool_position, puma_arm
 from puma_uncertainty.sim.fixtures import PrismFixture, notch_polygon, world_layout
 
-NOISE_MODELS = ("sde", "uniform_cone")
+NOISE_MODELS = ("sde", "aimed", "uniform_cone")
 
 # Read-only parameters naming the arm: read before the others, whose defaults depend on it.
 ARM_PARAMS = ("robot", "base_link", "flange_link", "tool_link", "sensor_joint")
@@ -105,8 +105,10 @@ _SENSING: tuple[Param, ...] = (
     Param("sigma_torque", 0.005, "wrench noise std dev of the torques [N m]", 0.0, 10.0),
     Param("sigma_m", 3e-3, "control noise of eq. 1 [m^(1/2)]: variance sigma_m^2 per metre of commanded "
           "path, per axis", 0.0, 1.0),
-    Param("noise_model", "sde", "control noise: eq. 1 SDE or the classical uniform velocity cone "
-          "with the same second moment at cone_reference_length", choices=NOISE_MODELS),
+    Param("noise_model", "sde", "control noise: eq. 1 SDE (a Brownian path in the commanded path length), "
+          "aimed (eq. 7: each cmd_vel runs with an error drawn when it takes effect, the same variance at its "
+          "end; the compliant damper acts on it) or the classical uniform velocity cone with the same second "
+          "moment at cone_reference_length", choices=NOISE_MODELS),
     Param("cone_reference_length", 0.127, "path length where the cone's lateral variance "
           "equals sigma_m^2 L [m]", 1e-4, 10.0),
     Param("sigma_w0", 0.0, "environment: offset std dev of a fixture at the sensed point [m]; "

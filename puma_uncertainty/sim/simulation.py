@@ -61,8 +61,8 @@ from puma_uncertainty.sim.config import SimConfig
 from puma_uncertainty.sim.control import ResolvedRateController, damper_velocity, quaternion_error
 from puma_uncertainty.sim.guard import Guard
 from puma_uncertainty.sim.measurement import Measurement, noisy_reading
-from puma_uncertainty.sim.setpoint import ToolSetpoint
-from puma_uncertainty.uncertainty.control import ControlModel, UniformConeModel
+from puma_uncertainty.sim.setpoint import NormalStream, ToolSetpoint
+from puma_uncertainty.uncertainty.control import UniformConeModel
 from puma_uncertainty.uncertainty.environment import EnvironmentModel
 from puma_uncertainty.uncertainty.sensor import SensorModel
 
@@ -95,6 +95,7 @@ class PumaSimulation:
         try:
             self._step = 0
             self._rngs: list[np.random.Generator] = []
+            self._snapshot: tuple[tuple, int] | None = None
             self._seed_streams(self.config.seed)
             self.reset(keep_time=True)
         except BaseException:
@@ -106,6 +107,8 @@ class PumaSimulation:
     def _seed_streams(self, seed: int | None) -> None:
         children = np.random.SeedSequence(seed).spawn(3)
         self._rngs = [np.random.default_rng(s) for s in children]
+        self._control_normals = NormalStream(self._rngs[0])
+        self._sensor_normals = NormalStream(self._rngs[1])
 
     @property
     def rng_control(self) -> np.random.Generator:
@@ -123,13 +126,13 @@ class PumaSimulation:
         c = self.config
         self._sensor = SensorModel(c.sigma_c, c.quantization)
         self._sigma_c = float(self._sensor.sigma_c)   # measure_lists: the sensor's noise in plain floats
-        if c.noise_model == "sde":
-            self._noise: ControlModel | UniformConeModel = ControlModel(c.sigma_m)
-        else:
-            self._noise = UniformConeModel.matched(c.sigma_m, c.cone_reference_length, dim=3)
         self._noise_on = c.sigma_m > 0.0
-        # The scalar SDE noise is applied inline in the control step (hot path).
+        # eq. 1's Brownian path is applied inline in the control step (hot path); ``aimed`` draws
+        # each command's error when it takes effect (sim.setpoint)
         self._sde_sigma = float(c.sigma_m) if (self._noise_on and c.noise_model == "sde") else None
+        self._aim_sigma = float(c.sigma_m) if (self._noise_on and c.noise_model == "aimed") else None
+        self._cone = (UniformConeModel.matched(c.sigma_m, c.cone_reference_length, dim=3)
+                      if self._noise_on and c.noise_model == "uniform_cone" else None)
 
     def environment_model(self) -> EnvironmentModel:
         """The environment uncertainty of this reset's world (:meth:`SimConfig.environment_model`)."""
@@ -145,7 +148,7 @@ class PumaSimulation:
         self.config = self.config.resolved()
         c = self.config
         c.validate()
-        self._joint_cache: tuple[int, Any] | None = None
+        self._joint_cache: tuple[int, Any] | None = None   # the joints' states and then the sensor joint's
         self._link_cache: tuple[int, Any] | None = None
         self._ft_sample: tuple[int, Any] | None = None
         self._last_truth: Measurement | tuple | None = None
@@ -162,8 +165,37 @@ class PumaSimulation:
         self._build_world()
         self._reset_commands()
 
+    def _world_key(self) -> tuple:
+        """What the pybullet bodies are made of: a reset with the same key restores the snapshot
+        taken after they were built instead of building them again."""
+        c = self.config
+        return (c.spec, tuple(c.fixtures), self._dt, c.gui)
+
     def _build_world(self) -> None:
-        """The pybullet world from scratch: the arm at home, holding still, and the fixtures drawn."""
+        """The pybullet world as a fresh build makes it: the arm at home, holding still, and the
+        fixtures drawn.  The bodies are built once per :meth:`_world_key`; a later reset restores
+        the state saved right after (every body's pose and velocity, no contact: the same numbers
+        as a new build, with no trace of what ran since) and moves the fixtures to their new draw."""
+        c, cid = self.config, self._cid
+        states = bodies.draw_fixtures(c.fixtures, self.environment_model(), self.rng_environment)
+        key = self._world_key()
+        if self._snapshot is not None and self._snapshot[0] == key:
+            p.restoreState(self._snapshot[1], physicsClientId=cid)
+            bodies.move_fixtures(cid, self._fixture_bodies, states)
+        else:
+            self._build_bodies(states)
+            if self._snapshot is not None:
+                p.removeState(self._snapshot[1], physicsClientId=cid)
+            self._snapshot = (key, p.saveState(physicsClientId=cid))
+        self._fixture_states = states
+        for j, q in zip(self._joints, np.asarray(c.home, dtype=float)):
+            p.resetJointState(self._robot, j, float(q), 0.0, physicsClientId=cid)
+        p.setJointMotorControlArray(self._robot, self._joints, p.VELOCITY_CONTROL,
+                                    targetVelocities=[0.0] * self.n_joints, forces=self._forces, physicsClientId=cid)
+        self._apply_contact_dynamics()
+
+    def _build_bodies(self, states: list[FixtureState]) -> None:
+        """A new pybullet world: the arm and the fixtures of ``states``."""
         c, cid = self.config, self._cid
         p.resetSimulation(physicsClientId=cid)
         p.setPhysicsEngineParameter(fixedTimeStep=self._dt, numSubSteps=0, deterministicOverlappingPairs=1,
@@ -174,6 +206,7 @@ class PumaSimulation:
         spec = self.spec = c.spec
         arm = self._arm = bodies.load_arm(cid, spec)
         self._robot, self._joints, self._tool, self._ft_joint = arm.robot, arm.joints, arm.tool, arm.ft_joint
+        self._read_joints = list(arm.joints) + [arm.ft_joint]
         self._link_index = arm.link_index
         self.joint_names: tuple[str, ...] = tuple(spec.joint_names)
         self.n_joints = len(self.joint_names)
@@ -184,13 +217,7 @@ class PumaSimulation:
         self.tool_mass_beyond_sensor = float(spec.tool_mass)
         self._controller = ResolvedRateController(self.joint_lower, self.joint_upper, self.velocity_limit,
                                                   damping=c.dls_damping, threshold=c.dls_threshold)
-        for j, q in zip(self._joints, np.asarray(c.home, dtype=float)):
-            p.resetJointState(self._robot, j, float(q), 0.0, physicsClientId=cid)
-        p.setJointMotorControlArray(self._robot, self._joints, p.VELOCITY_CONTROL,
-                                    targetVelocities=[0.0] * self.n_joints, forces=self._forces, physicsClientId=cid)
-        self._fixture_states, self._fixture_bodies = bodies.build_fixtures(
-            cid, c.fixtures, self.environment_model(), self.rng_environment, c.gui)
-        self._apply_contact_dynamics()
+        self._fixture_bodies = bodies.build_fixtures(cid, states, c.gui)
 
     def _reset_commands(self) -> None:
         """No command queued, the arm holding its home in joint mode, the set-points cleared."""
@@ -337,20 +364,27 @@ class PumaSimulation:
         return len(self._queue)
 
     def _activate(self) -> None:
-        queue = self._queue
+        queue, sp = self._queue, self._sp
+        aimed = False
         while queue.due(self._step):
             cmd = queue.pop()
             if cmd.kind == "velocity":
                 if self._mode != "cartesian":
                     self._enter_cartesian()
-                if self._sp.command(*cmd.payload) and isinstance(self._noise, UniformConeModel):
-                    self._noise.begin_move(self.rng_control)
+                if sp.command(*cmd.payload) and self._cone is not None:
+                    self._cone.begin_move(self.rng_control)
+                aimed = sp.moving and self._aim_sigma is not None
             else:
+                aimed = False
                 times, full = trajectory_plan(self.joint_positions(), cmd.payload, self._step, self._dt)
                 self._trajectory = (times, full, np.zeros(0))
                 self._mode = "joints"
                 self._q_hold = full[-1].copy()
                 self._sp.halt()
+        if aimed:   # the command in force's error, for its time until it expires or the next takes over
+            nxt = queue.next_step()
+            end = sp.until if nxt is None else min(sp.until, nxt)
+            sp.aim_command(self._aim_sigma, (end - self._step) * self._dt, self._control_normals.take(3))
 
     def _enter_cartesian(self) -> None:
         self._sp.start_at(*self.tool_pose())
@@ -381,11 +415,12 @@ class PumaSimulation:
     def _control(self) -> None:
         # The hot path (250 Hz): plain floats, numpy only for the 6 x n products (whose BLAS
         # rounding the results keep).
-        self._sensor_sample()   # the wrist sensor's sample of this tick, before the new command
+        states = self._read_states()
+        self._ft_sample = (self._step, states[-1][2])   # the wrist sensor's sample of this tick
         if self._queue.due(self._step):
             self._activate()
         period = self._period
-        q = [s[0] for s in self._joint_states()]
+        q = [s[0] for s in states[:-1]]
         controller = self._controller
         if self._mode == "joints":
             target = self._q_hold
@@ -400,20 +435,26 @@ class PumaSimulation:
             qdot = controller.limit(q, [(a - b) * inv for a, b in zip(target.tolist(), q)], period)
         else:
             c, sp = self.config, self._sp
-            sp.expire(self._step)
+            if sp.until is not None and self._step >= sp.until:
+                sp.expire(self._step)
             link = self._tool_link()
             pos, quat = link[4], link[5]
             if sp.ramping:
                 sp.ramp(period, c.max_tool_acceleration, c.max_tool_angular_acceleration)
-            v = sp.v_eff
+            aimed = self._aim_sigma is not None
+            v = v_free = sp.v_eff
+            if aimed:
+                v = sp.motion()   # the damper acts on the commanded motion with its error
+            state = "free"
             if c.compliant:
-                contact = self.contact()
-                v, self.damper_state = damper_velocity(v, contact.patches, c.friction_coefficient, c.admittance)
-            else:
-                self.damper_state = "free"
+                patches = self.contact().patches
+                if patches:
+                    v, state = damper_velocity(v, patches, c.friction_coefficient, c.admittance)
+                    v_free = damper_velocity(v_free, patches, c.friction_coefficient, c.admittance)[0] \
+                        if aimed else v
+            self.damper_state = state
             if sp.ramping or sp.moving or c.compliant:
-                sp.advance(v, period, self.damper_state == "stick", self._sde_sigma,
-                           self._noise if self._noise_on else None, self.rng_control)
+                sp.advance(v, v_free, period, state == "stick", self._sde_sigma, self._cone, self._control_normals)
             if controller.needs_jacobian(q):
                 controller.set_jacobian(q, self._jacobian(q))
             qm = sp.position
@@ -430,13 +471,17 @@ class PumaSimulation:
 
     # pybullet's answers for the state after the last physics step, kept until the next one (or a
     # reset): the control step and the measurement read the same state, once.
-    def _joint_states(self) -> Any:
+    def _read_states(self) -> Any:
+        """pybullet's joint states of the chain's joints, then the sensor joint's (one call)."""
         cache = self._joint_cache
         if cache is not None and cache[0] == self._step:
             return cache[1]
-        states = p.getJointStates(self._robot, self._joints, physicsClientId=self._cid)
+        states = p.getJointStates(self._robot, self._read_joints, physicsClientId=self._cid)
         self._joint_cache = (self._step, states)
         return states
+
+    def _joint_states(self) -> Any:
+        return self._read_states()[:-1]
 
     def _tool_link(self) -> Any:
         cache = self._link_cache
@@ -483,8 +528,7 @@ class PumaSimulation:
         (after a rebuild, the first reading stands in until then)."""
         sample = self._ft_sample
         if sample is None or (self._step % self._decimation == 0 and sample[0] != self._step):
-            raw = p.getJointState(self._robot, self._ft_joint, physicsClientId=self._cid)[2]
-            sample = self._ft_sample = (self._step, raw)
+            sample = self._ft_sample = (self._step, self._read_states()[-1][2])
         return sample[1]
 
     def _wrench_list(self) -> list[float]:
@@ -526,7 +570,7 @@ class PumaSimulation:
     @property
     def applied_velocity(self) -> np.ndarray:
         """The commanded tool velocity after the acceleration limit [m/s] (before the damper)."""
-        return self._sp.v_eff.copy()
+        return np.array(self._sp.v_eff)
 
     def fixtures(self) -> list[FixtureState]:
         """Every fixture's nominal model, real model and offset real - nominal [m] (this reset)."""
@@ -576,12 +620,12 @@ class PumaSimulation:
         c = self.config
         link = self._tool_link()
         q, qd, _, eff = zip(*self._joint_states())   # tuples of the joints' values
-        xi = self.rng_sensor.standard_normal(12).tolist()
+        xi = self._sensor_normals.take(12)
         controller = self._controller
         if controller.needs_jacobian(q):
             controller.set_jacobian(q, self._jacobian(q))
         truth = (q, qd, eff, link[4], link[5], self._wrench_list())
-        measured = noisy_reading(truth, xi, self._sigma_c, c, controller.pinv)
+        measured = noisy_reading(truth, xi, self._sigma_c, c, controller.apply)
         force_z = measured[5][2]
         if guard and c.guard_enabled and self._guard.trip is None \
                 and self._guard.reading(force_z, c.guard_bias_samples, c.guard_force):

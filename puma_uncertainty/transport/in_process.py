@@ -81,7 +81,7 @@ class InProcessSim:
         for stream, values in (("wrist_wrench", m[5]), ("tool_pose", tuple(m[3]) + tuple(m[4])),
                                ("ground_truth/tool_pose", tuple(truth[3]) + tuple(truth[4]))):
             if stream in self._samples:
-                self._samples[stream].append(Sample(stamp, tuple(float(x) for x in values)))
+                self._samples[stream].append(Sample(stamp, tuple(values)))   # floats already
 
     def _tick(self) -> None:
         if self.paused:
