@@ -76,12 +76,17 @@ def _node_param(text: str) -> tuple[str, str, Any]:
 
 def _add_suite_options(parser: argparse.ArgumentParser) -> None:
     from puma_uncertainty.suite.runner import DEFAULT_OPTIONS as D
+    from puma_uncertainty.suite.runner import FULL_OPTIONS as FULL
 
     parser.add_argument("--out", type=Path, default=None,
                         help="results directory to create (default: results/<UTC timestamp>/)")
     parser.add_argument("--seed", type=int, default=D["seed"], help=f"master seed (default {D['seed']})")
     parser.add_argument("--small", action="store_true",
                         help="small sizes for a quick check (8 directions, 1 place, 2 runs, a few trials)")
+    parser.add_argument("--full", action="store_true",
+                        help=f"the full validation: {FULL['velocity_profile_in_process_trials']:,} in-process trials "
+                        f"per plan instead of {D['velocity_profile_in_process_trials']} (3 standard errors of a row "
+                        f"then at most 0.047 instead of 0.087); more: puma-uncertainty campaign")
     sizes = parser.add_argument_group("sizes (default: the paper's 720 control lines, 30 puma_sim trials "
                                       "per velocity-profile planner and for the peg-in-hole)")
     sizes.add_argument("--directions", type=_positive_int, help=f"line directions (default {D['directions']})")
@@ -94,7 +99,7 @@ def _add_suite_options(parser: argparse.ArgumentParser) -> None:
                        f"(default {D['velocity_profile_trials']})")
     sizes.add_argument("--peg-in-hole-trials", type=_positive_int,
                        help=f"peg-in-hole 2-D trials (core level, fast) per plan (default {D['peg_in_hole_trials']})")
-    sizes.add_argument("--peg-in-hole-sim-trials", type=int,
+    sizes.add_argument("--peg-in-hole-sim-trials", type=_non_negative_int,
                        help=f"peg-in-hole trials in puma_sim (default {D['peg_in_hole_sim_trials']}; 0: none)")
     sizes.add_argument("--velocity-profile-in-process-trials", type=_non_negative_int,
                        help=f"trials per velocity-profile planner in process (pybullet on Dask workers; default "
@@ -103,7 +108,8 @@ def _add_suite_options(parser: argparse.ArgumentParser) -> None:
                        help=f"trials per peg-in-hole plan in process (pybullet on Dask workers; default "
                        f"{D['peg_in_hole_in_process_trials']}; 0: none)")
     sizes.add_argument("--workers", type=_positive_int,
-                       help=f"local Dask worker processes for the in-process trials (default {D['workers']})")
+                       help=f"local Dask worker processes for the in-process trials (default: the cores this "
+                       f"process may use, {D['workers']})")
     sizes.add_argument("--peg-in-hole-samples", type=_positive_int,
                        help=f"Monte-Carlo points of eq. 13 (default {D['peg_in_hole_samples']})")
     parser.add_argument("--real-time-factor", type=_non_negative_float, default=None,
@@ -111,7 +117,7 @@ def _add_suite_options(parser: argparse.ArgumentParser) -> None:
                         f"{D['real_time_factor']:g})")
     parser.add_argument("--sims", type=_sims, default=D["sims"], metavar="N",
                         help=f"simulators (sim_0 ... sim_<N-1>) the control experiment's stars are spread over "
-                        f"(default {D['sims']}); the numbers do not depend on N")
+                        f"(default: the cores this process may use, {D['sims']}); the numbers do not depend on N")
     parser.add_argument("--storage", choices=("mcap", "sqlite3"), default=D["storage"],
                         help="bag storage (default mcap)")
     parser.add_argument("--no-record", action="store_true", help="do not record a bag")
@@ -167,17 +173,26 @@ def build_parser() -> argparse.ArgumentParser:
 
 # -- subcommands ---------------------------------------------------------------------------------
 def _suite_options(args: argparse.Namespace) -> dict[str, Any]:
-    from puma_uncertainty.suite.runner import DEFAULT_OPTIONS, SMALL_OPTIONS
+    from puma_uncertainty.suite.runner import DEFAULT_OPTIONS, FULL_OPTIONS, SMALL_OPTIONS
 
     options = dict(DEFAULT_OPTIONS)
+    if args.small and args.full:
+        raise UsageError("--small and --full contradict each other: give one")
     if args.small:
         options.update(SMALL_OPTIONS)
+    if args.full:
+        options.update(FULL_OPTIONS)
     for key in ("directions", "places", "runs", "line_length_m", "velocity_profile_trials",
                 "peg_in_hole_trials", "peg_in_hole_samples", "peg_in_hole_sim_trials", "real_time_factor",
                 "velocity_profile_in_process_trials", "peg_in_hole_in_process_trials", "workers"):
         value = getattr(args, key)
-        if value is not None:
-            options[key] = value
+        if value is None:
+            continue
+        if args.full and key in FULL_OPTIONS and value != FULL_OPTIONS[key]:
+            flag = "--" + key.replace("_", "-")
+            raise UsageError(f"--full runs {FULL_OPTIONS[key]} in-process trials per plan, {flag} {value} "
+                             f"contradicts it: give one or the other")
+        options[key] = value
     options.update(seed=args.seed, storage=args.storage, record=not args.no_record, sims=args.sims)
     return options
 

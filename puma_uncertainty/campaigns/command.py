@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from puma_uncertainty.machine import usable_cores
 from puma_uncertainty.paths import share_dir
 
 EXIT_FAILED = 1
@@ -29,8 +30,8 @@ def add_parser(sub: Any, positive_int: Any, positive_float: Any) -> argparse.Arg
                        "settings, trials per cell, a seed) on a local Dask cluster on 127.0.0.1 or on "
                        "--scheduler; write campaign.json, table.md and calibration.png into --out.")
     p.add_argument("spec", metavar="SPEC", help="a spec file, or the name of a shipped one (e.g. estimator_coverage)")
-    p.add_argument("--workers", type=positive_int, default=min(2, os.cpu_count() or 1),
-                   help="local worker processes (default: 2, or 1 on one core)")
+    p.add_argument("--workers", type=positive_int, default=usable_cores(),
+                   help=f"local worker processes (default: the cores this process may use, {usable_cores()})")
     p.add_argument("--scheduler", metavar="ADDR", default=None,
                    help="run on this Dask scheduler (tcp://HOST:PORT) instead of a local cluster")
     p.add_argument("--out", type=Path, default=None, help="results directory (default results/campaign-<UTC time>)")

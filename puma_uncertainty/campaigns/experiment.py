@@ -21,7 +21,7 @@ import numpy as np
 
 from puma_uncertainty.protocols.simulator import trial_seed
 
-__all__ = ["Experiment", "Outcome", "Prepared", "SimTrials", "choice", "sim_seed"]
+__all__ = ["Experiment", "Outcome", "Prepared", "SimTrials", "choice", "flag", "sim_seed"]
 
 Outcome = dict[str, bool]
 
@@ -63,6 +63,14 @@ def choice(cell: Mapping[str, Any], name: str, allowed: Sequence[str]) -> str:
     value = cell[name]
     if value not in allowed:
         raise ValueError(f"{name}={value!r}: expected one of {', '.join(allowed)}")
+    return value
+
+
+def flag(cell: Mapping[str, Any], name: str) -> bool:
+    """``cell[name]``, which must be true or false (ValueError naming it otherwise)."""
+    value = cell[name]
+    if not isinstance(value, bool):
+        raise ValueError(f"{name}={value!r}: expected true or false")
     return value
 
 

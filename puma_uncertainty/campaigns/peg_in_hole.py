@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from puma_uncertainty.campaigns.experiment import Experiment, Outcome, Prepared, SimTrials, choice, sim_seed
+from puma_uncertainty.campaigns.experiment import Experiment, Outcome, Prepared, SimTrials, choice, flag, sim_seed
 from puma_uncertainty.campaigns.simulators import fresh_reset, run_in_process
 from puma_uncertainty.peg_in_hole import optimiser as op
 from puma_uncertainty.peg_in_hole import paper_setting as ps
@@ -42,6 +42,7 @@ DEFAULTS: dict[str, Any] = {"simulator": "core", "geometry": "notch", "plan": "o
                             "max_steps": 6, "n_grid": 72, "hold_moves": 10, "n_predict": 100_000,
                             "executed_samples": 2000, "plan_seed": 0,
                             "predict_seed": 12345, "plane_scale": PlaneMap.scale, "settle": PegTrial.settle,
+                            "early_stop": True,
                             **{k: getattr(ps.PAPER_MODEL, k) for k in _MODEL_KEYS}}
 
 
@@ -51,6 +52,7 @@ def model(cell: dict[str, Any]) -> PegModel:
 
 def check(cell: dict[str, Any]) -> None:
     choice(cell, "plan", PLANS)
+    flag(cell, "early_stop")
     pybullet = choice(cell, "simulator", SIMULATORS) == "pybullet"
     choice(cell, "estimator", ESTIMATORS)
     ps.config(str(cell["geometry"]))
@@ -104,7 +106,7 @@ def trials(cell: dict[str, Any], prepared: Prepared, seeds: Sequence[np.random.S
 
 def _trial(cell: dict[str, Any]) -> PegTrial:
     return PegTrial(plane=PlaneMap(scale=float(cell["plane_scale"])), hold_moves=int(cell["hold_moves"]),
-                    settle=float(cell["settle"]))
+                    settle=float(cell["settle"]), early_stop=cell["early_stop"])
 
 
 def sim_parameters(cell: dict[str, Any]) -> dict[str, Any]:

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from puma_uncertainty.campaigns.experiment import Experiment, Outcome, Prepared, SimTrials, choice, sim_seed
+from puma_uncertainty.campaigns.experiment import Experiment, Outcome, Prepared, SimTrials, choice, flag, sim_seed
 from puma_uncertainty.campaigns.simulators import base_parameters, fresh_reset, run_in_process
 from puma_uncertainty.paths import config_file
 from puma_uncertainty.protocols.velocity_profile import GuardedApproach, TrialProtocol, run_trial, simulate_trials
@@ -50,7 +50,7 @@ def _defaults() -> dict[str, Any]:
     out.update({k: float(vp[k]) for k in _PROBLEM_KEYS + _MODEL_KEYS if k in vp})
     out.update({f"impact_{k}": float(vp[f"impact_{k}"]) for k in _IMPACT_KEYS})
     out.update(target_force=float(vp.get("target_force", protocol.target_force)),
-               contact_threshold=protocol.contact_threshold, hold_time=protocol.hold_time)
+               contact_threshold=protocol.contact_threshold, hold_time=protocol.hold_time, early_stop=True)
     return out
 
 
@@ -65,11 +65,13 @@ def problem(cell: dict[str, Any]) -> PlanningProblem:
 def protocol(cell: dict[str, Any]) -> TrialProtocol:
     return TrialProtocol(trials=1, tau_max=float(cell["tau_max"]), f_max=float(cell["f_max"]),
                          target_force=float(cell["target_force"]),
-                         contact_threshold=float(cell["contact_threshold"]), hold_time=float(cell["hold_time"]))
+                         contact_threshold=float(cell["contact_threshold"]), hold_time=float(cell["hold_time"]),
+                         early_stop=cell["early_stop"])
 
 
 def check(cell: dict[str, Any]) -> None:
     choice(cell, "planner", tuple(PLANNERS))
+    flag(cell, "early_stop")
     if choice(cell, "simulator", SIMULATORS) == "pybullet":
         for name in ("sigma_w", "sigma_c"):
             if float(cell[name]) != 0.0:

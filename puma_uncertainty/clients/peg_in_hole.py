@@ -75,6 +75,7 @@ class PegInHoleSimClient:
             raise ValueError(f"geometry {scene.name!r}: needs a start")
         if n_trials < 1:
             raise ValueError(f"n_trials={n_trials!r}: must be >= 1")
+        paused = self.sim.status().paused
         old = self.configure(scene, model)
         try:
             waypoints, directions = self.plan(scene)
@@ -82,7 +83,7 @@ class PegInHoleSimClient:
                               progress)
         finally:
             try:
-                self.sim.set_paused(False)
+                self.sim.set_paused(paused)   # as it was found (the trials leave it running)
             finally:
                 if old:
                     self.sim.set_parameters(old)

@@ -8,7 +8,8 @@ Per series (the first trial of a direction): pause the sim and arm puma_sim's gu
 trials the sim stays paused: nothing runs, nothing floods the recorder.  Each trial runs the
 protocol on :class:`~puma_uncertainty.clients.puma_sim.PumaSimClient`; the guard's reaction is in
 simulation time, the same at any ``real_time_factor`` whatever the client's latency.
-:meth:`VelocityProfileClient.finish` (and ``close``) disarm the guard and resume the sim.
+:meth:`VelocityProfileClient.finish` (and ``close``) disarm the guard and leave the sim paused or
+running as the first trial found it.
 puma_sim must run in ``compliant`` mode.
 
 For the suite: :func:`run_trials` (plan once, n trials, the predicted Psi, per-trial records with
@@ -57,6 +58,7 @@ class VelocityProfileClient:
         self._plan_cli = node.create_client(GetPlan, f"{planner}/plan_velocity_profile")
         self._wrench_period: float | None = None   # [s sim], 1 / puma_sim's publish_rate
         self._holding = False                      # the sim is paused by this client between trials
+        self._resume = False                       # ... and was running before the first
         self._armed: tuple | None = None           # the guard's settings this client armed
         self._cond = threading.Condition()
         self._psi: float | None = None
@@ -64,8 +66,8 @@ class VelocityProfileClient:
         self._psi_sub = node.create_subscription(Float64, f"{planner}/success_probability", self._on_psi, LATCHED)
 
     def finish(self) -> None:
-        """Disarm the guard and resume the sim (whatever runs next on puma_sim, another step's
-        contacts say, must not trip it, nor find it paused)."""
+        """Disarm the guard and leave the sim paused or running, as the first trial found it
+        (whatever runs next on puma_sim, another step's contacts say, must not trip it)."""
         if self._armed is not None:
             self._armed = None
             self.sim.set_parameters({"guard_enabled": False})
@@ -142,6 +144,7 @@ class VelocityProfileClient:
     def _prepare(self, direction: np.ndarray) -> None:
         """Hold the sim paused, and arm puma_sim's guarded move for ``direction`` (when it changed)."""
         if not self._holding:
+            self._resume = not self.sim.status().paused   # as it was found, after the series
             self.sim.set_paused(True)
             self._holding = True
         if self._wrench_period is None:
@@ -159,7 +162,8 @@ class VelocityProfileClient:
     def _release(self) -> None:
         if self._holding:
             self._holding = False
-            self.sim.set_paused(False)
+            if self._resume:
+                self.sim.set_paused(False)
 
     def trial(self, profile: VelocityProfile, direction: np.ndarray, seed: int | None = None) -> TrialRecord:
         """One trial of ``profile`` along the unit ``direction`` (:func:`~puma_uncertainty.protocols.

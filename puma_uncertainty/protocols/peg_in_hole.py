@@ -244,6 +244,7 @@ class TrialRecord:
     end_time: float
     moves: int                    # moves begun before the end
     start_in_obstacle: bool = False
+    decided_early: bool = False   # ended by ``PegTrial.early_stop``: the tool cannot come back
 
 
 @dataclass
@@ -345,7 +346,7 @@ class PegTrial:
             held = directions[-1]
             gone = (t0 + (len(directions) - 1) * dt, scene_box(scene), (math.cos(held), math.sin(held)),
                     model.sigma_m)
-        stuck, end = self.watch(sim, t0, t_end, gone)
+        stuck, end, early = self.watch(sim, t0, t_end, gone)
         sim.send_twist((0.0, 0.0, 0.0), 0.0)  # now: drop what is still queued
         t_s, (x, y, z) = end.stamp, end.values[:3]
         # where the tool was when the moves began: the last pose at or before t0 (the next one may
@@ -359,13 +360,13 @@ class PegTrial:
         success = stuck and bool(scene.on_goal(q_end[None], self.goal_tol)[0])
         moves = min(len(schedule), int((t_s - t0) // dt) + 1)
         return TrialRecord(index, q0.tolist(), list(first.values[:3]), q_end.tolist(), [x, y, z], stuck, success,
-                           t_s - t0, moves)
+                           t_s - t0, moves, decided_early=early)
 
-    def watch(self, sim: Simulator, t0: float, t_end: float, gone: tuple | None = None) -> tuple[bool, Any]:
+    def watch(self, sim: Simulator, t0: float, t_end: float, gone: tuple | None = None) -> tuple[bool, Any, bool]:
         """The first stick after ``t0`` (or ``t_end`` + window): (stuck, the ground-truth pose sample
-        that ended it).  ``gone``: (from when [s], scene box, held direction, sigma_m) of
-        :func:`cannot_return`: the first pose from then on from which the tool cannot come back
-        ends it, not stuck."""
+        that ended it, whether ``gone`` did).  ``gone``: (from when [s], scene box, held direction,
+        sigma_m) of :func:`cannot_return`: the first pose from then on from which the tool cannot
+        come back ends it, not stuck."""
         window, eps = self.stuck_window, self.stuck_eps * self.plane.scale
         seen: list[Any] = []
         stamps: list[float] = []
@@ -380,12 +381,12 @@ class PegTrial:
             covered = inside and inside[0].stamp <= start + 0.05 * window + 1e-9
             x, y = pose.values[:2]
             if covered and all(math.hypot(p.values[0] - x, p.values[1] - y) <= eps for p in inside):
-                return True, pose
+                return True, pose, False
             if gone is not None and pose.stamp >= gone[0] - 1e-9 and cannot_return(
                     self.plane.to_plan(np.array([x, y])), *gone[1:]):
-                return False, pose
+                return False, pose, True
             if pose.stamp >= t_end + window - 1e-9:
-                return False, pose
+                return False, pose, False
         raise RuntimeError("ground_truth/tool_pose ended")  # samples() does not end: it raises when none comes
 
 

@@ -92,6 +92,7 @@ class TrialRecord:
     trace_position_time: np.ndarray = field(default_factory=lambda: np.zeros(0))
     trace_position: np.ndarray = field(default_factory=lambda: np.zeros(0))
     start_in_contact: bool = False
+    decided_early: bool = False   # ended by ``TrialProtocol.early_stop`` before the whole trial ran
 
 
 @dataclass(frozen=True)
@@ -254,6 +255,7 @@ def run_trial(sim: Simulator, profile: VelocityProfile, direction: np.ndarray, p
     end = t0 + float(t_nodes[-1])
     baseline = trip = math.nan
     contact_t, peak, stamp = math.nan, 0.0, t_reset
+    early = False
     at_rest = math.nan    # the force felt at rest over the free tool's, when over the threshold
     rest: list[tuple[float, float]] = []
     times, forces = [], []
@@ -285,11 +287,13 @@ def run_trial(sim: Simulator, profile: VelocityProfile, direction: np.ndarray, p
             if stamp - t0 - contact_t >= protocol.hold_time - STAMP_EPS:
                 break
             if protocol.early_stop and (peak > protocol.f_max or contact_t > protocol.tau_max + STAMP_EPS):
-                break   # a failure whatever the rest of the hold shows
+                early = True   # a failure whatever the rest of the hold shows
+                break
         elif stamp - end > 0.2 + STAMP_EPS:
             break
         elif protocol.early_stop and stamp - t0 > protocol.tau_max + STAMP_EPS:
-            break   # no contact within tau_max: a later one fails too
+            early = True   # no contact within tau_max: a later one fails too
+            break
     sim.set_paused(True)
     pos = [s for s in sim.collected("tool_pose") if s.stamp <= stamp]
     pt = np.array([s.stamp - t0 for s in pos])
@@ -299,11 +303,12 @@ def run_trial(sim: Simulator, profile: VelocityProfile, direction: np.ndarray, p
     if not math.isnan(at_rest):
         return TrialRecord(True, 0.0, 0.0, math.nan, at_rest, False, start_in_contact=True, **traces)
     if math.isnan(contact_t):
-        return TrialRecord(False, math.nan, math.nan, 0.0, 0.0, False, **traces)
+        return TrialRecord(False, math.nan, math.nan, 0.0, 0.0, False, **traces, decided_early=early)
     s_c = float(np.interp(contact_t, t_nodes, s_nodes))
     # contacts fall on the reading grid, tau_max often on it too: compared to a stamp's resolution
     ok = bool(contact_t <= protocol.tau_max + STAMP_EPS and peak <= protocol.f_max)
-    return TrialRecord(True, contact_t, s_c, float(profile.velocity_at(s_c)), peak, ok, **traces)
+    return TrialRecord(True, contact_t, s_c, float(profile.velocity_at(s_c)), peak, ok, **traces,
+                       decided_early=early)
 
 
 # --------------------------------------------------------------------------- pybullet (ROS-free)

@@ -29,6 +29,14 @@ CHUNK = 25   # trials per task: ~5 s of a worker, so a lost worker costs little
 _PER_RUN = ("seed", "real_time_factor", "start_paused")
 """puma_sim parameters that differ between the node and the workers by design: each trial
 resets with its own seed, and the workers run as fast as they can"""
+_UNREAD = ("joint_state_rate", "clock_rate")
+"""rates of streams no trial reads: they may differ while their ticks fall on the readings' (the
+publish_rate a whole multiple of each on both sides: no reading, no noise draw in between)"""
+
+
+def _on_reading_ticks(values: Mapping[str, Any], name: str) -> bool:
+    ratio = float(values["publish_rate"]) / float(values[name])
+    return ratio >= 1.0 and abs(ratio - round(ratio)) < 1e-9
 
 
 def plans_campaign(experiment: str, seed: int, trials: int, settings: Mapping[str, Any], axis: str,
@@ -54,6 +62,8 @@ def world_differences(node: Mapping[str, Any], spec: CampaignSpec, trial_sets_ce
         for name, value in node.items():
             if (name in _PER_RUN or name.startswith("guard_") or name not in workers
                     or (trial_sets_cell and name in own)):
+                continue
+            if name in _UNREAD and _on_reading_ticks({**workers, **node}, name) and _on_reading_ticks(workers, name):
                 continue
             theirs = workers[name]
             if not np.array_equal(np.asarray(value, dtype=object), np.asarray(theirs, dtype=object)):

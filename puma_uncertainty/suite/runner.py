@@ -51,6 +51,7 @@ from pathlib import Path
 from typing import Any
 
 
+from puma_uncertainty.machine import usable_cores
 from puma_uncertainty.paths import node_params_file, read_params_file
 from puma_uncertainty.clients.processes import NodeProcess, namespaced, namespaced_params_file
 from puma_uncertainty.suite.results import (choose_domain_id, finish_out_dir, jsonable, prepare_out_dir,
@@ -78,8 +79,9 @@ ANNOUNCED_TOPICS = {
 # The paper's sizes for the control experiment (16 directions x 3 places x 15 runs = 720 lines); the
 # trials that run on puma_sim (as fast as it can: a fraction of a second each) number 30 per
 # velocity-profile planner and 30 peg-in-hole trials, enough for the binomial 3-sigma comparison
-# with the prediction; the same plans run 1,000 times more in process (pybullet on Dask workers, the
-# same trial protocols), so that a measured rate is within ~0.03 of its prediction at 2 sigma.  The
+# with the prediction; the same plans run 300 times more in process (pybullet on Dask workers, the
+# same trial protocols, stopped once their outcome is decided), so that each row would detect a
+# difference from its prediction of 3 standard errors, at most 0.087 (``--full``: 1,000, 0.047).  The
 # peg-in-hole 2-D trials (core level, vectorised) number 10^4 per plan (their predictions from 20 x
 # as many model samples): the executed-optimal plan's lead over eq. 8's is then some 25 standard errors.
 DEFAULT_OPTIONS: dict[str, Any] = {
@@ -93,11 +95,11 @@ DEFAULT_OPTIONS: dict[str, Any] = {
     "peg_in_hole_samples": 200,
     "peg_in_hole_sim_trials": 30,  # on puma_sim
     # the plans run again in process (pybullet, the ROS path's protocols) on Dask workers
-    "velocity_profile_in_process_trials": 1000,  # per planner
-    "peg_in_hole_in_process_trials": 1000,  # per open-loop plan
-    "workers": min(2, os.cpu_count() or 1),  # local Dask worker processes for them
+    "velocity_profile_in_process_trials": 300,  # per planner
+    "peg_in_hole_in_process_trials": 300,  # per open-loop plan
+    "workers": usable_cores(),  # local Dask worker processes for them
     "real_time_factor": 0.0,  # as fast as possible
-    "sims": 1,  # simulators the control experiment's stars are spread over (sim_0 ... sim_{N-1})
+    "sims": usable_cores(),  # simulators the control experiment's stars are spread over (sim_0 ... sim_{N-1})
     "storage": "mcap",
     "record": True,
 }
@@ -106,6 +108,8 @@ SMALL_OPTIONS: dict[str, Any] = {
     "peg_in_hole_trials": 10, "peg_in_hole_samples": 50, "peg_in_hole_sim_trials": 2,
     "velocity_profile_in_process_trials": 4, "peg_in_hole_in_process_trials": 2,
 }
+FULL_OPTIONS: dict[str, Any] = {"velocity_profile_in_process_trials": 1000, "peg_in_hole_in_process_trials": 1000}
+"""``--full``: the thousand-trial validation of every plan in process"""
 
 
 # -- the suite -----------------------------------------------------------------------------------
@@ -136,7 +140,6 @@ class Suite:
         self.data: dict[str, Any] = {}
         self._suite_log = None
         self._ros = None
-        self._root_paused = False
         self._recorder_status: LatestMessage | None = None
         """the recorder's latest per-topic counts (its ~/status)"""
 
@@ -325,10 +328,9 @@ class Suite:
             params_file = node_params_file(name)
             overrides = self._node_parameters(name)
             if name == "puma_sim":
-                # paused until a step that uses it starts (_pace): as fast as possible it would take
+                # paused until a step's client runs it (_pace): as fast as possible it would take
                 # a core from the steps that run before (the control experiment's own simulators)
                 overrides.setdefault("start_paused", True)
-                self._root_paused = bool(overrides["start_paused"])
             self._start_process(name, name, f"puma_uncertainty.nodes.{name}", params_file, overrides, env)
             ready[name] = READY_SERVICES.get(name, ())
         # the steps' own nodes (namespaced simulators and estimators): the user's -p NODE:... apply too
@@ -494,7 +496,7 @@ class Suite:
                           recorded=self._recorded, campaigns=campaigns,
                           node_parameters={n: dict(i.get("parameters") or {}) for n, i in self.data["nodes"].items()})
             self._pace(step, node)
-            self.log(f"step {step.name} starts", echo=not self.config.progress)
+            self.log(f"step {step.name} starts", echo=not progress.bar)
             started = time.monotonic()
             entry["wall_window_ns"] = [time.time_ns(), None]
             try:
@@ -515,29 +517,27 @@ class Suite:
                 progress.close()
                 for own in self.own_nodes(step):  # a step's own simulators must not run on idle
                     self._stop_process(own.name)
+                if "puma_sim" in step.nodes:
+                    self._pause_root(node)
 
     def _pace(self, step: Step, node: Any) -> None:
-        """puma_sim's real_time_factor for ``step``: the run's (0 = as fast as possible)."""
+        """puma_sim's real_time_factor for ``step``: the run's (0 = as fast as possible).  The
+        root puma_sim stays paused: a step's clients run it for their trials (idle at
+        real_time_factor 0 it would take a core and fill the bag with nothing)."""
         if "puma_sim" not in self.processes or "puma_sim" not in step.nodes:
             return
         from puma_uncertainty.clients.puma_sim import PumaSimClient
 
         wanted = float(self.config.options.get("real_time_factor", 0.0))
         current = self.data["nodes"]["puma_sim"]["parameters"].get("real_time_factor")
-        same = current is not None and float(current) == wanted
-        if same and not self._root_paused:
+        if current is not None and float(current) == wanted:
             return
         # paused while the pace changes: puma_sim re-anchors its clock on (un)pause, and a new
         # factor read against the old anchor can make its simulation thread sleep for minutes
         sim = PumaSimClient(node, "/puma_sim", timeout=30.0)
         try:
             sim.set_paused(True)
-            try:
-                if not same:
-                    sim.set_parameters({"real_time_factor": wanted})
-            finally:
-                sim.set_paused(False)
-                self._root_paused = False
+            sim.set_parameters({"real_time_factor": wanted})
         except RuntimeError as error:
             raise SuiteError(str(error)) from None
         finally:
@@ -545,6 +545,20 @@ class Suite:
         self.data["nodes"]["puma_sim"]["parameters"]["real_time_factor"] = wanted
         self.data["experiments"][step.name]["real_time_factor"] = wanted
         self.log(f"puma_sim real_time_factor = {wanted:g} for {step.name}")
+
+    def _pause_root(self, node: Any) -> None:
+        """The root puma_sim paused after a step (its clients may leave it running)."""
+        from puma_uncertainty.clients.puma_sim import PumaSimClient
+
+        if "puma_sim" not in self.processes or not self.processes["puma_sim"].alive():
+            return
+        sim = PumaSimClient(node, "/puma_sim", timeout=30.0)
+        try:
+            sim.set_paused(True)
+        except RuntimeError as error:   # the next step says what went wrong with it
+            self.log(f"puma_sim not paused after a step: {error}")
+        finally:
+            sim.close()
 
     def _offline_check(self) -> None:
         """The control step's estimate again from the bag: the bag holds what the estimators saw."""

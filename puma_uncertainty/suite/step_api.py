@@ -23,39 +23,68 @@ class SuiteError(RuntimeError):
 
 
 class Progress:
-    """A tqdm bar per step: ``total(n)``, ``advance(k)``, ``note(**values)`` (e.g. the estimate)."""
+    """A step's progress: ``total(n)``, ``advance(k)``, ``note(**values)`` (e.g. the estimate).
 
-    def __init__(self, name: str, enabled: bool = True) -> None:
+    On a terminal (``bar`` and stderr a TTY) a tqdm bar at line ``position`` (steps running at once
+    each keep a line of their own) with the trials done, their rate and the time left; otherwise
+    plain lines on stderr, one per tenth of the work (and the last), with the same figures.
+    """
+
+    def __init__(self, name: str, bar: bool = True, position: int = 0, stream: Any = None) -> None:
         self.name = name
-        self.enabled = enabled
-        self._bar = None
+        self.stream = stream if stream is not None else sys.stderr
+        self.bar = bool(bar) and bool(getattr(self.stream, "isatty", lambda: False)())
+        self.position = position
+        self._bar: Any = None
+        self._lock = threading.Lock()
         self.done = 0
+        self.n = 0
         self.notes: dict[str, Any] = {}
+        self._started = time.monotonic()
+        self._reported = 0   # tenths of the work said in plain lines
 
     def total(self, n: int) -> None:
-        if self._bar is None and self.enabled:
-            from tqdm import tqdm
+        with self._lock:
+            self.n = int(n)
+            if not self.bar:
+                return
+            if self._bar is None:
+                from tqdm import tqdm
 
-            self._bar = tqdm(total=n, desc=self.name, unit="trial", file=sys.stderr, leave=True,
-                             dynamic_ncols=True)
-        elif self._bar is not None:
-            self._bar.total = n
-            self._bar.refresh()
+                self._bar = tqdm(total=n, desc=self.name, unit="trial", file=self.stream, leave=True,
+                                 dynamic_ncols=True, position=self.position)
+            else:
+                self._bar.total = n
+                self._bar.refresh()
 
     def advance(self, k: int = 1) -> None:
-        self.done += k
-        if self._bar is not None:
-            self._bar.update(k)
+        with self._lock:
+            self.done += k
+            if self._bar is not None:
+                self._bar.update(k)
+            elif self.n > 0 and (tenth := min(10, 10 * self.done // self.n)) > self._reported:
+                self._reported = tenth
+                self._line()
 
     def note(self, **values: Any) -> None:
-        self.notes.update(values)
-        if self._bar is not None:
-            self._bar.set_postfix({k: (f"{v:.4g}" if isinstance(v, float) else v) for k, v in self.notes.items()})
+        with self._lock:
+            self.notes.update(values)
+            if self._bar is not None:
+                self._bar.set_postfix({k: (f"{v:.4g}" if isinstance(v, float) else v) for k, v in self.notes.items()})
+
+    def _line(self) -> None:
+        elapsed = time.monotonic() - self._started
+        rate = self.done / elapsed if elapsed > 0 else 0.0
+        left = f"{(self.n - self.done) / rate:.0f} s" if rate > 0 else "? s"
+        notes = "".join(f", {k} {v:.4g}" if isinstance(v, float) else f", {k} {v}" for k, v in self.notes.items())
+        print(f"{self.name}: {self.done}/{self.n} trials ({100 * self.done // max(self.n, 1)} %), "
+              f"{rate:.3g}/s, {left} left{notes}", file=self.stream, flush=True)
 
     def close(self) -> None:
-        if self._bar is not None:
-            self._bar.close()
-            self._bar = None
+        with self._lock:
+            if self._bar is not None:
+                self._bar.close()
+                self._bar = None
 
 
 @dataclass
@@ -162,29 +191,49 @@ class LatestMessage:
                 raise SuiteError(f"no new message on {self._subscription.topic_name} within {timeout:.0f} s")
             time.sleep(0.02)
 
+    def wait_matched(self, timeout: float) -> None:
+        """Until the subscription has matched a publisher (its next messages reach it); SuiteError on timeout."""
+        deadline = time.monotonic() + timeout
+        while self._subscription.get_publisher_count() < 1:
+            if time.monotonic() > deadline:
+                raise SuiteError(f"no publisher of {self._subscription.topic_name} matched within {timeout:.0f} s")
+            time.sleep(0.02)
+
     def close(self) -> None:
         self._node.destroy_subscription(self._subscription)
 
 
 @contextlib.contextmanager
 def paused_sim(node: Any, sim: str = "/puma_sim", timeout: float = 30.0) -> Iterator[None]:
-    """puma_sim ``sim`` paused for the block (through a client on ``node``), running again after it."""
+    """puma_sim ``sim`` paused for the block (through a client on ``node``), then as it was found."""
     from puma_uncertainty.clients.puma_sim import PumaSimClient
 
     client = PumaSimClient(node, sim, timeout=timeout)
+    try:
+        paused = client.status().paused
+    except BaseException:
+        client.close()
+        raise
     try:
         client.set_paused(True)
         yield
     finally:
         try:
-            client.set_paused(False)
+            client.set_paused(paused)
         finally:
             client.close()
 
 
+UNREAD_RATES = {"joint_state_rate": 50.0, "clock_rate": 10.0}
+"""[Hz, sim time] of the run's puma_sim streams that no trial reads (joint states: /tf at 50 Hz in the
+bag; /clock); their ticks fall on the readings' (publish_rate 100 Hz), so the readings and their
+noise are those of the parameter file's rates (``suite.in_process.world_differences``)."""
+
+
 def sim_parameters(options: Mapping[str, Any]) -> dict[str, Any]:
-    """puma_sim's overrides of a run: its seed and pace."""
-    return {"seed": int(options["seed"]), "real_time_factor": float(options.get("real_time_factor", 1.0))}
+    """puma_sim's overrides of a run: its seed and pace, the rates of :data:`UNREAD_RATES`."""
+    return {"seed": int(options["seed"]), "real_time_factor": float(options.get("real_time_factor", 1.0)),
+            **UNREAD_RATES}
 
 
 @dataclass(frozen=True)

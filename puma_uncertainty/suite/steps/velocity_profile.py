@@ -86,7 +86,7 @@ class VelocityProfileStep(ClientStep):
     """
 
     name = "velocity-profile"
-    nodes = ("puma_sim", "uncertainty_estimator", "planner")
+    nodes = ("puma_sim", "planner")   # the estimate comes from the control step (/uncertainty/estimate)
     compared = ("optimised", "step_by_step", "constant")
     """the planner node's two methods, then the best constant speed (planned in the core)"""
 
@@ -110,7 +110,7 @@ class VelocityProfileStep(ClientStep):
 
         truth = LatestMessage(context.node, PoseStamped, "/ground_truth/tool_pose", SENSOR_STREAM)
         try:
-            truth.wait_newer(0, timeout)  # matched before the reset: its first pose after it is not missed
+            truth.wait_matched(timeout)  # before the reset: its first pose after it is not missed
             t_reset = client.sim.reset()
             client.sim.set_paused(False)
             deadline = time.monotonic() + timeout
@@ -121,6 +121,7 @@ class VelocityProfileStep(ClientStep):
                 t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
                 if t >= t_reset - 1e-9:
                     break
+            client.sim.set_paused(True)   # nothing to run until the trials
         finally:
             truth.close()
         frame = msg.header.frame_id
