@@ -217,3 +217,125 @@ def test_recorder_node_refuses_an_existing_output(tmp_path: Path) -> None:
             proc.wait()
     assert proc.returncode == 1
     assert "exists already" in err.decode()
+
+
+# -- /tf and /tf_static computed by the recorder -------------------------------------------------------
+def _tf_records(bag: Path) -> dict[str, list]:
+    """/tf and /tf_static of a bag, deserialized by rosbags alone (not by the code that wrote them)."""
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    out: dict[str, list] = {"/tf": [], "/tf_static": []}
+    with Reader(bag) as reader:
+        wanted = [c for c in reader.connections if c.topic in out]
+        for connection, _, data in reader.messages(connections=wanted):
+            out[connection.topic].append(store.deserialize_cdr(data, connection.msgtype))
+    return out
+
+
+def test_the_recorder_writes_the_transforms_of_the_joint_states_it_records(tmp_path: Path, ros) -> None:
+    """The wiring: URDF (latched) and joint states through DDS, the transforms after each burst."""
+    import numpy as np
+    from scipy.spatial.transform import Rotation
+
+    from puma_uncertainty.bag.transforms import BagTransforms
+    from puma_uncertainty.robot.arm_kinematics import ArmKinematics
+    from puma_uncertainty.robot.arms import resolve_arm
+    from puma_uncertainty.ros.robot_description import robot_description
+
+    context, executor = ros
+    pub_node = Node("test_arm", context=context)
+    rec_node = Node("test_tf_recorder", context=context)
+    executor.add_node(pub_node)
+    executor.add_node(rec_node)
+    spec = resolve_arm("panda")  # any robot:= of puma_sim: its URDF is what /robot_description carries
+    description = pub_node.create_publisher(String, "/robot_description", LATCHED)
+    description.publish(String(data=robot_description(spec)))
+    states = pub_node.create_publisher(JointState, "/joint_states", SENSOR_STREAM)
+    said: list[str] = []
+    writer = BagWriter(tmp_path / "bag")
+    recorder = TopicRecorder(rec_node, writer, ["/robot_description", "/joint_states"], discovery_period=0.1,
+                             transforms=BagTransforms(writer, said.append, rate=50.0))
+    _wait_for(lambda: recorder.received.get("/robot_description") == 1 and states.get_subscription_count() > 0,
+              "the URDF and the matching")
+    rng = np.random.default_rng(11)
+    q = rng.uniform(spec.lower_array, spec.upper_array, size=(200, spec.n_joints))
+    for i, row in enumerate(q):  # 100 Hz of stamp time: every other one gets its transforms
+        msg = JointState(name=list(spec.joint_names), position=row.tolist())
+        msg.header.stamp.sec, msg.header.stamp.nanosec = 3 + i // 100, (i % 100) * 10_000_000
+        states.publish(msg)
+    _wait_for(lambda: recorder.received.get("/joint_states") == 200, "the joint states")
+    recorder.stop()
+    assert said == []
+    records = _tf_records(tmp_path / "bag")
+    assert len(records["/tf_static"]) == 1 and len(records["/tf"]) == 100
+    fixed = {tf.child_frame_id: tf for tf in records["/tf_static"][0].transforms}
+    with ArmKinematics(spec) as kin:
+        for message in records["/tf"][::9]:
+            stamp = message.transforms[0].header.stamp
+            i = (stamp.sec - 3) * 100 + stamp.nanosec // 10_000_000
+            assert i % 2 == 0
+            frames = {tf.child_frame_id: tf for tf in message.transforms} | fixed
+            for link in set(frames) - {"base_link"}:
+                pose, frame = np.eye(4), link
+                while frame in frames:  # up the tree: pose of link in base_link
+                    tf = frames[frame]
+                    local = np.eye(4)
+                    r, t = tf.transform.rotation, tf.transform.translation
+                    local[:3, :3] = Rotation.from_quat([r.x, r.y, r.z, r.w]).as_matrix()
+                    local[:3, 3] = [t.x, t.y, t.z]
+                    pose, frame = local @ pose, tf.header.frame_id
+                assert frame == "base_link"
+                expected = kin.fk(q[i], link) if link in kin.link_index else np.eye(4)
+                assert np.abs(pose[:3, 3] - expected[:3, 3]).max() < 1e-6
+                assert Rotation.from_matrix(pose[:3, :3].T @ expected[:3, :3]).magnitude() < 1e-6
+    pub_node.destroy_node()
+    rec_node.destroy_node()
+
+
+@pytest.mark.parametrize("case", ["no_urdf", "other_arm"])
+def test_the_recorder_process_says_once_why_a_bag_gets_no_tf_and_records_on(tmp_path: Path, ros, case: str) -> None:
+    from puma_uncertainty.robot.arms import resolve_arm
+    from puma_uncertainty.ros.robot_description import robot_description
+
+    context, executor = ros
+    node = Node("test_tf_refusals", context=context)
+    executor.add_node(node)
+    puma = resolve_arm("puma560")
+    if case == "other_arm":  # a UR5's URDF, a PUMA's joint names
+        node.create_publisher(String, "/robot_description", LATCHED).publish(
+            String(data=robot_description(resolve_arm("ur5"))))
+    pub = node.create_publisher(JointState, "/joint_states", SENSOR_STREAM)
+    status: list[dict[str, str]] = []
+    node.create_subscription(DiagnosticArray, "/recorder/status",
+                             lambda m: status.append({kv.key: kv.value for kv in m.status[0].values}), LATCHED)
+    bag = tmp_path / "bag"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "puma_uncertainty.nodes.recorder", "--ros-args", "-p", f"output:={bag}",
+         "-p", "topics:=[/joint_states, /robot_description]", "-p", "discovery_period:=0.1"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True, env=os.environ.copy())
+    try:
+        _wait_for(lambda: pub.get_subscription_count() > 0, "the recorder's subscription")
+        for _ in range(100):
+            pub.publish(JointState(name=list(puma.joint_names), position=list(puma.home)))
+        _wait_for(lambda: bool(status) and status[-1].get("/joint_states") == "100", "the recorder's count")
+        os.killpg(proc.pid, signal.SIGINT)
+        out, err = proc.communicate(timeout=WAIT)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+        node.destroy_node()
+    assert proc.returncode == 0, err.decode()
+    log = err.decode()
+    if case == "no_urdf":
+        lines = [x for x in log.splitlines() if "no /tf" in x]
+        assert len(lines) == 1 and "no /tf in the bag: /robot_description not recorded" in lines[0], log
+    else:
+        lines = [x for x in log.splitlines() if "no /tf" in x]
+        assert len(lines) == 1, log
+        assert ("no /tf: the URDF's joints shoulder_pan_joint, shoulder_lift_joint, elbow_joint, wrist_1_joint, "
+                "wrist_2_joint, wrist_3_joint are not in /joint_states (it names joint_1,") in lines[0]
+    counts = {t: c for t, (_, c) in topics(bag).items()}
+    assert "/tf" not in counts and counts["/joint_states"] == 100  # the recording went on

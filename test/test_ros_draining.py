@@ -1,6 +1,7 @@
 """ros.draining: one callback takes the burst waiting behind its message, in order, within its limit."""
 from __future__ import annotations
 
+import itertools
 import time
 
 import pytest
@@ -34,13 +35,14 @@ def ros():
     rclpy.try_shutdown(context=context)
 
 
-def _burst(node, executor, raw: bool, limit: int) -> tuple[list, list[int]]:
+def _burst(node, executor, raw: bool, limit: int, after=None) -> tuple[list, list[int]]:
     got, calls = [], []
 
     def on_message(message) -> None:
         got.append(deserialize_message(message, Int64).data if raw else message.data)
 
-    sub = create_draining_subscription(node, Int64, "/draining_burst", on_message, QOS, raw=raw, limit=limit)
+    sub = create_draining_subscription(node, Int64, "/draining_burst", on_message, QOS, raw=raw, limit=limit,
+                                       after=None if after is None else lambda: after(len(got)))
     pub = node.create_publisher(Int64, "/draining_burst", QOS)
     wait_for_subscribers(node, (pub,))
     for i in range(BURST):   # all in the reader's queue before the executor looks
@@ -65,9 +67,11 @@ def test_one_callback_takes_the_waiting_burst_in_order(ros, raw):
     assert calls[0] > BURST // 2            # the first callback took (most of) the burst
 
 
-def test_the_limit_bounds_one_callback(ros):
-    got, calls = _burst(*ros, raw=False, limit=50)
+def test_the_limit_bounds_one_callback_and_after_runs_once_after_each_burst(ros):
+    ends: list[int] = []
+    got, calls = _burst(*ros, raw=False, limit=50, after=ends.append)
     assert got == list(range(BURST)) and max(calls) <= 50 and len(calls) >= BURST // 50
+    assert ends == list(itertools.accumulate(calls))  # once per callback, after its whole burst
 
 
 def test_a_limit_below_one_is_refused(ros):

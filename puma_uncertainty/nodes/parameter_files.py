@@ -9,11 +9,13 @@ for users::
 
 in the repository root (or the directory given): ``config/puma_sim.yaml``,
 ``config/uncertainty_estimator.yaml``, ``config/planner.yaml`` and the README's
-``<!-- parameters:NODE -->`` blocks.  test/test_readme.py fails when they drift.
+``<!-- parameters:NODE -->`` blocks (the recorder's too: its starter gives its parameters, so it
+has no config file).  test/test_readme.py fails when they drift.
 """
 from __future__ import annotations
 
 import argparse
+import enum
 import json
 import re
 import sys
@@ -42,12 +44,20 @@ def _puma_sim_rows() -> list[Param]:
     return parameter_table()
 
 
+def _recorder_rows() -> list[Param]:
+    from puma_uncertainty.nodes import recorder
+
+    return list(recorder.PARAMS)
+
+
 NODES: dict[str, Callable[[], list[Param]]] = {
     "puma_sim": _puma_sim_rows,
     "uncertainty_estimator": _estimator_rows,
     "planner": _planner_rows,
 }
 """Each node's rows, in the order it declares them."""
+TABLE_ONLY: dict[str, Callable[[], list[Param]]] = {"recorder": _recorder_rows}
+"""Nodes whose starter gives their parameters (the suite, the launch file): a README table, no config file."""
 
 NOTES = {
     "puma_sim": "The values are the PUMA-560's (robot: puma560); for another robot leave home, sensed_point "
@@ -125,6 +135,8 @@ def yaml_text(node: str, rows: Sequence[Param]) -> str:
 
 
 def _short(value: Any) -> str:
+    if isinstance(value, enum.Enum):  # a type, declared without a value (rclpy's Parameter.Type)
+        return "(unset)"
     if isinstance(value, float):
         return f"{value:g}"
     if isinstance(value, (list, tuple)):
@@ -158,6 +170,7 @@ def generated(root: Path) -> dict[Path, str]:
     """Every generated file under ``root`` and the text it must hold."""
     rows = {node: make() for node, make in NODES.items()}
     out = {root / "config" / f"{node}.yaml": yaml_text(node, r) for node, r in rows.items()}
+    rows.update({node: make() for node, make in TABLE_ONLY.items()})
     readme = root / "README.md"
     if not readme.is_file():
         raise FileNotFoundError(f"{readme} not found: give the repository root")

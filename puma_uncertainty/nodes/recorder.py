@@ -5,7 +5,8 @@ Parameters (read-only; set at start):
     in the working directory;
   * ``storage`` — ``mcap`` (default) or ``sqlite3``;
   * ``topics`` — list of topics to record; empty = every topic discovered;
-  * ``discovery_period`` [s] — how often new topics are looked for.
+  * ``discovery_period`` [s] — how often new topics are looked for;
+  * ``tf``, ``tf_rate``, ``tf_joint_states``, ``tf_robot_description`` — the transforms (below).
 
 Ctrl-C (SIGINT) or SIGTERM finishes the bag: rclpy's default signal handlers (SIGINT and
 SIGTERM on Jazzy) shut the context down, ``run_node`` then calls :meth:`Recorder.close`,
@@ -24,6 +25,14 @@ Each message is stamped with its receive time (system clock, ns), monotonically 
 a burst waiting on one topic is taken in one callback (:mod:`puma_uncertainty.ros.draining`).
 :meth:`TopicRecorder.stop` removes the subscriptions and finishes the bag: every message
 handed to a callback before the stop is in it.
+
+Transforms (``tf``, on by default): the bag also gets ``/tf`` and ``/tf_static``, what
+robot_state_publisher would have published: the recorded URDF's (``tf_robot_description``) forward
+kinematics of the recorded joint states (``tf_joint_states``), at most ``tf_rate`` per second of
+stamp time, computed from the serialized messages in batches (:mod:`puma_uncertainty.bag.transforms`;
+this node only hands them over).  A missing input, a URDF it cannot use or joint names that do not
+match are said once in the log, and the recording goes on; when another node publishes ``/tf``
+(robot_state_publisher on a full install) that is recorded instead.
 
 Publishes ``~/status`` (diagnostic_msgs/DiagnosticArray, latched, not recorded), every
 ``discovery_period`` while the counts change: one key per recorded topic with the messages
@@ -47,6 +56,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from puma_uncertainty.bag.reader import BagReadError, message_class
+from puma_uncertainty.bag.transforms import TF_STATIC_TOPIC, TF_TOPIC, BagTransforms
 from puma_uncertainty.bag.writer import STORAGES, BagWriteError, BagWriter
 from puma_uncertainty.ros.draining import create_draining_subscription
 from puma_uncertainty.ros.node_main import run_node
@@ -78,12 +88,13 @@ class TopicRecorder:
 
     ``exclude``: topics never recorded.  Hidden topics (a name part starting with ``_``) are
     recorded only when asked for by name.  ``on_new_topic(topic, type)`` is called for each
-    subscription made (for logging).
+    subscription made (for logging).  ``transforms`` (optional) gets the messages of its two
+    input topics and writes ``/tf`` after each burst of them.
     """
 
     def __init__(self, node: Node, writer: BagWriter, topics: Sequence[str] = (),
                  discovery_period: float = 1.0, exclude: Sequence[str] = (),
-                 on_new_topic: Any = None) -> None:
+                 on_new_topic: Any = None, transforms: BagTransforms | None = None) -> None:
         if not discovery_period > 0:
             raise ValueError(f"discovery_period={discovery_period!r}: must be positive [s]")
         self._node = node
@@ -97,6 +108,9 @@ class TopicRecorder:
         self._last_ns = 0
         self._stopped = False
         self._skipped: dict[str, str] = {}
+        self._transforms = transforms
+        self._tf_inputs = set() if transforms is None else {transforms.joint_state_topic,
+                                                             transforms.robot_description_topic}
         self.refresh()
         self._timer = node.create_timer(discovery_period, self.refresh)
 
@@ -118,6 +132,10 @@ class TopicRecorder:
             infos = self._node.get_publishers_info_by_topic(topic)
             if not infos:
                 continue  # only subscribers so far: the type is known, the QoS is not
+            if topic in (TF_TOPIC, TF_STATIC_TOPIC) and self._transforms is not None:
+                with self._lock:  # two sources in one topic would fight: the publisher's wins
+                    self._transforms.stop(f"{topic} is published by {infos[0].node_name}: recording that "
+                                          f"instead of computing the transforms")
             type_name = types[0]
             if len(types) > 1:
                 self._node.get_logger().warning(
@@ -141,7 +159,8 @@ class TopicRecorder:
             # a burst in one callback: the executor's per-message cost was 88 % of the recorder's
             self._subscriptions[topic] = create_draining_subscription(
                 self._node, msg_type, topic, lambda data, t=topic: self._on_message(t, data),
-                subscription_qos(offered), raw=True)
+                subscription_qos(offered), raw=True,
+                after=self._flush_transforms if topic in self._tf_inputs else None)
         if self._on_new_topic is not None:
             self._on_new_topic(topic, type_name)
 
@@ -153,6 +172,20 @@ class TopicRecorder:
             self._last_ns = max(time.time_ns(), self._last_ns)
             self._writer.write(topic, data, self._last_ns)
             self._received[topic] += 1
+            if topic in self._tf_inputs:
+                self._guarded(self._transforms.message, topic, data)  # type: ignore[union-attr]
+
+    def _flush_transforms(self) -> None:
+        """The transforms of the joint states just recorded (a burst at a time: the kinematics is batched)."""
+        with self._lock:
+            if not self._stopped:
+                self._guarded(self._transforms.flush, self._last_ns)  # type: ignore[union-attr]
+
+    def _guarded(self, function: Any, *args: Any) -> None:
+        try:
+            function(*args)
+        except Exception as error:  # the transforms are an extra: a fault in them must not stop the recording
+            self._transforms.stop(f"no more /tf: {type(error).__name__}: {error}")  # type: ignore[union-attr]
 
     # -- state and stop ------------------------------------------------------------------------
     @property
@@ -165,6 +198,12 @@ class TopicRecorder:
     def skipped(self) -> dict[str, str]:
         """Topics that cannot be recorded, with the reason."""
         return dict(self._skipped)
+
+    @property
+    def transforms_written(self) -> dict[str, int]:
+        """Messages written on /tf and /tf_static so far (empty without transforms)."""
+        with self._lock:
+            return {} if self._transforms is None else dict(self._transforms.written)
 
     @property
     def subscribed(self) -> list[str]:
@@ -186,6 +225,10 @@ class TopicRecorder:
         except Exception:  # the context may already be shut down by a signal: the bag matters
             pass
         finally:
+            if self._transforms is not None:
+                with self._lock:
+                    self._guarded(self._transforms.flush, self._last_ns)
+                    self._guarded(self._transforms.finish)
             self._writer.close()
         return dict(self._received)
 
@@ -203,6 +246,13 @@ PARAMS = [
           read_only=True),
     Param("discovery_period", 1.0, "period of the search for new topics [s]", low=0.05, high=60.0,
           read_only=True),
+    Param("tf", True, "also write /tf and /tf_static: the recorded URDF's forward kinematics of the recorded "
+                      "joint states, as robot_state_publisher publishes them", read_only=True),
+    Param("tf_rate", 50.0, "largest rate of /tf in the joint states' stamp time [Hz] (robot_state_publisher's "
+                           "publish_frequency); 0: one per joint state", low=0.0, high=100000.0, read_only=True),
+    Param("tf_joint_states", "joint_states", "the sensor_msgs/JointState topic /tf is computed from",
+          read_only=True),
+    Param("tf_robot_description", "robot_description", "the std_msgs/String topic of the URDF", read_only=True),
 ]
 
 
@@ -216,9 +266,16 @@ class Recorder(Node):
                                 custom_data={"recorded_by": "puma_uncertainty recorder"})
         topics = list(self.params["topics"] or [])
         self.status = CountsStatus(self, "recorder")
+        transforms = None
+        if self.params["tf"]:
+            transforms = BagTransforms(self.writer, self._warn, rate=self.params["tf_rate"],
+                                       joint_state_topic=self.resolve_topic_name(self.params["tf_joint_states"]),
+                                       robot_description_topic=self.resolve_topic_name(
+                                           self.params["tf_robot_description"]))
         self.recorder = TopicRecorder(
             self, self.writer, topics, self.params["discovery_period"], exclude=[self.status.publisher.topic_name],
-            on_new_topic=lambda topic, type_name: self.get_logger().info(f"recording {topic} [{type_name}]"))
+            on_new_topic=lambda topic, type_name: self.get_logger().info(f"recording {topic} [{type_name}]"),
+            transforms=transforms)
         self.create_timer(self.params["discovery_period"], self.publish_status)
         what = ", ".join(topics) if topics else "all topics"
         self.get_logger().info(f"recording {what} to {self.path} ({self.params['storage']})")
@@ -230,15 +287,23 @@ class Recorder(Node):
         self.status.publish(counts, f"{sum(counts.values())} messages on {len(counts)} topics to {self.path}",
                             skipped)
 
+    def _say(self, text: str, warning: bool = False) -> None:
+        if self.context.ok():
+            (self.get_logger().warning if warning else self.get_logger().info)(text)
+        else:  # stopped by a signal: the logger's /rosout publisher is gone
+            print(f"[recorder] {text}", file=sys.stderr, flush=True)
+
+    def _warn(self, text: str) -> None:
+        self._say(text, warning=True)
+
     def close(self) -> None:
         """Finish the bag (idempotent); log and print the counts."""
         counts = self.recorder.stop()
         total = sum(counts.values())
-        text = f"bag {self.path} finished: {total} messages on {len(counts)} topics"
-        if self.context.ok():
-            self.get_logger().info(text)
-        else:  # stopped by a signal: the logger's /rosout publisher is gone
-            print(f"[recorder] {text}", file=sys.stderr, flush=True)
+        computed = self.recorder.transforms_written
+        extra = f" and {computed[TF_TOPIC]} on /tf, {computed[TF_STATIC_TOPIC]} on /tf_static computed" \
+            if computed else ""
+        self._say(f"bag {self.path} finished: {total} messages on {len(counts)} topics{extra}")
         print("recorded: " + json.dumps({"path": str(self.path), "counts": counts}), flush=True)
 
 

@@ -37,9 +37,11 @@ def take_pending(subscription: Subscription, limit: int) -> Iterator[Any]:
 
 
 def create_draining_subscription(node: Node, msg_type: Any, topic: str, callback: Callable[[Any], None],
-                                 qos: QoSProfile, *, raw: bool = False, limit: int = DRAIN_LIMIT) -> Subscription:
+                                 qos: QoSProfile, *, raw: bool = False, limit: int = DRAIN_LIMIT,
+                                 after: Callable[[], None] | None = None) -> Subscription:
     """``node.create_subscription`` whose ``callback(message)`` runs for the message the executor
-    took and then for each one waiting behind it (:func:`take_pending`), in arrival order."""
+    took and then for each one waiting behind it (:func:`take_pending`), in arrival order;
+    ``after()`` (optional) once after the burst (work that is cheaper on a batch)."""
     if limit < 1:
         raise ValueError(f"limit={limit!r}: must be >= 1")
     holder: list[Subscription] = []
@@ -49,6 +51,8 @@ def create_draining_subscription(node: Node, msg_type: Any, topic: str, callback
         if holder:
             for more in take_pending(holder[0], limit - 1):
                 callback(more)
+        if after is not None:
+            after()
 
     subscription = node.create_subscription(msg_type, topic, on_message, qos, raw=raw)
     holder.append(subscription)
