@@ -1,5 +1,5 @@
-"""The Foxglove layout config/foxglove_layout.json: Foxglove's layout format, and only topics that the
-bag of `./dev run` holds.
+"""The Foxglove layout config/foxglove_layout.json: Foxglove's layout format, and only topics and frames
+that the bag of `./dev run` holds.
 
 Which topics that bag holds is derived from what records it: the suite's recorder takes every
 topic it discovers (no topic list), and the topics come from the nodes the suite starts at the
@@ -7,8 +7,11 @@ root (puma_sim, planner, uncertainty_estimator) once they have published.  The t
 three nodes in-process, makes them publish what the suite's steps make them publish (a velocity
 profile, a peg-in-hole plan) and requires every layout topic to have delivered a message, but
 ``/uncertainty/estimate``, which needs a control experiment: its publisher must exist (in the
-suite the control step publishes the merged estimate there).  With ``PUMA_UNCERTAINTY_RESULTS``
-set to a results directory (e.g. of ``./dev run --small``), its bag is checked directly too.
+suite the control step publishes the merged estimate there).  The frames the layout names must be
+frames of those messages or links of the URDF on ``/robot_description`` (the recorder's ``/tf`` poses
+every one of them).  With ``PUMA_UNCERTAINTY_RESULTS`` set to a results directory (e.g. of
+``./dev run --small``), its bag is checked directly too: every layout topic with messages, every
+layout frame in its ``/tf`` tree or a message's frame, and every URDF link under ``base_link``.
 """
 from __future__ import annotations
 
@@ -27,7 +30,7 @@ from rclpy.parameter import Parameter
 from test_ros_visualization import _call
 
 from puma_uncertainty.bag.reader import message_class
-from puma_uncertainty.bag.foxglove_layout import check_layout, layout_topics, load_layout, missing_topics
+from puma_uncertainty.bag.foxglove_layout import check_layout, layout_frames, layout_topics, load_layout, missing_topics
 from puma_uncertainty.paths import config_file
 from puma_uncertainty.peg_in_hole import paper_setting as ps
 from puma_uncertainty.ros.qos import LATCHED
@@ -37,9 +40,12 @@ from puma_uncertainty.ros.spinning import spin_in_thread
 def test_the_layout_is_a_foxglove_layout_and_reads_the_project_topics():
     layout = load_layout()
     assert layout_topics(layout) == {
-        "/robot_description", "/joint_states", "/fixture_markers", "/velocity_profile/markers", "/peg_in_hole/markers",
+        "/robot_description", "/fixture_markers", "/velocity_profile/markers", "/peg_in_hole/markers",
         "/tool_pose", "/ground_truth/tool_pose", "/wrist_wrench", "/ground_truth/wrist_wrench",
         "/uncertainty/estimate", "/planner/success_probability"}
+    # the arm's panel follows base_link (the root of the recorder's /tf), the peg plan its C-space's frame
+    assert layout_frames(layout) == {"base_link", "map"}
+    assert layout["configById"]["3D!puma_world"]["followTf"] == "base_link"
     # f_max in the force panels is the planner's (config/planner.yaml): one number, stated twice
     f_max = yaml.safe_load(config_file("planner.yaml").read_text())["planner"]["ros__parameters"][
         "velocity_profile.f_max"]
@@ -126,12 +132,17 @@ def test_every_layout_topic_is_published_by_the_suites_nodes(suite_nodes):
         time.sleep(0.1)
     assert wanted <= set(graph), sorted(wanted - set(graph))
     received: dict[str, int] = {t: 0 for t in wanted}
+    frames: set[str] = set()
+
+    def on_message(topic: str, message) -> None:
+        received[topic] += 1
+        frames.update(_frames(message))
+
     for topic in wanted:
         (kind,) = graph[topic]
         qos = LATCHED if all(i.qos_profile.durability == LATCHED.durability
                              for i in peer.get_publishers_info_by_topic(topic)) else 10
-        peer.create_subscription(message_class(kind), topic,
-                                 lambda m, t=topic: received.__setitem__(t, received[t] + 1), qos)
+        peer.create_subscription(message_class(kind), topic, lambda m, t=topic: on_message(t, m), qos)
     # what the suite's steps make the planner do: plan a profile and a peg-in-hole path
     req = GetPlan.Request()
     for pose, z in ((req.start, 0.55), (req.goal, 0.45)):
@@ -153,6 +164,20 @@ def test_every_layout_topic_is_published_by_the_suites_nodes(suite_nodes):
     while any(received[t] == 0 for t in silent) and time.monotonic() < deadline:
         time.sleep(0.05)
     assert all(received[t] for t in silent), sorted(t for t in silent if received[t] == 0)
+    assert layout_frames(load_layout()) <= frames, sorted(layout_frames(load_layout()) - frames)
+
+
+def _frames(message) -> set[str]:
+    """The frames a message names: its header's, its markers', and a URDF's links (what /tf will pose)."""
+    import xml.etree.ElementTree as ET
+
+    if hasattr(message, "header"):
+        return {message.header.frame_id}
+    if hasattr(message, "markers"):
+        return {m.header.frame_id for m in message.markers}
+    if isinstance(getattr(message, "data", None), str) and message.data.lstrip().startswith("<"):
+        return {link.get("name") for link in ET.fromstring(message.data).findall("link")}
+    return set()
 
 
 RESULTS = os.environ.get("PUMA_UNCERTAINTY_RESULTS")
@@ -160,9 +185,29 @@ RESULTS = os.environ.get("PUMA_UNCERTAINTY_RESULTS")
 
 @pytest.mark.skipif(not RESULTS, reason="set PUMA_UNCERTAINTY_RESULTS to a results directory (./dev run) "
                                         "to check the layout against its bag")
-def test_every_layout_topic_is_in_the_bag_of_a_run():
-    from puma_uncertainty.bag.reader import topics
+def test_every_layout_topic_and_frame_is_in_the_bag_of_a_run():
+    import xml.etree.ElementTree as ET
+
+    from puma_uncertainty.bag.reader import OpenBag, read_messages, topics
 
     bag = Path(RESULTS) / "bag"
-    assert not missing_topics(load_layout(), topics(bag)), json.dumps(sorted(missing_topics(load_layout(),
-                                                                                           topics(bag))))
+    layout = load_layout()
+    assert not missing_topics(layout, topics(bag)), json.dumps(sorted(missing_topics(layout, topics(bag))))
+    frames: set[str] = set()
+    parents: dict[str, str] = {}
+    with OpenBag(bag) as opened:  # rosbags decodes tf2_msgs, which rclpy cannot import here
+        for _, _, _, message in opened.decode(["/tf", "/tf_static"]):
+            for tf in message.transforms:
+                parents[tf.child_frame_id] = tf.header.frame_id
+    frames |= set(parents) | set(parents.values())
+    for topic, _, _, message in read_messages(bag, sorted(layout_topics(layout) - {"/robot_description"})):
+        frames |= _frames(message)
+    assert layout_frames(layout) <= frames, sorted(layout_frames(layout) - frames)
+    # the arm: every link of the recorded URDF is posed, in one tree under base_link
+    (_, _, _, urdf), = read_messages(bag, ["/robot_description"])
+    links = {link.get("name") for link in ET.fromstring(urdf.data).findall("link")}
+    assert links - {"base_link"} == set(parents) and set(parents.values()) <= links
+    for link in parents:
+        while link in parents:
+            link = parents[link]
+        assert link == "base_link"

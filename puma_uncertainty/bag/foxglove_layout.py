@@ -6,7 +6,10 @@ settings), ``layout`` (the mosaic: a panel id, or ``{"direction": "row"|"column"
 :func:`check_layout` checks that shape (every panel placed once, nothing placed that is not
 configured); :func:`layout_topics` lists the topics the panels read: the 3-D panels' ``topics``,
 the plots' ``paths``, the ``path`` of indicators and the ``topicPath`` of tables and raw-message
-panels (a message path is ``/topic.field...``).
+panels (a message path is ``/topic.field...``); :func:`layout_frames` the coordinate frames they
+name: a 3-D panel's ``followTf``, its layers' ``frameId`` and the frames of its ``transforms``
+settings (``"frame:<id>"``).  A 3-D panel poses a URDF's links from the transform tree (``/tf``,
+``/tf_static``), which it reads whatever its ``topics`` say.
 """
 from __future__ import annotations
 
@@ -18,7 +21,8 @@ from typing import Any
 
 from puma_uncertainty.paths import config_file
 
-__all__ = ["LAYOUT_NAME", "PANEL_TYPES", "check_layout", "layout_topics", "load_layout", "missing_topics"]
+__all__ = ["LAYOUT_NAME", "PANEL_TYPES", "check_layout", "layout_frames", "layout_topics", "load_layout",
+           "missing_topics"]
 
 LAYOUT_NAME = "foxglove_layout.json"
 PANEL_TYPES = ("3D", "Plot", "Indicator", "Table", "RawMessages")
@@ -97,6 +101,19 @@ def layout_topics(layout: dict[str, Any]) -> set[str]:
         else:
             topics.add(_topic_of(config["topicPath"]))
     return topics
+
+
+def layout_frames(layout: dict[str, Any]) -> set[str]:
+    """Every coordinate frame a 3-D panel of ``layout`` names (module docstring)."""
+    frames: set[str] = set()
+    for panel, config in layout["configById"].items():
+        if panel.split("!", 1)[0] != "3D":
+            continue
+        if config.get("followTf"):
+            frames.add(config["followTf"])
+        frames |= {layer["frameId"] for layer in config.get("layers", {}).values() if layer.get("frameId")}
+        frames |= {key.split(":", 1)[1] for key in config.get("transforms", {}) if key.startswith("frame:")}
+    return frames
 
 
 def missing_topics(layout: dict[str, Any], bag_topics: dict[str, tuple[str, int]]) -> set[str]:
