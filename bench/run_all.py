@@ -17,7 +17,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
-BENCHES = ["sim", "peg_in_hole", "velocity_profile", "topics", "suite", "estimate", "campaign"]
+BENCHES = ["sim", "peg_in_hole", "velocity_profile", "topics", "recorder", "suite", "estimate", "campaign"]
 # key: (comparison, goal, what)
 GOALS = {
     "sim_ratio": (">=", 0.7, "puma_sim steps/s with publishing over bare pybullet"),
@@ -26,6 +26,7 @@ GOALS = {
     "peg_ms_at_1e4": ("<", 5.0, "one direction decision at 10^4 samples [ms]"),
     "profile_ms": ("<", 50.0, "1 m approach at 1 mm resolution [ms]"),
     "joint_states_received_fraction": (">=", 0.99, "1 kHz joint_states received by another process"),
+    "recorder_tf_cpu_ratio": ("<", 1.1, "recorder CPU with its /tf (50 Hz) over without, 1 kHz joint states"),
     "suite_s": ("<", 180.0, "puma-uncertainty run, default sizes [s]"),
     "campaign_vp_speedup": (">=", 1.7, "campaign trials/s, 2 Dask workers over 1 (velocity profile)"),
     "campaign_peg_speedup": (">=", 1.7, "campaign trials/s, 2 Dask workers over 1 (peg-in-hole)"),

@@ -15,13 +15,13 @@ pytestmark = pytest.mark.ros  # starts ROS 2 nodes
 
 BENCH = Path(__file__).resolve().parent.parent / "bench"
 KEYS = {"sim_ratio", "sim_real_time_factor", "peg_speedup", "peg_ms_at_1e4", "profile_ms",
-        "joint_states_received_fraction"}
+        "joint_states_received_fraction", "recorder_tf_cpu_ratio", "tf_us_per_joint_state"}
 
 
 def test_tiny_benchmarks_run_and_report_every_figure(tmp_path):
     out = tmp_path / "results.json"
     proc = subprocess.run([sys.executable, str(BENCH / "run_all.py"), "--tiny",
-                           "--only", "sim,peg_in_hole,velocity_profile,topics", "--out", str(out)],
+                           "--only", "sim,peg_in_hole,velocity_profile,topics,recorder", "--out", str(out)],
                           capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-2000:]
     results = json.loads(out.read_text())

@@ -98,9 +98,12 @@ class JointStateReader:
             raise ValueError("not a little-endian CDR JointState")
         sec, nanosec = _STAMP.unpack_from(data, 4)
         stamp = sec * 1_000_000_000 + nanosec
-        segments = self._segments
-        if not (segments and all(data.startswith(text, at) for at, text in segments)):
+        if not self._segments:
             self._parse_layout(data)
+        for at, text in self._segments:  # a plain loop: a generator costs more than the comparisons
+            if not data.startswith(text, at):
+                self._parse_layout(data)
+                break
         n = len(self._names)
         if len(data) < self._positions_at + 8 * n:
             raise ValueError("a JointState shorter than its positions")
