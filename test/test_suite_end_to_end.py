@@ -299,8 +299,8 @@ def test_launch_file_describes_the_three_nodes() -> None:
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     description = module.generate_launch_description()
-    nodes = [a for a in description.entities if isinstance(a, Node)]
-    assert len(nodes) == 4  # the three nodes and the optional recorder
+    nodes = [a for a in description.entities if isinstance(a, Node) and a.node_package == "puma_uncertainty"]
+    assert len(nodes) == 4  # the three nodes and the optional recorder (rviz:=true adds two of other packages)
 
 
 def test_estimate_results_from_the_estimators_key_values() -> None:
