@@ -18,8 +18,8 @@ the schedule anew.  0 keeps every state.
 Cheap by construction (the recorder's CPU is the budget): a joint state's names are parsed once
 and then recognised by their bytes (CDR padding bytes are uninitialised, so the comparison skips
 them), the positions are read with one ``numpy.frombuffer``, the forward kinematics runs on a
-batch, and :class:`TFMessageLayout` writes the TFMessage bytes into a prepared byte layout (the
-frame names do not change), filling only the stamps and the 7 numbers per transform.
+batch (numpy), and :class:`TFMessageLayout` fills copies of a prepared byte layout of the
+TFMessage (the frame names do not change) with only the stamps and the 7 numbers per transform.
 
 Bad input never stops the recording: a bag without ``/robot_description`` or without
 ``/joint_states`` gets no ``/tf`` and :meth:`BagTransforms.finish` says so once; a URDF that cannot
@@ -141,44 +141,41 @@ def _string_bytes(text: str) -> bytes:
 class TFMessageLayout:
     """The CDR bytes of tf2_msgs/TFMessage messages with a fixed list of (parent, child) frames.
 
-    The frame names and every padding byte are laid out once; :meth:`pack` writes the stamps and
-    the translations and quaternions of a batch into copies of that layout."""
+    The frame names and every padding byte are laid out once, with the byte offsets of each
+    transform's stamp and 7 doubles; :meth:`pack` fills a copy of that layout per message (the
+    doubles of a whole batch are converted to bytes at once)."""
 
     def __init__(self, frames: Sequence[tuple[str, str]]) -> None:
         self.frames = tuple(frames)
         template = bytearray(_CDR_LE + b"\x00\x00" + _U32.pack(len(self.frames)))
-        names, formats, offsets = [], [], []
-        for i, (parent, child) in enumerate(self.frames):
+        offsets = []
+        for parent, child in self.frames:
             template += bytes(_align(len(template), 4) - len(template))
-            names += [f"sec{i}", f"nanosec{i}"]
-            formats += ["<i4", "<u4"]
-            offsets += [len(template), len(template) + 4]
+            stamp_at = len(template)  # int32 sec, uint32 nanosec
             template += bytes(8) + _string_bytes(parent)
             template += bytes(_align(len(template), 4) - len(template)) + _string_bytes(child)
             template += bytes(_align(len(template), 8) - len(template))
-            names.append(f"transform{i}")  # translation x, y, z then rotation x, y, z, w: 7 doubles
-            formats.append(("<f8", (7,)))
-            offsets.append(len(template))
+            offsets.append((stamp_at, len(template)))  # then translation x, y, z, rotation x, y, z, w
             template += bytes(56)
         self.size = len(template)
-        self._template = np.frombuffer(bytes(template), np.uint8)
-        self._dtype = np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": self.size})
+        self._template = bytes(template)
+        self._offsets = tuple(offsets)
 
-    def pack(self, stamps: NDArray[np.int64], translations: NDArray[np.float64],
+    def pack(self, stamps: Sequence[int], translations: NDArray[np.float64],
              quaternions: NDArray[np.float64]) -> list[bytes]:
-        """One message per stamp [ns] (N,), with translations (N, m, 3) and quaternions (N, m, 4)
-        of the m :attr:`frames`."""
-        n = len(stamps)
-        records = np.empty(n, self._dtype)
-        records.view(np.uint8).reshape(n, self.size)[:] = self._template
-        seconds, nanoseconds = np.divmod(np.asarray(stamps, dtype=np.int64), 1_000_000_000)
-        values = np.concatenate([translations, quaternions], axis=2)
-        for i in range(len(self.frames)):
-            records[f"sec{i}"] = seconds
-            records[f"nanosec{i}"] = nanoseconds
-            records[f"transform{i}"] = values[:, i]
-        raw = records.view(np.uint8).reshape(n, self.size)
-        return [row.tobytes() for row in raw]
+        """One message per stamp [ns] (N integers), with translations (N, m, 3) and quaternions
+        (N, m, 4) of the m :attr:`frames`."""
+        values = memoryview(np.concatenate([translations, quaternions], axis=2).astype("<f8").tobytes())
+        out, at = [], 0
+        for stamp in stamps:
+            sec, nanosec = divmod(int(stamp), 1_000_000_000)
+            message = bytearray(self._template)
+            for stamp_at, values_at in self._offsets:
+                _STAMP.pack_into(message, stamp_at, sec, nanosec)
+                message[values_at:values_at + 56] = values[at:at + 56]
+                at += 56
+            out.append(bytes(message))
+        return out
 
 
 @dataclass
@@ -315,13 +312,13 @@ class BagTransforms:
         kept = self._keep([state[0] for state in run])
         if not kept:
             return
-        stamps = np.array([run[i][0] for i in kept], dtype=np.int64)
+        stamps = [run[i][0] for i in kept]
         positions = np.array([run[i][2] for i in kept])[:, columns]
-        finite = np.isfinite(positions).all(axis=1)
-        if not finite.all():
+        if not np.isfinite(positions).all():
             self._say("finite", f"no /tf for {self.joint_state_topic} messages with non-finite positions (said once)")
-            stamps, positions = stamps[finite], positions[finite]
-            if not len(stamps):
+            finite = np.isfinite(positions).all(axis=1)
+            stamps, positions = [s for s, ok in zip(stamps, finite.tolist()) if ok], positions[finite]
+            if not stamps:
                 return
         if not robot.static_written:
             robot.static_written = True

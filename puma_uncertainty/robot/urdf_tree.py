@@ -198,6 +198,7 @@ class UrdfTree:
         self._source = np.array(source, dtype=np.intp)
         self._scale = np.array(scale)
         self._offset = np.array(offset)
+        self._plain = len(self.moving) == len(self.actuated)  # no mimic joint: theta is q itself
         origin_q = np.array([j.quaternion for j in self.moving]).reshape(-1, 4)
         axes = np.array([j.axis for j in self.moving]).reshape(-1, 3)
         pure = np.concatenate([axes, np.zeros((len(axes), 1))], axis=1)
@@ -205,6 +206,7 @@ class UrdfTree:
         self._xyz = np.array([j.xyz for j in self.moving]).reshape(-1, 3)
         # rotation = A sin(theta/2) + B cos(theta/2); a prismatic joint's angle is 0: it keeps B
         self._angular = np.where(prismatic, 0.0, 0.5)
+        self._sliding = bool(prismatic.any())
         self._a = quaternion_multiply(origin_q, pure)
         self._b = origin_q
         # translation = xyz + D theta; D = R_origin axis for a prismatic joint, else 0
@@ -216,11 +218,12 @@ class UrdfTree:
         q = np.asarray(positions, dtype=float)
         if q.ndim != 2 or q.shape[1] != len(self.actuated):
             raise ValueError(f"positions of shape {q.shape}: expected (N, {len(self.actuated)}) for {self.actuated}")
-        theta = q[:, self._source] * self._scale + self._offset
+        theta = q if self._plain else q[:, self._source] * self._scale + self._offset
         half = (theta * self._angular)[:, :, None]
         quaternions = np.sin(half) * self._a + np.cos(half) * self._b
-        translations = self._xyz + theta[:, :, None] * self._d
-        return translations, quaternions
+        if not self._sliding:  # revolute joints only: the translations are the origins
+            return np.broadcast_to(self._xyz, quaternions.shape[:2] + (3,)), quaternions
+        return self._xyz + theta[:, :, None] * self._d, quaternions
 
     def static_transforms(self) -> tuple[Array, Array]:
         """Translations (k, 3) and quaternions (k, 4) of the :attr:`fixed` joints."""
