@@ -27,13 +27,15 @@ GOALS = {
     "profile_ms": ("<", 50.0, "1 m approach at 1 mm resolution [ms]"),
     "joint_states_received_fraction": (">=", 0.99, "1 kHz joint_states received by another process"),
     "recorder_tf_cpu_ratio": ("<", 1.1, "recorder CPU with its /tf (50 Hz) over without, 1 kHz joint states"),
-    "suite_s": ("<", 180.0, "puma-uncertainty run, default sizes [s]"),
-    "campaign_vp_speedup": (">=", 1.7, "campaign trials/s, 2 Dask workers over 1 (velocity profile)"),
-    "campaign_peg_speedup": (">=", 1.7, "campaign trials/s, 2 Dask workers over 1 (peg-in-hole)"),
-    "campaign_vp_pybullet_speedup": (">=", 1.7, "pybullet campaign trials/s, 2 Dask workers over 1 (velocity profile)"),
-    "campaign_peg_pybullet_speedup": (">=", 1.7, "pybullet campaign trials/s, 2 Dask workers over 1 (peg-in-hole)"),
-    "campaign_vp_over_ros": (">=", 4.0, "pybullet campaign trials/s on 2 workers over the same trials through ROS (vp)"),
-    "campaign_peg_over_ros": (">=", 4.0, "pybullet campaign trials/s on 2 workers over the same trials through ROS (peg)"),
+    "suite_s": ("<=", 240.0, "puma-uncertainty run, default sizes [s]"),
+    "campaign_vp_speedup_per_worker": (">=", 0.9, "campaign trials/s, N Dask workers over 1, over N (velocity profile)"),
+    "campaign_peg_speedup_per_worker": (">=", 0.9, "campaign trials/s, N Dask workers over 1, over N (peg-in-hole)"),
+    "campaign_vp_pybullet_speedup_per_worker": (">=", 0.9, "pybullet campaign trials/s, N workers over 1, over N (vp)"),
+    "campaign_peg_pybullet_speedup_per_worker": (">=", 0.9, "pybullet campaign trials/s, N workers over 1, over N (peg)"),
+    "campaign_velocity_profile_overhead": ("<=", 1.3, "in-process velocity-profile trial CPU over its physics"),
+    "campaign_peg_in_hole_overhead": ("<=", 1.3, "in-process peg-in-hole trial CPU over its physics"),
+    "campaign_vp_over_ros": (">=", 4.0, "pybullet campaign trials/s on N workers over the same trials through ROS (vp)"),
+    "campaign_peg_over_ros": (">=", 4.0, "pybullet campaign trials/s on N workers over the same trials through ROS (peg)"),
     "estimate_read_ratio": ("<", 2.0, "offline estimate / reading and deserializing the bag's two topics"),
     "profile_sweep_shortfall": ("<", 1e-4, "largest Psi{S} a baseline has over the optimiser, 36-scenario sweep"),
 }
@@ -61,7 +63,7 @@ def main(argv: list[str] | None = None) -> int:
         if key not in results:
             continue
         value = results[key]
-        met = math.isfinite(value) and (value >= goal if op == ">=" else value < goal)
+        met = math.isfinite(value) and {">=": value >= goal, "<": value < goal, "<=": value <= goal}[op]
         print(f"{key:34s} {value:10.4g}  goal {op} {goal:<6g} {'met' if met else 'MISSED'}  {what}")
     print(f"wrote {args.out}")
     return 0

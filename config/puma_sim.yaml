@@ -48,8 +48,10 @@ puma_sim:
     sigma_torque: 0.005
     # control noise of eq. 1 [m^(1/2)]: variance sigma_m^2 per metre of commanded path, per axis [0.0 .. 1.0]
     sigma_m: 0.003
-    # control noise: eq. 1 SDE or the classical uniform velocity cone with the same second moment at cone_reference_length (one of: sde, uniform_cone)
+    # control noise: eq. 1 SDE (a Brownian path in the commanded path length), aimed (eq. 7: each cmd_vel runs with an error drawn when it takes effect, the same variance at its end; the compliant damper acts on it) or the classical uniform velocity cone with the same second moment at cone_reference_length (one of: sde, aimed, uniform_cone)
     noise_model: "sde"
+    # factor of the control noise along each base-frame axis x, y, z (0 .. 1; [1, 1, 0]: a planar task's motion keeps to its plane, as its 2-D model's does)
+    noise_axes: [1.0, 1.0, 1.0]
     # path length where the cone's lateral variance equals sigma_m^2 L [m] [0.0001 .. 10.0]
     cone_reference_length: 0.127
     # environment: offset std dev of a fixture at the sensed point [m]; at the next ~/reset [0.0 .. 1.0]
@@ -80,8 +82,12 @@ puma_sim:
     max_tool_acceleration: 5.0
     # likewise for the angular velocity [rad/s^2] [0.001 .. 1000.0]
     max_tool_angular_acceleration: 20.0
-    # guarded move: react to a contact force in the controller, in simulation time (re-armed by ~/reset and by any guard_* change; trips once)
+    # guarded move: react to a contact in the controller, in simulation time (re-armed by ~/reset and by any guard_* change; trips once)
     guard_enabled: false
+    # what trips the guard: force (a wrist_wrench over guard_force) or stick (compliant: the damper holding the tool stuck in the friction cone for guard_stick_time, the guarded compliant move's termination) (one of: force, stick)
+    guard_on: "force"
+    # guard_on stick: how long the damper must stick [s, sim time] [0.001 .. 10.0]
+    guard_stick_time: 0.02
     # the guard trips on the first wrist_wrench whose measured force.z (ft_sensor frame) exceeds this plus the bias [N] [-10000.0 .. 10000.0]
     guard_force: 0.0
     # the bias: the mean measured force.z of the first this many wrist_wrench messages after arming (0: none; they cannot trip it) [0 .. 100000]

@@ -110,6 +110,9 @@ def _add_suite_options(parser: argparse.ArgumentParser) -> None:
     sizes.add_argument("--workers", type=_positive_int,
                        help=f"local Dask worker processes for the in-process trials (default: the cores this "
                        f"process may use, {D['workers']})")
+    sizes.add_argument("--scheduler", metavar="ADDR", default=None,
+                       help="run the in-process trials on this Dask scheduler's workers (tcp://HOST:PORT, "
+                       "e.g. a cluster over several machines) instead of local ones")
     sizes.add_argument("--peg-in-hole-samples", type=_positive_int,
                        help=f"Monte-Carlo points of eq. 13 (default {D['peg_in_hole_samples']})")
     parser.add_argument("--real-time-factor", type=_non_negative_float, default=None,
@@ -184,7 +187,7 @@ def _suite_options(args: argparse.Namespace) -> dict[str, Any]:
         options.update(FULL_OPTIONS)
     for key in ("directions", "places", "runs", "line_length_m", "velocity_profile_trials",
                 "peg_in_hole_trials", "peg_in_hole_samples", "peg_in_hole_sim_trials", "real_time_factor",
-                "velocity_profile_in_process_trials", "peg_in_hole_in_process_trials", "workers"):
+                "velocity_profile_in_process_trials", "peg_in_hole_in_process_trials", "workers", "scheduler"):
         value = getattr(args, key)
         if value is None:
             continue
@@ -193,6 +196,8 @@ def _suite_options(args: argparse.Namespace) -> dict[str, Any]:
             raise UsageError(f"--full runs {FULL_OPTIONS[key]} in-process trials per plan, {flag} {value} "
                              f"contradicts it: give one or the other")
         options[key] = value
+    if options["scheduler"] is not None and not str(options["scheduler"]).startswith("tcp://"):
+        raise UsageError(f"--scheduler {options['scheduler']!r}: expected tcp://HOST:PORT")
     options.update(seed=args.seed, storage=args.storage, record=not args.no_record, sims=args.sims)
     return options
 

@@ -77,6 +77,35 @@ def test_bad_number_of_simulators_is_refused_before_anything_starts(capsys, tmp_
     assert list(tmp_path.iterdir()) == []  # no results directory, so no node was started
 
 
+@pytest.mark.parametrize("args, words", [
+    (["--workers", "0"], ["--workers", "at least 1"]),
+    (["--velocity-profile-in-process-trials", "-1"], ["--velocity-profile-in-process-trials", "at least 0"]),
+    (["--peg-in-hole-sim-trials", "-3"], ["--peg-in-hole-sim-trials", "at least 0"]),
+    (["--full", "--peg-in-hole-in-process-trials", "500"], ["--full", "--peg-in-hole-in-process-trials 500"]),
+    (["--full", "--small"], ["--small", "--full"]),
+    (["--scheduler", "localhost:8786"], ["--scheduler", "tcp://"]),
+])
+def test_bad_sizes_are_refused_before_anything_starts(capsys, tmp_path: Path, args: list[str], words: list[str]) -> None:
+    code, _, err = _run(capsys, "run", *args, "--out", str(tmp_path / "results"), "--no-progress")
+    assert code == 2
+    _one_line_error(err, *words)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_full_and_the_defaults_it_replaces(capsys) -> None:
+    from puma_uncertainty.cli import _suite_options, build_parser
+    from puma_uncertainty.machine import usable_cores
+    from puma_uncertainty.suite.runner import FULL_OPTIONS
+
+    plain = _suite_options(build_parser().parse_args(["run"]))
+    assert plain["workers"] == plain["sims"] == usable_cores() == len(os.sched_getaffinity(0))
+    assert plain["velocity_profile_in_process_trials"] == plain["peg_in_hole_in_process_trials"] == 300
+    full = _suite_options(build_parser().parse_args(["run", "--full", "--peg-in-hole-in-process-trials", "1000"]))
+    assert {k: full[k] for k in FULL_OPTIONS} == {k: 1000 for k in FULL_OPTIONS}
+    _, out, _ = _run(capsys, "run", "--help")
+    assert "--full" in out and "1,000" in out
+
+
 def test_suite_refuses_a_bad_number_of_simulators_too(tmp_path: Path) -> None:
     from puma_uncertainty.suite.runner import DEFAULT_OPTIONS, Suite, SuiteConfig, SuiteError, resolve_steps
 

@@ -399,9 +399,13 @@ class PumaSim(Node):
         m, truth = tick.measured, tick.truth
         if sim.guard_trip is not None and sim.guard_trip is not self._logged_trip:
             self._logged_trip = sim.guard_trip
-            self.get_logger().info(f"guard tripped at t = {sim.guard_trip[0]:.6f} s: force.z "
-                                   f"{sim.guard_trip[1]:.3f} N > {sim.guard_threshold:.6g} N (bias "
-                                   f"{sim.guard_bias:.6g} + guard_force {sim.config.guard_force:g})")
+            if sim.config.guard_on == "stick":
+                self.get_logger().info(f"guard tripped at t = {sim.guard_trip[0]:.6f} s: the damper stuck for "
+                                       f"{sim.config.guard_stick_time:g} s")
+            else:
+                self.get_logger().info(f"guard tripped at t = {sim.guard_trip[0]:.6f} s: force.z "
+                                       f"{sim.guard_trip[1]:.3f} N > {sim.guard_threshold:.6g} N (bias "
+                                       f"{sim.guard_bias:.6g} + guard_force {sim.config.guard_force:g})")
             self._publish_status()
         if js:
             out["pub_joint_states"](self._raw_js.pack_runs(sec, nsec, m[:3]))

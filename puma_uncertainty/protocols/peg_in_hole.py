@@ -43,13 +43,16 @@ prediction (test_experiments_peg_in_hole_sim.py).
 offset from N(0, sigma_0^2 I) with the client's seeded RNG (the paper's start drawn from
 N(q_t, sigma_t^2)), reset it (at sim time t_r) with the arm at the start (its ``home`` the IK
 solution there, tool pointing down: no approach through the fixture to simulate), ``settle`` s
-to come to rest, then the moves' ``cmd_vel`` (each re-sent every
-``resend`` s of sim time, shorter than ``cmd_vel_timeout``), all stamped after t_r; resume.  The
-trial ends at the first *stick*, the guarded move's termination predicate of the 2-D model:
-the ground-truth tool axis stays within ``stuck_eps`` plan units for ``stuck_window`` s of sim
-time; or after the last move.  It **succeeds when it ended stuck on the goal edge** (within
-``goal_tol`` plan units of it, judged from ``ground_truth/tool_pose`` mapped back to the plan).
-What follows the first stick is dropped (``cmd_vel`` stamped zero clears the queue).  Nothing
+to come to rest, then one ``cmd_vel`` per move, all stamped after t_r; resume.  puma_sim runs
+the moves with the model's control noise (``noise_model`` ``aimed``, eq. 7: each move's motion
+aimed off its commanded direction by an error drawn when it starts, the same variance
+sigma_m^2 v dt at its end as the 2-D model's aim), and its damper decides stick or slide on that
+noisy motion as the model does on its aim (:meth:`PlaneMap.sim_parameters`).  The
+trial ends at the first *stick*, the guarded move's termination predicate of the 2-D model, which
+puma_sim's controller makes (its guard on the damper's stick: the queued moves dropped, the arm
+held still, the trip time in ``~/status``); or after the last move.  It **succeeds when it ended
+stuck on the goal edge** (within ``goal_tol`` plan units of it, judged from the first
+``ground_truth/tool_pose`` at or after the trip, mapped back to the plan).  Nothing
 depends on the driver's timing, and the simulator's ``seed`` is set per trial
 (:func:`~puma_uncertainty.protocols.simulator.trial_seed`), so a run is reproducible whatever the
 latencies, through ROS at any real_time_factor or in process.
@@ -218,11 +221,19 @@ class PlaneMap:
     def sim_parameters(self, scene: Scene, model: PegModel) -> dict[str, Any]:
         """puma_sim parameters of the task (the fixture at the next ~/reset, the rest at once).
 
-        The fixtures stay where they are put (no environment noise): the 2-D model's uncertainty
-        is the start's and the control's only, and a fixture scattered by another step's sigma_w0
-        (1 cm in the suite's velocity-profile world, 0.2 plan units) is a task it does not plan for.
+        The control noise is the model's, eq. 7's aimed moves (``noise_model`` ``aimed``): one
+        command per move, in force for its ``dt`` (``cmd_vel_timeout`` above it, so that the next
+        move's command, not the timeout, ends it), in the plane of the task only (``noise_axes``:
+        the 2-D model has no vertical noise; with it, the tool drifted some 3 cm up or down in five
+        moves, over the fixture's top or onto the table).  The fixtures stay where they are put (no
+        environment noise): the 2-D model's uncertainty is the start's and the control's only, and a
+        fixture scattered by another step's sigma_w0 (1 cm in the suite's velocity-profile world,
+        0.2 plan units) is a task it does not plan for.
         """
-        return {"compliant": True, "friction_coefficient": float(model.mu),
+        return {"compliant": True, "friction_coefficient": float(model.mu), "noise_model": "aimed",
+                "noise_axes": [1.0, 1.0, 0.0], "cmd_vel_timeout": 2.0 * float(model.dt),
+                "guard_enabled": True, "guard_on": "stick", "guard_stick_time": STICK_TIME, "guard_delay": 0.0,
+                "guard_velocity": [0.0, 0.0, 0.0],
                 "sigma_m": float(self.sim_model(model)["sigma_m"]), "table_height": float(self.table_height),
                 "sigma_w0": 0.0, "sigma_w": 0.0, "sigma_w_slope": 0.0,
                 "hole_enabled": True, "hole_polygon": self.fixture_polygon(scene),
@@ -290,24 +301,23 @@ class SimTrials:
 class PegTrial:
     """How a pybullet trial runs the plan's directions open loop on a simulator (times in s of sim
     time): a reset with the arm at the start (puma_sim's ``home``), ``settle`` to come to rest,
-    then each direction at ``v`` for ``dt`` (re-sent every ``resend``, shorter than ``cmd_vel_timeout``), the last held
-    ``hold_moves`` more moves.  The trial ends at the first stick (the ground-truth tool axis within
-    ``stuck_eps`` plan units for ``stuck_window``) or after the last move; it succeeds when stuck
-    within ``goal_tol`` plan units of the goal edge.  ``early_stop``: the trial also ends, a
-    failure, once the tool has left the scene in the held direction so far that it comes back
-    with a probability below :data:`RETURN_PROBABILITY` (:func:`cannot_return`)."""
+    then each direction at ``v`` for ``dt`` (one command each), the last held
+    ``hold_moves`` more moves.  The trial ends at the first stick, the guarded compliant move's
+    termination that puma_sim's guard makes in its controller (``guard_on`` ``stick``,
+    :meth:`PlaneMap.sim_parameters`: the damper held the tool stuck for ``guard_stick_time``, then
+    the queued moves are dropped and the arm holds still), or after the last move; it succeeds
+    when stuck within ``goal_tol`` plan units of the goal edge.  ``early_stop``: the trial also
+    ends, a failure, once the tool has left the scene in the held direction so far that it comes
+    back with a probability below :data:`RETURN_PROBABILITY` (:func:`cannot_return`)."""
 
     plane: PlaneMap = field(default_factory=PlaneMap)
     hold_moves: int = 10
-    stuck_window: float = 0.2
-    stuck_eps: float = 0.01
     goal_tol: float = 0.05
     settle: float = 0.25
-    resend: float = 0.25
     early_stop: bool = False
 
     def __post_init__(self) -> None:
-        check_positive_fields(self, ("stuck_window", "stuck_eps", "goal_tol", "resend"))
+        check_positive_fields(self, ("goal_tol",))
         if not (math.isfinite(self.settle) and self.settle >= 0):
             raise ValueError(f"settle={self.settle!r}: must be finite and >= 0 [s]")
         if self.hold_moves < 0:
@@ -333,13 +343,11 @@ class PegTrial:
         t0 = t_r + self.settle
         schedule = list(directions) + [directions[-1]] * self.hold_moves
         v, dt = plane.sim_model(model)["v"], model.dt
-        per_move = max(1, math.ceil(dt / self.resend - 1e-9))
-        for k, phi in enumerate(schedule):
-            for j in range(per_move):
-                sim.send_twist((v * math.cos(phi), v * math.sin(phi), 0.0), t0 + k * dt + j * dt / per_move)
+        for k, phi in enumerate(schedule):   # one aimed move each (sim_parameters: in force until the next)
+            sim.send_twist((v * math.cos(phi), v * math.sin(phi), 0.0), t0 + k * dt)
         t_end = t0 + len(schedule) * dt
         sim.send_twist((0.0, 0.0, 0.0), t_end)
-        sim.deliver(1 + len(schedule) * per_move)
+        sim.deliver(1 + len(schedule))
         sim.set_paused(False)
         gone = None
         if self.early_stop:   # from the last planned move on the direction is held to the end
@@ -363,33 +371,32 @@ class PegTrial:
                            t_s - t0, moves, decided_early=early)
 
     def watch(self, sim: Simulator, t0: float, t_end: float, gone: tuple | None = None) -> tuple[bool, Any, bool]:
-        """The first stick after ``t0`` (or ``t_end`` + window): (stuck, the ground-truth pose sample
-        that ended it, whether ``gone`` did).  ``gone``: (from when [s], scene box, held direction,
-        sigma_m) of :func:`cannot_return`: the first pose from then on from which the tool cannot
-        come back ends it, not stuck."""
-        window, eps = self.stuck_window, self.stuck_eps * self.plane.scale
+        """Until the guard's stick or the last move's end: (stuck, the ground-truth pose sample that
+        ended it: the first at or after the trip, whether ``gone`` did).  ``gone``: (from when [s],
+        scene box, held direction, sigma_m) of :func:`cannot_return`: the first pose from then on
+        from which the tool cannot come back ends it, not stuck."""
         seen: list[Any] = []
         stamps: list[float] = []
         for pose in sim.samples("ground_truth/tool_pose"):
             seen.append(pose)
             stamps.append(pose.stamp)
-            # the window ending at this pose: every pose within it stays within eps of it
-            start = pose.stamp - window
-            if start < t0 - 1e-9:
+            status = sim.status()   # the trip is in the controller's sim time, whenever the status comes
+            if status.guard_tripped and status.guard_trip_time >= t0 - 1e-9:
+                i = bisect.bisect_left(stamps, status.guard_trip_time - 1e-9)
+                if i < len(seen):
+                    return True, seen[i], False
                 continue
-            inside = seen[bisect.bisect_left(stamps, start - 1e-9):]
-            covered = inside and inside[0].stamp <= start + 0.05 * window + 1e-9
-            x, y = pose.values[:2]
-            if covered and all(math.hypot(p.values[0] - x, p.values[1] - y) <= eps for p in inside):
-                return True, pose, False
             if gone is not None and pose.stamp >= gone[0] - 1e-9 and cannot_return(
-                    self.plane.to_plan(np.array([x, y])), *gone[1:]):
+                    self.plane.to_plan(np.array(pose.values[:2])), *gone[1:]):
                 return False, pose, True
-            if pose.stamp >= t_end + window - 1e-9:
+            if pose.stamp >= t_end + STICK_TIME + 1e-9:
                 return False, pose, False
         raise RuntimeError("ground_truth/tool_pose ended")  # samples() does not end: it raises when none comes
 
 
+STICK_TIME = 0.02
+"""[s sim] how long puma_sim's damper must stick for the guard to end a trial (``guard_stick_time``):
+a stick, not the first control period of a contact."""
 RETURN_PROBABILITY = 1e-9
 """An early-stopped peg-in-hole trial's outcome differs from the whole trial's with at most this probability."""
 
@@ -409,7 +416,8 @@ def cannot_return(q: np.ndarray, box: tuple[float, float, float, float], directi
     ``probability``.  Outside the box the motion projected on a face's outward normal is a
     Brownian motion in the path length with drift c = direction . n and variance sigma_m^2 per
     unit; from a distance d beyond the face it ever comes back with probability exp(-2 c d /
-    sigma_m^2) when c > 0 (and the box cannot be re-entered without crossing that face)."""
+    sigma_m^2) when c > 0 (and the box cannot be re-entered without crossing that face).  Aimed
+    moves (eq. 7) are straight lines between points of such a path: they come back no more often."""
     x, y = float(q[0]), float(q[1])
     x0, x1, y0, y1 = box
     ux, uy = direction

@@ -208,7 +208,7 @@ class GuardedApproach:
         """puma_sim's guarded move for the unit ``direction``: bias on the first ``baseline_samples``
         readings, trip ``contact_threshold`` above it, react ``reaction_delay`` later with the
         target force's admittance velocity along the approach."""
-        return {"guard_enabled": True, "guard_force": float(protocol.contact_threshold),
+        return {"guard_enabled": True, "guard_on": "force", "guard_force": float(protocol.contact_threshold),
                 "guard_bias_samples": int(self.baseline_samples), "guard_delay": float(self.reaction_delay),
                 "guard_velocity": [float(x) for x in self.admittance * protocol.target_force * direction]}
 

@@ -147,6 +147,15 @@ def _chi_rows(results: dict[str, Any]) -> list[list[Any]]:
     return rows
 
 
+def detectable(predicted: Any, trials: Any) -> float | None:
+    """The smallest difference from ``predicted`` that ``trials`` binomial trials detect: 3 standard
+    errors, 3 sqrt(p (1 - p) / n) (None without the numbers)."""
+    if not (isinstance(predicted, (int, float)) and isinstance(trials, int) and trials > 0):
+        return None
+    p = min(max(float(predicted), 0.0), 1.0)
+    return 3.0 * math.sqrt(p * (1.0 - p) / trials)
+
+
 def _planner_rows(results: dict[str, Any]) -> list[list[Any]]:
     rows = []
     for row in results.get("planners") or []:
@@ -161,7 +170,7 @@ def _planner_rows(results: dict[str, Any]) -> list[list[Any]]:
         if isinstance(predicted, (int, float)) and isinstance(ci, (list, tuple)) and len(ci) == 2:
             agree = "yes" if ci[0] <= predicted <= ci[1] else "**no**"
         rows.append([fmt(row.get("name")), fmt(predicted), fmt(trials), fmt(successes), fmt(measured),
-                     _interval(ci), agree])
+                     _interval(ci), fmt(detectable(predicted, trials), 2), agree])
     return rows
 
 
@@ -169,11 +178,16 @@ def _side_by_side_rows(results: dict[str, Any]) -> list[list[Any]]:
     rows = []
     for row in results.get("side_by_side") or []:
         p = row.get("binomial_p")
+        if p is None:   # two estimates: 3 standard errors of their difference
+            se_p, se_m = row.get("predicted_se"), row.get("measured_se")
+            detect = 3.0 * math.hypot(se_p, se_m) if isinstance(se_p, float) and isinstance(se_m, float) else None
+        else:           # trials against a prediction: the binomial test's 3 standard errors
+            detect = detectable(row.get("predicted"), row.get("trials"))
         rows.append([fmt(row.get("name")), fmt(row.get("trials")), fmt(row.get("successes")),
                      f"{fmt(row.get('predicted'))} ± {fmt(row.get('predicted_se'), 2)}",
                      f"{fmt(row.get('measured'))} ± {fmt(row.get('measured_se'), 2)}",
                      fmt(row.get("z"), 3) if p is None else f"{fmt(row.get('z'), 3)} (binomial p {fmt(p, 3)})",
-                     "yes" if row.get("agrees") else "**no**"])
+                     fmt(detect, 2), "yes" if row.get("agrees") else "**no**"])
     return rows
 
 
@@ -271,13 +285,17 @@ def _experiment_section(name: str, entry: dict[str, Any]) -> list[str]:
     planners = _planner_rows(results)
     if planners:
         lines += ["### Predicted vs measured success", ""]
+        lines += ["A row detects a difference from its prediction of at least the given 3 standard errors "
+                  "(3 sqrt(p (1 - p) / n)).", ""]
         lines += _table(["planner", "predicted", "trials", "successes", "measured", "95 % interval",
-                         "prediction inside"], planners)
+                         "detects ±", "prediction inside"], planners)
     side = _side_by_side_rows(results)
     if side:
         lines += ["### The planners side by side: predicted vs measured success", "",
-                  "z = (predicted - measured) / sqrt(se_p^2 + se_m^2); agreement within 3 standard errors.", ""]
-        lines += _table(["planner", "trials", "successes", "predicted ± SE", "measured ± SE", "z", "agrees"], side)
+                  "z = (predicted - measured) / sqrt(se_p^2 + se_m^2); agreement within 3 standard errors, which "
+                  "is the smallest difference a row detects (its column).", ""]
+        lines += _table(["planner", "trials", "successes", "predicted ± SE", "measured ± SE", "z", "detects ±",
+                         "agrees"], side)
     started = _start_in_contact_rows(results)
     if started:
         lines += ["### Trials that started in contact (the surface behind the start: a failure)", ""]

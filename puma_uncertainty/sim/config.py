@@ -11,7 +11,7 @@ import numpy as np
 from puma_uncertainty.robot.arm_spec import ArmSpec
 from puma_uncertainty.sim.arm_world import default_world, home_problem, home_tool_position, puma_arm
 from puma_uncertainty.sim.fixtures import BoxFixture, Fixture, PrismFixture
-from puma_uncertainty.sim.parameters import NOISE_MODELS, SIM_FIELDS, default, resolve_robot
+from puma_uncertainty.sim.parameters import GUARD_EVENTS, NOISE_MODELS, SIM_FIELDS, default, resolve_robot
 from puma_uncertainty.uncertainty.control import UniformConeModel
 from puma_uncertainty.uncertainty.environment import EnvironmentModel
 
@@ -43,6 +43,7 @@ class SimConfig:
     # control
     sigma_m: float = default("sigma_m")  # [m^(1/2)]
     noise_model: str = default("noise_model")  # "sde" | "aimed" | "uniform_cone"
+    noise_axes: Sequence[float] = default("noise_axes")  # factor of the control noise per base axis
     cone_reference_length: float = default("cone_reference_length")
     # environment
     sigma_w0: float = default("sigma_w0")  # [m]
@@ -65,6 +66,8 @@ class SimConfig:
     # guarded move: the controller's own reaction to a contact (a force-threshold stop), in
     # simulation time whatever the pace and whoever commands (measure_lists)
     guard_enabled: bool = default("guard_enabled")
+    guard_on: str = default("guard_on")   # "force" | "stick"
+    guard_stick_time: float = default("guard_stick_time")  # [s]
     guard_force: float = default("guard_force")
     guard_bias_samples: int = default("guard_bias_samples")
     guard_delay: float = default("guard_delay")  # [s], from the tripping reading to the reaction
@@ -127,6 +130,9 @@ class SimConfig:
         n_bias = self.guard_bias_samples
         if isinstance(n_bias, bool) or not isinstance(n_bias, int) or not 0 <= n_bias <= 100_000:
             raise ValueError(f"guard_bias_samples={n_bias!r}: must be an integer in 0..100000")
+        axes = np.asarray(self.noise_axes, dtype=float)
+        if axes.shape != (3,) or not np.all((axes >= 0.0) & (axes <= 1.0)):
+            raise ValueError(f"noise_axes={self.noise_axes!r}: must be 3 factors in 0 .. 1")
         gv = np.asarray(self.guard_velocity, dtype=float)
         if gv.shape != (3,) or not np.all(np.isfinite(gv)):
             raise ValueError(f"guard_velocity={self.guard_velocity!r}: must be 3 finite numbers [m/s]")
@@ -145,6 +151,9 @@ class SimConfig:
                                  f"contact_stiffness={self.contact_stiffness!r}, contact_damping="
                                  f"{self.contact_damping!r} at control_rate={self.control_rate!r} "
                                  f"(need 4 A c < 0.8 and 4 A k / rate + 8 A c < 1.6)")
+        if self.guard_on not in GUARD_EVENTS:
+            raise ValueError(f"guard_on={self.guard_on!r}: expected one of {', '.join(GUARD_EVENTS)}")
+        positive("guard_stick_time")
         if self.noise_model not in NOISE_MODELS:
             raise ValueError(f"noise_model={self.noise_model!r}: expected one of {', '.join(NOISE_MODELS)}")
         if self.noise_model == "uniform_cone":

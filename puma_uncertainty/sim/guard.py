@@ -20,9 +20,16 @@ class Guard:
 
     def arm(self) -> None:
         self.trip: tuple[float, float] | None = None
-        """(time [s], F_z [N]) of the reading that tripped it, None before"""
+        """(time [s], F_z [N]) of the reading that tripped it (F_z NaN for a stick), None before"""
         self._bias_sum = 0.0
         self._bias_n = 0
+        self._stuck = 0
+
+    def damper(self, stuck: bool, ticks: int) -> bool:
+        """One control period's damper state for a stick guard: True when it has stuck for
+        ``ticks`` periods in a row (the caller reacts and records :attr:`trip`)."""
+        self._stuck = self._stuck + 1 if stuck else 0
+        return self._stuck >= ticks
 
     def bias(self, samples: int) -> float | None:
         """The bias [N] of ``samples`` readings, 0 without bias samples, None while it is taken."""

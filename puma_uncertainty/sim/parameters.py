@@ -17,6 +17,7 @@ from puma_uncertainty.sim.arm_world import home_problem, home_tool_position, pum
 from puma_uncertainty.sim.fixtures import PrismFixture, notch_polygon, world_layout
 
 NOISE_MODELS = ("sde", "aimed", "uniform_cone")
+GUARD_EVENTS = ("force", "stick")
 
 # Read-only parameters naming the arm: read before the others, whose defaults depend on it.
 ARM_PARAMS = ("robot", "base_link", "flange_link", "tool_link", "sensor_joint")
@@ -24,11 +25,12 @@ ARM_PARAMS = ("robot", "base_link", "flange_link", "tool_link", "sensor_joint")
 # Parameters that map 1:1 onto SimConfig fields.
 SIM_FIELDS = (
     "physics_rate", "control_rate", "gui", "sigma_c", "sigma_c_orientation", "quantization", "sigma_force",
-    "sigma_torque", "sigma_m", "noise_model", "cone_reference_length", "sigma_w0", "sigma_w", "sigma_w_slope",
+    "sigma_torque", "sigma_m", "noise_model", "noise_axes", "cone_reference_length", "sigma_w0", "sigma_w",
+    "sigma_w_slope",
     "compliant", "admittance", "friction_coefficient", "contact_stiffness", "contact_damping",
     "cmd_vel_timeout", "max_tool_speed", "max_tool_angular_speed", "max_tool_acceleration",
-    "max_tool_angular_acceleration", "guard_enabled", "guard_force", "guard_bias_samples", "guard_delay",
-    "guard_velocity",
+    "max_tool_angular_acceleration", "guard_enabled", "guard_on", "guard_force", "guard_bias_samples",
+    "guard_stick_time", "guard_delay", "guard_velocity",
 )
 # Parameters whose change only takes effect at the next ~/reset (the world is rebuilt then).
 AT_RESET = ("home", "sensed_point", "sigma_w0", "sigma_w", "sigma_w_slope", "seed") + tuple(
@@ -42,6 +44,14 @@ def _length(n: int, what: str) -> Any:
             return f"expected {n} numbers ({what}), got {len(value)}"
         return None
     return check
+
+
+def _unit_factors(value: Any) -> str | None:
+    if len(value) != 3:
+        return f"expected 3 factors (x, y, z), got {len(value)}"
+    if not all(0.0 <= float(v) <= 1.0 for v in value):
+        return f"each factor must lie in 0 .. 1, got {list(value)}"
+    return None
 
 
 def _polygon_check(value: Any) -> str | None:
@@ -109,6 +119,9 @@ _SENSING: tuple[Param, ...] = (
           "aimed (eq. 7: each cmd_vel runs with an error drawn when it takes effect, the same variance at its "
           "end; the compliant damper acts on it) or the classical uniform velocity cone with the same second "
           "moment at cone_reference_length", choices=NOISE_MODELS),
+    Param("noise_axes", [1.0, 1.0, 1.0], "factor of the control noise along each base-frame axis x, y, z "
+          "(0 .. 1; [1, 1, 0]: a planar task's motion keeps to its plane, as its 2-D model's does)",
+          check=_unit_factors),
     Param("cone_reference_length", 0.127, "path length where the cone's lateral variance "
           "equals sigma_m^2 L [m]", 1e-4, 10.0),
     Param("sigma_w0", 0.0, "environment: offset std dev of a fixture at the sensed point [m]; "
@@ -135,8 +148,12 @@ _CONTACT: tuple[Param, ...] = (
           "velocity with at most this acceleration, so that the arm tracks q^m exactly [m/s^2]", 1e-3, 100.0),
     Param("max_tool_angular_acceleration", 20.0, "likewise for the angular "
           "velocity [rad/s^2]", 1e-3, 1000.0),
-    Param("guard_enabled", False, "guarded move: react to a contact force in the controller, in "
+    Param("guard_enabled", False, "guarded move: react to a contact in the controller, in "
           "simulation time (re-armed by ~/reset and by any guard_* change; trips once)"),
+    Param("guard_on", "force", "what trips the guard: force (a wrist_wrench over guard_force) or stick (compliant: "
+          "the damper holding the tool stuck in the friction cone for guard_stick_time, the guarded compliant "
+          "move's termination)", choices=GUARD_EVENTS),
+    Param("guard_stick_time", 0.02, "guard_on stick: how long the damper must stick [s, sim time]", 1e-3, 10.0),
     Param("guard_force", 0.0, "the guard trips on the first wrist_wrench whose measured force.z "
           "(ft_sensor frame) exceeds this plus the bias [N]", -1e4, 1e4),
     Param("guard_bias_samples", 0, "the bias: the mean measured force.z of the first "

@@ -83,14 +83,15 @@ class ToolSetpoint:
         self.aim = ZERO
         return self.moving and not was_moving
 
-    def aim_command(self, sigma_m: float, duration: float, normals: Sequence[float]) -> None:
+    def aim_command(self, sigma_m: float, duration: float, normals: Sequence[float],
+                    axes: Sequence[float] = (1.0, 1.0, 1.0)) -> None:
         """``aimed``: the error of the command just taken, from 3 standard ``normals``, for its
-        ``duration`` [s] in force (module docstring)."""
+        ``duration`` [s] in force (module docstring); ``axes``: the noise's factor per axis."""
         vx, vy, vz = self.velocity
         length = math.sqrt(vx * vx + vy * vy + vz * vz) * duration
         if length > 0.0:
             k = sigma_m / math.sqrt(length)
-            self.aim = (k * normals[0], k * normals[1], k * normals[2])
+            self.aim = (k * axes[0] * normals[0], k * axes[1] * normals[1], k * axes[2] * normals[2])
 
     def halt(self) -> None:
         """No velocity at all (a joint trajectory takes over)."""
@@ -123,11 +124,12 @@ class ToolSetpoint:
         return (vx + speed * ex, vy + speed * ey, vz + speed * ez)
 
     def advance(self, v: Sequence[float], v_commanded: Sequence[float], period: float, stick: bool,
-                sde_sigma: float | None, noise: UniformConeModel | None, normals: NormalStream | None) -> None:
+                sde_sigma: float | None, noise: UniformConeModel | None, normals: NormalStream | None,
+                axes: Sequence[float] = (1.0, 1.0, 1.0)) -> None:
         """One period: q^m by ``v`` T plus the path noise (``sde_sigma``: eq. 1's Brownian path;
-        ``noise``: the uniform cone; neither: ``v`` already holds it, or there is none), q^c by
-        ``v_commanded`` T (the same without the aim error), the orientation turned by the ramped
-        angular velocity."""
+        ``noise``: the uniform cone; neither: ``v`` already holds it, or there is none) times
+        ``axes`` per axis, q^c by ``v_commanded`` T (the same without the aim error), the orientation
+        turned by the ramped angular velocity."""
         vx, vy, vz = v
         dx, dy, dz = vx * period, vy * period, vz * period
         cx, cy, cz = v_commanded
@@ -143,9 +145,10 @@ class ToolSetpoint:
             elif sde_sigma is not None:
                 k = sde_sigma * math.sqrt(ds)
                 xi = normals.take(3)
-                mx, my, mz = dx + k * xi[0], dy + k * xi[1], dz + k * xi[2]
+                mx, my, mz = dx + k * axes[0] * xi[0], dy + k * axes[1] * xi[1], dz + k * axes[2] * xi[2]
             elif noise is not None:
-                mx, my, mz = noise.perturb(np.array([dx, dy, dz]), normals.rng).tolist()
+                px, py, pz = noise.perturb(np.array([dx, dy, dz]), normals.rng).tolist()
+                mx, my, mz = dx + axes[0] * (px - dx), dy + axes[1] * (py - dy), dz + axes[2] * (pz - dz)
             else:
                 mx, my, mz = dx, dy, dz
             sp, cp = self.position, self.commanded

@@ -39,13 +39,16 @@ commanded velocity (``sim.setpoint``): path lengths s are those of the ramped co
 (:attr:`path_length`, :attr:`commanded_position`).
 
 Guarded move (``guard_*``, ``sim.guard``): the first wrench reading (:meth:`measure` /
-:meth:`measure_lists`) over the threshold trips it; :attr:`guard_trip` says when it tripped,
-:attr:`guard_bias` the bias taken.  Wrench convention: ``sim.bodies``.
+:meth:`measure_lists`) over the threshold trips it (``guard_on`` ``force``), or the compliant
+damper sticking for ``guard_stick_time`` (``stick``: the guarded compliant move's termination);
+:attr:`guard_trip` says when it tripped, :attr:`guard_bias` the bias taken.  Wrench convention:
+``sim.bodies``.
 
 The F/T sensor is sampled at the control-period boundaries (``sim.bodies``).
 """
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import replace
 from typing import Any
@@ -133,6 +136,7 @@ class PumaSimulation:
         self._aim_sigma = float(c.sigma_m) if (self._noise_on and c.noise_model == "aimed") else None
         self._cone = (UniformConeModel.matched(c.sigma_m, c.cone_reference_length, dim=3)
                       if self._noise_on and c.noise_model == "uniform_cone" else None)
+        self._sp_axes = tuple(float(a) for a in c.noise_axes)
 
     def environment_model(self) -> EnvironmentModel:
         """The environment uncertainty of this reset's world (:meth:`SimConfig.environment_model`)."""
@@ -384,7 +388,8 @@ class PumaSimulation:
         if aimed:   # the command in force's error, for its time until it expires or the next takes over
             nxt = queue.next_step()
             end = sp.until if nxt is None else min(sp.until, nxt)
-            sp.aim_command(self._aim_sigma, (end - self._step) * self._dt, self._control_normals.take(3))
+            sp.aim_command(self._aim_sigma, (end - self._step) * self._dt, self._control_normals.take(3),
+                           self._sp_axes)
 
     def _enter_cartesian(self) -> None:
         self._sp.start_at(*self.tool_pose())
@@ -453,8 +458,12 @@ class PumaSimulation:
                     v_free = damper_velocity(v_free, patches, c.friction_coefficient, c.admittance)[0] \
                         if aimed else v
             self.damper_state = state
+            if c.guard_enabled and self._guard.trip is None and c.guard_on == "stick" and self._guard.damper(
+                    state == "stick", max(1, int(math.ceil(c.guard_stick_time / period - 1e-9)))):
+                self._trip_guard(math.nan)
             if sp.ramping or sp.moving or c.compliant:
-                sp.advance(v, v_free, period, state == "stick", self._sde_sigma, self._cone, self._control_normals)
+                sp.advance(v, v_free, period, state == "stick", self._sde_sigma, self._cone, self._control_normals,
+                           self._sp_axes)
             if controller.needs_jacobian(q):
                 controller.set_jacobian(q, self._jacobian(q))
             qm = sp.position
@@ -627,7 +636,7 @@ class PumaSimulation:
         truth = (q, qd, eff, link[4], link[5], self._wrench_list())
         measured = noisy_reading(truth, xi, self._sigma_c, c, controller.apply)
         force_z = measured[5][2]
-        if guard and c.guard_enabled and self._guard.trip is None \
+        if guard and c.guard_enabled and self._guard.trip is None and c.guard_on == "force" \
                 and self._guard.reading(force_z, c.guard_bias_samples, c.guard_force):
             self._trip_guard(force_z)
         self._last_truth = (self.time, truth)

@@ -98,6 +98,7 @@ DEFAULT_OPTIONS: dict[str, Any] = {
     "velocity_profile_in_process_trials": 300,  # per planner
     "peg_in_hole_in_process_trials": 300,  # per open-loop plan
     "workers": usable_cores(),  # local Dask worker processes for them
+    "scheduler": None,  # or a Dask scheduler's tcp://HOST:PORT, whose workers run them instead
     "real_time_factor": 0.0,  # as fast as possible
     "sims": usable_cores(),  # simulators the control experiment's stars are spread over (sim_0 ... sim_{N-1})
     "storage": "mcap",
@@ -476,9 +477,11 @@ class Suite:
                 if not clients:
                     from puma_uncertainty.campaigns.runner import connect
 
-                    self.log(f"starting {self.config.options['workers']} Dask worker(s) on 127.0.0.1")
+                    scheduler = self.config.options.get("scheduler")
+                    self.log(f"Dask scheduler {scheduler}" if scheduler else
+                             f"starting {self.config.options['workers']} Dask worker(s) on 127.0.0.1")
                     # the workers start beside the nodes: as long as a node may take to come up
-                    clients.append(stack.enter_context(connect(workers=int(self.config.options["workers"]),
+                    clients.append(stack.enter_context(connect(scheduler, int(self.config.options["workers"]),
                                                                connect_timeout=self.config.ready_timeout)))
                 return clients[0]
 
