@@ -2,7 +2,8 @@
 
 Two runs of the whole suite at tiny sizes (3 lines, 1 velocity-profile trial per planner through
 ROS and 3 in process, 2 peg-in-hole 2-D trials and 1 in process per plan, no puma_sim peg trials,
-as fast as possible) with one seed, at the same time in two ROS domains; compared:
+as fast as possible) with one seed, at the same time in two ROS domains, the in-process trials on
+1 Dask worker in the first and on 2 in the second; compared:
 
 * results.json: every experiment's status, headline, results and figures, and the options,
   exactly (floats included);
@@ -33,8 +34,7 @@ pytestmark = pytest.mark.ros  # starts ROS 2 nodes
 SEED = 11
 TINY = ["--directions", "3", "--places", "1", "--runs", "1", "--velocity-profile-trials", "1",
         "--peg-in-hole-trials", "2", "--peg-in-hole-sim-trials", "0", "--peg-in-hole-samples", "20",
-        "--velocity-profile-in-process-trials", "3", "--peg-in-hole-in-process-trials", "1", "--workers", "1",
-        "--no-progress",
+        "--velocity-profile-in-process-trials", "3", "--peg-in-hole-in-process-trials", "1", "--no-progress",
         # 3 lines give 3 displacements per circle: let the estimator fit with them
         "-p", "uncertainty_estimator:min_samples=2",
         # small peg-in-hole plans (the suite plans as the planner node does): seconds, not tens
@@ -49,8 +49,9 @@ IGNORED_KEYS = {"created_utc", "wall_time_s", "wall_window_ns", "environment", "
 TIMEOUT = 360.0   # [s] per run, the two sharing the machine
 
 
-def run_suite(out: Path, domain: int) -> tuple[dict, str]:
-    cmd = [sys.executable, "-m", "puma_uncertainty.cli", "run", "--out", str(out), "--seed", str(SEED), *TINY]
+def run_suite(out: Path, domain: int, workers: int) -> tuple[dict, str]:
+    cmd = [sys.executable, "-m", "puma_uncertainty.cli", "run", "--out", str(out), "--seed", str(SEED), *TINY,
+           "--workers", str(workers)]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True,
                             env={**os.environ, "ROS_DOMAIN_ID": str(domain)})
     try:
@@ -124,10 +125,13 @@ def test_same_seed_same_numbers(tmp_path):
     # two domains of their own (the test run's and the next), so that the runs do not meet
     domain = int(os.environ.get("ROS_DOMAIN_ID") or 0)
     with ThreadPoolExecutor(max_workers=2) as pool:
-        runs = [pool.submit(run_suite, tmp_path / name, (domain + k) % 200 + 1)
+        runs = [pool.submit(run_suite, tmp_path / name, (domain + k) % 200 + 1, k + 1)
                 for k, name in enumerate(("first", "second"))]
         (first, report_1), (second, report_2) = (run.result() for run in runs)
     assert first["options"]["seed"] == SEED
+    assert (first["options"]["workers"], second["options"]["workers"]) == (1, 2)
+    for data in (first, second):   # the one option that differs, by design
+        del data["options"]["workers"]
     for name, entry in first["experiments"].items():
         assert entry.get("status") in ("ok", "failed"), f"{name}: {entry.get('status')}"
     diff = differences(comparable(first), comparable(second))

@@ -118,36 +118,41 @@ def connect(scheduler: str | None = None, workers: int = 1, connect_timeout: flo
 def run_campaign(spec: CampaignSpec, client: Any = None, *, workers: int = 1, scheduler: str | None = None,
                  progress: bool = True, stall_timeout: float = STALL_TIMEOUT,
                  on_chunk: Callable[[int, int], None] | None = None,
-                 plans: Sequence[Prepared] | None = None) -> CampaignResult:
+                 plans: Sequence[Prepared] | None = None, priority: int = 0) -> CampaignResult:
     """Run every trial of ``spec`` on ``client`` (else on one from :func:`connect`, closed at the end).
 
     ``on_chunk(done, total)`` is called after each finished chunk with the trials done so far.
     ``plans``: one :class:`Prepared` per cell, planned elsewhere (e.g. by the planner node, so
     that the trials run exactly the plans it served), instead of the experiment's ``prepare``.
+    ``priority``: Dask's, over other campaigns on the same client (higher first; a thread per
+    campaign runs them at once).
     """
     if plans is not None and len(plans) != len(spec.cells):
         raise SpecError(f"plans: {len(plans)} given for {len(spec.cells)} cells")
     if client is not None:
-        return _run(spec, client, progress, stall_timeout, on_chunk, plans)
+        return _run(spec, client, progress, stall_timeout, on_chunk, plans, priority)
     with connect(scheduler, workers) as own:
-        return _run(spec, own, progress, stall_timeout, on_chunk, plans)
+        return _run(spec, own, progress, stall_timeout, on_chunk, plans, priority)
 
 
 def _run(spec: CampaignSpec, client: Any, progress: bool, stall_timeout: float,
-         on_chunk: Callable[[int, int], None] | None, given: Sequence[Prepared] | None) -> CampaignResult:
+         on_chunk: Callable[[int, int], None] | None, given: Sequence[Prepared] | None,
+         priority: int = 0) -> CampaignResult:
     from distributed import wait
     from tqdm import tqdm
 
     start = time.perf_counter()
     n_workers = len(client.scheduler_info().get("workers", {}))
     if given is None:
-        plans = [client.submit(_prepare, spec.experiment, cell, pure=False) for cell in spec.cells]
+        plans = [client.submit(_prepare, spec.experiment, cell, pure=False, priority=priority)
+                 for cell in spec.cells]
     else:   # sent to the workers once, not with every chunk
         plans = client.scatter(list(given), broadcast=True, hash=False)
     pending = {}
     for c, (cell, plan) in enumerate(zip(spec.cells, plans)):
         for a, b in spec.chunks():
-            pending[client.submit(_run_chunk, spec.experiment, cell, plan, spec.seed, a, b, pure=False)] = c
+            pending[client.submit(_run_chunk, spec.experiment, cell, plan, spec.seed, a, b, pure=False,
+                                  priority=priority)] = c
     tasks = (len(plans) if given is None else 0) + len(pending)
     per_cell: list[dict[int, list[dict[str, bool]]]] = [{} for _ in spec.cells]
     done = 0

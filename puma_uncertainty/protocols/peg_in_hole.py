@@ -136,16 +136,18 @@ class Comparison:
 
 
 def run(scene: Scene, model: PegModel, n_trials: int = 10_000, n_predict: int = 20_000, n_closed: int = 300,
-        seed: int = 0, planner: str = "executed", **planning: Any) -> Comparison:
+        seed: int = 0, planner: str = "executed", planned: tuple[op.Plan, ex.ExecutedPlan] | None = None,
+        **planning: Any) -> Comparison:
     """The side-by-side comparison on ``scene`` from ``scene.start`` (module docstring): the plans
-    of :func:`plans` (``planning``: its settings), ``n_trials`` 2-D trials per plan (``n_closed``
-    for the closed-loop policy), predictions from ``n_predict`` model samples, trials seeded from
-    ``seed``; ``planner``: the plan the planner node serves."""
+    of :func:`plans` (``planning``: its settings; ``planned``: their result, made before),
+    ``n_trials`` 2-D trials per plan (``n_closed`` for the closed-loop policy), predictions from
+    ``n_predict`` model samples, trials seeded from ``seed``; ``planner``: the plan the planner
+    node serves."""
     if scene.start is None:
         raise ValueError(f"geometry {scene.name!r}: needs a start")
     if planner not in ("executed", "eq8"):
         raise ValueError(f"planner={planner!r}: expected 'executed' or 'eq8'")
-    eq8, exe = plans(scene, model, scene.start, **planning)
+    eq8, exe = planned if planned is not None else plans(scene, model, scene.start, **planning)
     rows = cmp.compare(scene, model, scene.start, n_trials=n_trials, n_predict=n_predict, n_closed=n_closed,
                        seed=seed, plans=(eq8, exe))
     straight = op.straight_directions(scene, scene.start)

@@ -92,16 +92,17 @@ def in_process_spec(context: Context, option: str, experiment: str, settings: Ma
     return spec, None
 
 
-def run_plans(context: Context, spec: CampaignSpec, plans: Sequence[Prepared]) -> CampaignResult:
+def run_plans(context: Context, spec: CampaignSpec, plans: Sequence[Prepared], priority: int = 0) -> CampaignResult:
     """Run ``spec``'s trials of the given plans (one per cell) on the run's Dask client, advancing
-    the step's progress bar chunk by chunk."""
+    the step's progress bar chunk by chunk; ``priority`` over the other steps' campaigns (higher
+    first: a step waiting for its trials before one that runs in the background)."""
     done = [0]
 
     def advance(total_done: int, _total: int) -> None:
         context.progress.advance(total_done - done[0])
         done[0] = total_done
 
-    return run_campaign(spec, context.campaigns(), progress=False, plans=plans, on_chunk=advance)
+    return run_campaign(spec, context.campaigns(), progress=False, plans=plans, on_chunk=advance, priority=priority)
 
 
 def result_rows(result: CampaignResult, names: Sequence[str]) -> list[dict[str, Any]]:

@@ -109,6 +109,9 @@ SMALL_OPTIONS: dict[str, Any] = {
     "peg_in_hole_trials": 10, "peg_in_hole_samples": 50, "peg_in_hole_sim_trials": 2,
     "velocity_profile_in_process_trials": 4, "peg_in_hole_in_process_trials": 2,
 }
+WORKER_NICENESS = 10
+"""added to the local Dask workers' niceness: the ROS steps' processes go first, the trials in process
+fill the cores they leave (the numbers do not depend on it: every trial is seeded)"""
 FULL_OPTIONS: dict[str, Any] = {"velocity_profile_in_process_trials": 1000, "peg_in_hole_in_process_trials": 1000}
 """``--full``: the thousand-trial validation of every plan in process"""
 
@@ -481,23 +484,38 @@ class Suite:
                     self.log(f"Dask scheduler {scheduler}" if scheduler else
                              f"starting {self.config.options['workers']} Dask worker(s) on 127.0.0.1")
                     # the workers start beside the nodes: as long as a node may take to come up
-                    clients.append(stack.enter_context(connect(scheduler, int(self.config.options["workers"]),
-                                                               connect_timeout=self.config.ready_timeout)))
+                    client = stack.enter_context(connect(scheduler, int(self.config.options["workers"]),
+                                                         connect_timeout=self.config.ready_timeout))
+                    if not scheduler:   # the ROS steps first: the trials in process take what they leave
+                        client.run(os.nice, WORKER_NICENESS)
+                    clients.append(client)
                 return clients[0]
 
+            if any(int(self.config.options.get(getattr(step, "in_process_option", ""), 0) or 0) > 0
+                   for step in self.config.steps):
+                campaigns()   # here: a Dask client is closed in the thread that opened it
             self._run_steps_with(campaigns)
 
     def _run_steps_with(self, campaigns: Callable[[], Any]) -> None:
         context, node, executor, _ = self._ros
         done: dict[str, dict[str, Any]] = {}
+        contexts = {}
+        for position, step in enumerate(self.config.steps):
+            progress = Progress(step.name, self.config.progress, position=position)
+            contexts[step.name] = Context(
+                out_dir=self.work, options=dict(self.config.options), progress=progress,
+                log=lambda text, n=step.name: self.log(f"[{n}] {text}"), results=done,
+                ros_context=context, node=node, executor=executor, wait_recorded=self._wait_recorded,
+                recorded=self._recorded, campaigns=campaigns,
+                node_parameters={n: dict(i.get("parameters") or {}) for n, i in self.data["nodes"].items()})
+        for step in self.config.steps:   # what a step can start before its turn (trials in process)
+            start = getattr(step, "start", None)
+            if start is not None:
+                start(contexts[step.name])
         for step in self.config.steps:
             entry = self.data["experiments"][step.name]
-            progress = Progress(step.name, self.config.progress)
-            ctx = Context(out_dir=self.work, options=dict(self.config.options), progress=progress,
-                          log=lambda text, n=step.name: self.log(f"[{n}] {text}"), results=done,
-                          ros_context=context, node=node, executor=executor, wait_recorded=self._wait_recorded,
-                          recorded=self._recorded, campaigns=campaigns,
-                          node_parameters={n: dict(i.get("parameters") or {}) for n, i in self.data["nodes"].items()})
+            ctx = contexts[step.name]
+            progress = ctx.progress
             self._pace(step, node)
             self.log(f"step {step.name} starts", echo=not progress.bar)
             started = time.monotonic()

@@ -7,12 +7,11 @@ e.g. the control experiment's simulators in namespaces ``sim_<i>``; stopped when
 """
 from __future__ import annotations
 
-import contextlib
 import os
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -39,20 +38,26 @@ class Progress:
         self._lock = threading.Lock()
         self.done = 0
         self.n = 0
+        self.unit = "trial"
         self.notes: dict[str, Any] = {}
         self._started = time.monotonic()
+        self._first = 0   # work done before the first total() (a campaign started early)
         self._reported = 0   # tenths of the work said in plain lines
 
-    def total(self, n: int) -> None:
+    def total(self, n: int, unit: str = "trial") -> None:
+        """``n`` pieces of work (``unit``: what one is); the rate counts from the first call."""
         with self._lock:
+            if self.n == 0:
+                self._started, self._first = time.monotonic(), self.done
             self.n = int(n)
+            self.unit = unit
             if not self.bar:
                 return
             if self._bar is None:
                 from tqdm import tqdm
 
-                self._bar = tqdm(total=n, desc=self.name, unit="trial", file=self.stream, leave=True,
-                                 dynamic_ncols=True, position=self.position)
+                self._bar = tqdm(total=n, initial=self.done, desc=self.name, unit=unit, file=self.stream,
+                                 leave=True, dynamic_ncols=True, position=self.position)
             else:
                 self._bar.total = n
                 self._bar.refresh()
@@ -74,10 +79,10 @@ class Progress:
 
     def _line(self) -> None:
         elapsed = time.monotonic() - self._started
-        rate = self.done / elapsed if elapsed > 0 else 0.0
+        rate = (self.done - self._first) / elapsed if elapsed > 0 else 0.0
         left = f"{(self.n - self.done) / rate:.0f} s" if rate > 0 else "? s"
         notes = "".join(f", {k} {v:.4g}" if isinstance(v, float) else f", {k} {v}" for k, v in self.notes.items())
-        print(f"{self.name}: {self.done}/{self.n} trials ({100 * self.done // max(self.n, 1)} %), "
+        print(f"{self.name}: {self.done}/{self.n} {self.unit}s ({100 * self.done // max(self.n, 1)} %), "
               f"{rate:.3g}/s, {left} left{notes}", file=self.stream, flush=True)
 
     def close(self) -> None:
@@ -201,27 +206,6 @@ class LatestMessage:
 
     def close(self) -> None:
         self._node.destroy_subscription(self._subscription)
-
-
-@contextlib.contextmanager
-def paused_sim(node: Any, sim: str = "/puma_sim", timeout: float = 30.0) -> Iterator[None]:
-    """puma_sim ``sim`` paused for the block (through a client on ``node``), then as it was found."""
-    from puma_uncertainty.clients.puma_sim import PumaSimClient
-
-    client = PumaSimClient(node, sim, timeout=timeout)
-    try:
-        paused = client.status().paused
-    except BaseException:
-        client.close()
-        raise
-    try:
-        client.set_paused(True)
-        yield
-    finally:
-        try:
-            client.set_paused(paused)
-        finally:
-            client.close()
 
 
 UNREAD_RATES = {"joint_state_rate": 50.0, "clock_rate": 10.0}

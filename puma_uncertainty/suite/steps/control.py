@@ -203,7 +203,7 @@ class ControlStep(ClientStep):
         protocol = self.protocol(context.options)
         lines = protocol.lines()
         spaces = namespaces(int(context.options.get("sims", 1)))
-        context.progress.total(len(lines))
+        context.progress.total(len(lines), "line")
         commanded, segments, samples, lines_wall = self._run_stars(context, protocol, lines, spaces)
         commanded.sort(key=lambda c: c.line.index)
         segments.sort(key=lambda s: s["keys"][0])

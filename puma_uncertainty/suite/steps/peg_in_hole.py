@@ -4,15 +4,16 @@ from __future__ import annotations
 
 import json
 import math
+import threading
 from collections.abc import Mapping
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any
 
 import numpy as np
 
 from puma_uncertainty.campaigns import peg_in_hole as peg_adapter
 from puma_uncertainty.suite.in_process import in_process_spec, result_rows, run_plans
-from puma_uncertainty.suite.step_api import ClientStep, Context, StepResult, paused_sim, sim_parameters
+from puma_uncertainty.suite.step_api import ClientStep, Context, StepResult, sim_parameters
 
 # closed-loop trials per run (prediction and measurement): the policy re-plans every move of every
 # trial, about 100 x the cost of an open-loop 2-D trial
@@ -39,9 +40,46 @@ class PegInHoleStep(ClientStep):
     name = "peg-in-hole"
     nodes = ("puma_sim", "planner")
     geometry = "notch"
+    in_process_option = "peg_in_hole_in_process_trials"
+
+    def __init__(self) -> None:
+        self._plans: Future | None = None      # the eq. 8 and executed-optimal plans, from :meth:`start`
+        self._campaign: Future | None = None   # their trials in process: (result or None, why none)
 
     def node_parameters(self, options: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
         return {"puma_sim": {**sim_parameters(options), "compliant": True}}
+
+    def start(self, context: Context) -> None:
+        """Plan, then run the plans' trials in process, from the start of the run on (the plans need
+        nothing the other steps measure): the workers fill the cores the ROS steps leave."""
+        self._plans, self._campaign = Future(), Future()
+        threading.Thread(target=self._plans_in_process, args=(context,), name="peg-in-process", daemon=True).start()
+
+    def _plans_in_process(self, context: Context) -> None:
+        """Into :attr:`_plans` the eq. 8 and executed-optimal plans, into :attr:`_campaign` their
+        campaign's result (or None) and why none (or None); an error into whichever was next."""
+        from puma_uncertainty.peg_in_hole import optimiser as op
+        from puma_uncertainty.peg_in_hole import paper_setting
+        from puma_uncertainty.protocols import peg_in_hole as protocol
+
+        plans, campaign = self._plans, self._campaign
+        try:
+            scene, model = paper_setting.scene(self.geometry), paper_setting.PAPER_MODEL
+            planning = peg_planning_settings(context.node_parameters.get("planner", {}))
+            settings = {k: v for k, v in planning.items() if k != "planner"}
+            planned = protocol.plans(scene, model, scene.start, **settings)
+            plans.set_result(planned)
+            spec, no_in_process = self._in_process_spec(context, planning)
+            if spec is None:
+                campaign.set_result((None, no_in_process))
+                return
+            directions = {"optimised": planned[0].directions, "executed": planned[1].directions,
+                          "straight": op.straight_directions(scene, scene.start)}
+            # predicted on the scene the round tool meets in pybullet (its C-space), not the 2-D trials'
+            given = [peg_adapter.predicted(cell, directions[cell["plan"]]) for cell in spec.cells]
+            campaign.set_result((run_plans(context, spec, given), None))
+        except BaseException as error:  # noqa: BLE001 - raised again in run()
+            (plans if not plans.done() else campaign).set_exception(error)
 
     def run(self, context: Context) -> StepResult:
         from puma_uncertainty.peg_in_hole import paper_setting
@@ -50,29 +88,28 @@ class PegInHoleStep(ClientStep):
         options = context.options
         trials, samples = int(options["peg_in_hole_trials"]), int(options["peg_in_hole_samples"])
         sim_trials = int(options.get("peg_in_hole_sim_trials", trials))
+        n_in_process = int(options.get(self.in_process_option, 0))
         scene, model = paper_setting.scene(self.geometry), paper_setting.PAPER_MODEL
         planning = peg_planning_settings(context.node_parameters.get("planner", {}))
-        context.progress.total(2 + sim_trials)
+        context.progress.total(2 + sim_trials + 3 * n_in_process)
         context.log(f"planning on {self.geometry} as the planner node does ({planning}), {trials} 2-D trials")
+        if self._plans is None:   # not started with the run: now
+            self.start(context)
         # the puma_sim trials (other processes: the planner node plans, puma_sim runs) go on while
         # this process computes the 2-D comparison
         with ThreadPoolExecutor(max_workers=1) as pool:
             running = pool.submit(_sim_trials, scene, model, sim_trials, context.seed) if sim_trials > 0 else None
+            planned = self._plans.result()
             comparison = protocol.run(scene, model, n_trials=trials, n_predict=max(20 * trials, 2000),
-                                      n_closed=min(MAX_CLOSED, trials), seed=context.seed, **planning)
+                                      n_closed=min(MAX_CLOSED, trials), seed=context.seed, planned=planned, **planning)
             context.progress.advance(2)
             served = comparison.served
             context.progress.note(predicted=served.predicted, measured_2d=served.measured)
             sim = None if running is None else running.result()
         context.progress.advance(sim_trials)
-        spec, no_in_process = self._in_process_spec(context, planning)
-        if spec is not None:
-            context.progress.total(2 + sim_trials + spec.total_trials)
-            # puma_sim paused meanwhile: idle at real_time_factor 0 it would take a core from the workers
-            with paused_sim(context.node):
-                # predicted on the scene the round tool meets in pybullet (its C-space), not the 2-D trials'
-                campaign = run_plans(context, spec, [peg_adapter.predicted(cell, comparison.row(_ROW_OF[cell["plan"]])
-                                                                           .directions) for cell in spec.cells])
+        campaign, no_in_process = self._campaign.result()
+        self._plans = self._campaign = None
+        spec = None if campaign is None else campaign.spec
         rows = [_row(r, _LABELS[r.planner]) for r in comparison.rows]
         if spec is not None:
             names = [f"{_LABELS[_ROW_OF[plan]]}, pybullet in process" for plan in spec.grid["plan"]]

@@ -87,6 +87,7 @@ class VelocityProfileStep(ClientStep):
 
     name = "velocity-profile"
     nodes = ("puma_sim", "planner")   # the estimate comes from the control step (/uncertainty/estimate)
+    in_process_option = "velocity_profile_in_process_trials"
     compared = ("optimised", "step_by_step", "constant")
     """the planner node's two methods, then the best constant speed (planned in the core)"""
 
@@ -161,10 +162,11 @@ class VelocityProfileStep(ClientStep):
             if spec is not None:
                 context.campaigns()   # started here: a Dask client is closed in the thread that opened it
             with ThreadPoolExecutor(max_workers=1) as pool:
-                # the Dask workers run the plans' trials in process while puma_sim runs them through ROS
+                # the Dask workers run the plans' trials in process while puma_sim runs them through ROS,
+                # before the peg-in-hole step's (which runs in the background from the start)
                 running = None if spec is None else pool.submit(
                     run_plans, context, spec, [Prepared({"success": p}, {}, profile)
-                                               for profile, _, p, _ in planned.values()])
+                                               for profile, _, p, _ in planned.values()], 1)
                 series, timing = self._ros_trials(context, client, planned, trials)
                 campaign = None if running is None else running.result()
         finally:
