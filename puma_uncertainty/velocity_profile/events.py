@@ -22,11 +22,16 @@ acceleration), so with a noise-free model the set where ``v <= v_safe`` is an in
 closed form and its probability a difference of normal cdfs.  With a noisy model ``G`` is
 monotone inside a cell too: a cell (or part) whose ``G`` varies by less than ``2 TOLERANCE``
 between its ends takes the mean of the ends (error <= TOLERANCE times its mass, by
-monotonicity); the others are integrated in probability space (nodes at quantiles of the contact
-law) by adaptive bisection with 5-point Gauss-Legendre rules, until the two-halves estimate
-differs from the whole by at most TOLERANCE times the part's mass.  The masses sum to <= 1, so
-the total error is <= TOLERANCE = 1e-7 (the bisection's estimate; tests check 1e-6 against an
-independent reference).
+monotonicity); in the others G runs through its transition within the cell: the part where G
+lies within TOLERANCE of 0 or 1 (G monotone: an interval at either end, found from the speeds of
+those probabilities) takes the mean of its ends too, and the rest, the transition band, is
+integrated in probability space (nodes at quantiles of the contact law), split into parts of
+equal probability (more where G changes more), each by adaptive bisection with 5-point Gauss-Legendre rules until
+the two-halves estimate differs from the whole by at most TOLERANCE times the part's mass.  The
+masses sum to <= 1, so the total error is <= TOLERANCE = 1e-7 (the bisection's estimate; tests
+check 1e-6 against an independent reference).  Only the cells within the window that holds all
+but TAIL = 1e-12 of the contact law are evaluated; the others count as 0 (so Psi{S} is low by
+at most TAIL, never high).
 
 Also returned, as in the paper: Psi{IM}, Psi{F|IM}, Psi{F} = 1 - Psi{IM}(1 - Psi{F|IM}), and
 Psi{TT} Psi{F}, the (wrong) product under independence, for comparison; and Psi{C0}.
@@ -35,6 +40,8 @@ Everything is vectorised over a batch of profiles: ``velocity`` of shape (..., N
 """
 from __future__ import annotations
 
+import functools
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -43,10 +50,18 @@ from scipy import special
 from .impact import ImpactModel
 from .model import ContactDistribution, cell_times
 
-__all__ = ["TOLERANCE", "EventProbabilities", "cell_integral", "cell_success", "event_probabilities", "success_cells",
-           "success_probability"]
+__all__ = ["TAIL", "TOLERANCE", "EventProbabilities", "cell_integral", "cell_success", "event_probabilities", "success_cells",
+           "success_probability", "window_nodes", "window_success"]
 
 TOLERANCE = 1e-7
+# Contact mass outside the evaluated window of cells (both tails together).
+TAIL = 1e-12
+_TAIL_Z = -float(special.ndtri(0.5 * TAIL))
+# A cell's transition band is split into parts of equal probability, one per Z_PER_PANEL of the
+# force margin's standard score across it (at most MAX_PANELS), each then bisected as needed:
+# parts narrow enough that almost all pass the first two-halves test (fewer vectorised rounds).
+Z_PER_PANEL = 1.5
+MAX_PANELS = 16
 # 5-point Gauss-Legendre nodes and weights on [0, 1].
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(5)
 _GL_X = 0.5 * (_GL_X + 1.0)
@@ -71,14 +86,16 @@ class EventProbabilities:
 def _time_fraction(v: np.ndarray, t: np.ndarray, h: float, tau: float) -> np.ndarray:
     """Fraction u in [0, 1] of each cell covered by time tau_max (constant acceleration)."""
     t0, t1 = t[..., :-1], t[..., 1:]
-    v0 = v[..., :-1]
-    acc = (v[..., 1:] ** 2 - v0**2) / (2.0 * h)
-    with np.errstate(invalid="ignore"):
-        delta = np.clip(tau - t0, 0.0, None)
-        x = v0 * delta + 0.5 * acc * delta * delta
-        u = np.clip(np.nan_to_num(x / h, nan=0.0), 0.0, 1.0)
-    u = np.where(t1 <= tau, 1.0, u)
-    return np.where(t0 >= tau, 0.0, u)
+    before = t0 < tau
+    u = (before & (t1 <= tau)).astype(float)
+    part = before & (t1 > tau)     # the cell tau_max falls into: at most one per profile
+    if part.any():
+        v0, v1, delta = v[..., :-1][part], v[..., 1:][part], tau - t0[part]
+        acc = (v1**2 - v0**2) / (2.0 * h)
+        with np.errstate(invalid="ignore"):
+            x = (v0 * delta + 0.5 * acc * delta * delta) / h
+        u[part] = np.minimum(np.maximum(np.where(np.isnan(x), 0.0, x), 0.0), 1.0)
+    return u
 
 
 def _force_interval(v: np.ndarray, v_safe: float) -> tuple[np.ndarray, np.ndarray]:
@@ -105,75 +122,130 @@ def _quantile_rule(contact: ContactDistribution, upper: np.ndarray, pa: np.ndarr
     p = pa[..., None] + (pb - pa)[..., None] * x
     if contact.degenerate:
         return np.full(p.shape, contact.mean)
-    z = special.ndtri(np.clip(p, 1e-300, 1.0))
+    z = special.ndtri(np.minimum(np.maximum(p, 1e-300), 1.0))
     return contact.mean + contact.std * np.where(upper[..., None], -z, z)
+
+
+@functools.lru_cache(maxsize=64)
+def _band_speeds(impact: ImpactModel, f_max: float) -> np.ndarray:
+    """The speeds at which P(F <= f_max) is TOLERANCE and 1 - TOLERANCE (0 when below rest)."""
+    return np.maximum([impact.velocity_for_probability(p, f_max) for p in (TOLERANCE, 1.0 - TOLERANCE)], 0.0)
+
+
+def _band(impact: ImpactModel, f_max: float, c0: np.ndarray, dc: np.ndarray, base: np.ndarray, h: float,
+          lo_s: np.ndarray, hi_s: np.ndarray) -> np.ndarray:
+    """[a', b'] (columns) inside the parts [lo_s, hi_s] of cells (v^2 = c0 + dc u over the cell
+    [base, base + h], u in [0, 1]) outside of which G is within TOLERANCE of 0 or 1: between the
+    speeds of those probabilities (G is monotone in the speed).  Where no speed has them the band
+    is not right; the caller checks G at its ends."""
+    v2 = _band_speeds(impact, f_max) ** 2
+    lo_s, hi_s = lo_s[:, None], hi_s[:, None]
+    with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+        s = base[:, None] + h * ((v2 - c0[:, None]) / dc[:, None])
+    s = np.where(dc[:, None] != 0.0, s, np.concatenate([lo_s, hi_s], axis=1))   # constant speed: no band
+    s.sort(axis=1)
+    return np.minimum(np.maximum(s, lo_s), hi_s)
+
+
+# The 5-point rule on [0, 1] and on its two halves, as fractions of an interval and weights.
+_RULES_X = np.concatenate([_GL_X, 0.5 * _GL_X, 0.5 + 0.5 * _GL_X])
+_RULES_W = np.zeros((15, 3))
+_RULES_W[:5, 0], _RULES_W[5:10, 1], _RULES_W[10:, 2] = _GL_W, 0.5 * _GL_W, 0.5 * _GL_W
 
 
 def cell_integral(v0: np.ndarray, v1: np.ndarray, s0: np.ndarray, h: float, a: np.ndarray, b: np.ndarray,
                   contact: ContactDistribution, impact: ImpactModel, f_max: float) -> np.ndarray:
     """Integral over [a, b] (inside the cell [s0, s0 + h] whose speed runs from v0 to v1, v^2
     linear) of p(s) P(F <= f_max | v(s)) ds, to TOLERANCE times its mass (module docstring).
-    All arrays of one shape; ``impact`` noisy."""
-    mass = contact.mass(a, b)
+    Arrays of one shape; ``impact`` noisy."""
+    shape = np.shape(a)
+    v0, v1, s0, a, b = (np.ravel(x) for x in (v0, v1, s0, a, b))
+    c0 = v0**2
+    dc = v1**2 - c0
 
-    def g(s, lo_s, hi_s, c0, c1, base):
-        u = (np.clip(s, lo_s, hi_s) - base) / h
-        return impact.probability_within(np.sqrt(np.maximum(c0**2 + (c1**2 - c0**2) * u, 0.0)), f_max)
+    def g(s, cells):
+        """G at lengths s (cells, k) in the parts of ``cells``."""
+        u = (np.minimum(np.maximum(s, a[cells, None]), b[cells, None]) - s0[cells, None]) / h
+        return impact.probability_within(np.sqrt(np.maximum(c0[cells, None] + dc[cells, None] * u, 0.0)), f_max)
 
-    ends = g(np.stack([a, b], axis=-1), a[..., None], b[..., None], v0[..., None], v1[..., None], s0[..., None])
-    out = mass * ends.mean(axis=-1)
-    todo = np.flatnonzero((np.abs(ends[..., 1] - ends[..., 0]) > 2.0 * TOLERANCE).ravel() & (mass.ravel() > 0))
-    if todo.size == 0:
-        return out
-    flat = out.reshape(-1)
-    cols = [x.reshape(-1)[todo] for x in np.broadcast_arrays(v0, v1, s0, a, b)]
-    idx = todo
-    c0, c1, base, lo_s, hi_s = cols
-    upper = lo_s >= contact.mean
-    pa = np.where(upper, contact.sf(lo_s), contact.cdf(lo_s))
-    pb = np.where(upper, contact.sf(hi_s), contact.cdf(hi_s))
-    args = (lo_s, hi_s, c0, c1, base)
+    # Per part: its ends and the transition band's, G and the contact law's cdf and sf there.
+    every = np.arange(a.size)
+    pts = np.concatenate([a[:, None], _band(impact, f_max, c0, dc, s0, h, a, b), b[:, None]], axis=1)
+    gp, cdf, sf = g(pts, every), contact.cdf(pts), contact.sf(pts)
 
-    def rule(qa, qb, sel):
-        s = _quantile_rule(contact, upper[sel], qa, qb, _GL_X)
-        val = g(s, *(x[sel, None] for x in args)) @ _GL_W
-        return np.abs(qb - qa) * val
+    def mass(i, j):   # P(pts_i < s_c <= pts_j), as ContactDistribution.mass (both tails accurate)
+        m = np.where(pts[:, i] >= contact.mean, sf[:, i] - sf[:, j], cdf[:, j] - cdf[:, i])
+        return np.minimum(np.maximum(m, 0.0), 1.0)
 
-    sel = np.arange(idx.size)
-    whole = rule(pa, pb, sel)
-    flat[idx] = 0.0
+    total = mass(0, 3)
+    out = total * (0.5 * (gp[:, 0] + gp[:, 3]))
+    hard = np.flatnonzero((np.abs(gp[:, 3] - gp[:, 0]) > 2.0 * TOLERANCE) & (total > 0))
+    if hard.size == 0:
+        return out.reshape(shape)
+    pts, gp, cdf, sf = pts[hard], gp[hard], cdf[hard], sf[hard]
+    # Outside the band G is within TOLERANCE of its value at the part's end: the mean of the
+    # ends (checked: where the band's speeds do not apply, the band is the whole part).
+    wrong = (np.abs(gp[:, 1] - gp[:, 0]) > 2.0 * TOLERANCE) | (np.abs(gp[:, 3] - gp[:, 2]) > 2.0 * TOLERANCE)
+    if wrong.any():
+        for x in (pts, gp, cdf, sf):
+            x[wrong, 1], x[wrong, 2] = x[wrong, 0], x[wrong, 3]
+    out[hard] = mass(0, 1) * (0.5 * (gp[:, 0] + gp[:, 1])) + mass(2, 3) * (0.5 * (gp[:, 2] + gp[:, 3]))
+    upper = pts[:, 1] >= contact.mean
+    qa, qb = np.where(upper, sf[:, 1], cdf[:, 1]), np.where(upper, sf[:, 2], cdf[:, 2])
+    z = special.ndtri(np.minimum(np.maximum(gp[:, 1:3], 1e-300), 1.0))
+    panels = np.minimum(np.maximum(np.ceil(np.abs(z[:, 1] - z[:, 0]) / Z_PER_PANEL), 1), MAX_PANELS).astype(int)
+    sel = np.repeat(np.arange(hard.size), panels)
+    k = np.arange(sel.size) - np.repeat(np.cumsum(panels) - panels, panels)
+    n, qa, dq = panels[sel], qa[sel], (qb - qa)[sel]
+    pa, pb = qa + dq * (k / n), qa + dq * ((k + 1) / n)
     for _ in range(_MAX_BISECTIONS):
-        mid = 0.5 * (pa + pb)
-        left, right = rule(pa, mid, sel), rule(mid, pb, sel)
+        # The 5-point rule on each [pa, pb] and on its two halves, in one evaluation.
+        s = _quantile_rule(contact, upper[sel], pa, pb, _RULES_X)
+        whole, left, right = ((g(s, hard[sel]) @ _RULES_W) * np.abs(pb - pa)[:, None]).T
         halves = left + right
         done = np.abs(halves - whole) <= TOLERANCE * np.abs(pb - pa)
-        np.add.at(flat, idx[sel[done]], halves[done])
+        np.add.at(out, hard[sel[done]], halves[done])
         keep = ~done
         if not keep.any():
-            return out
+            return out.reshape(shape)
+        mid = 0.5 * (pa + pb)
         sel = np.concatenate([sel[keep], sel[keep]])
         pa, pb = np.concatenate([pa[keep], mid[keep]]), np.concatenate([mid[keep], pb[keep]])
-        whole = np.concatenate([left[keep], right[keep]])
-    np.add.at(flat, idx[sel], whole)   # not reached for the monotone, bounded integrands here
-    return out
+    s = _quantile_rule(contact, upper[sel], pa, pb, _GL_X)
+    np.add.at(out, hard[sel], np.abs(pb - pa) * (g(s, hard[sel]) @ _GL_W))   # not reached here (bounded, monotone)
+    return out.reshape(shape)
 
 
-def _integral(v: np.ndarray, h: float, lo: np.ndarray, hi: np.ndarray, contact: ContactDistribution,
-              impact: ImpactModel, f_max: float) -> np.ndarray:
-    """Each cell's integral over [s_i + lo h, s_i + hi h] of p(s) P(F <= f_max | v(s)) ds.
+@functools.lru_cache(maxsize=64)
+def _window(contact: ContactDistribution, h: float, n: int) -> tuple[int, int, np.ndarray, np.ndarray]:
+    """(i0, i1, starts, masses) of the cells [i0, i1) of a path of n cells of length h that hold
+    all of the contact law but at most TAIL (a cell more on either side: a point mass on a node).
+    The same for every profile of a problem, hence cached (read-only arrays)."""
+    half = 0.0 if contact.degenerate else _TAIL_Z * contact.std
+    i0 = min(max(math.floor((contact.mean - half) / h) - 1, 0), n)
+    i1 = min(max(math.ceil((contact.mean + half) / h) + 1, i0), n)
+    s0 = h * np.arange(i0, i1)
+    mass = contact.mass(s0, s0 + h)
+    s0.flags.writeable = mass.flags.writeable = False
+    return i0, i1, s0, mass
+
+
+def _integral(v: np.ndarray, h: float, lo: np.ndarray, hi: np.ndarray, s0: np.ndarray, mass: np.ndarray,
+              contact: ContactDistribution, impact: ImpactModel, f_max: float) -> np.ndarray:
+    """Each cell's integral over [s0 + lo h, s0 + hi h] of p(s) P(F <= f_max | v(s)) ds (cells
+    starting at ``s0`` with contact masses ``mass``, node speeds ``v``).
 
     Whole cells whose P(F <= f_max) is constant (noise-free: the indicator; noisy: within
     2 TOLERANCE between the ends) take the cell's mass times it, computed once for all
     profiles; only the others (the tau_max cell, the cells crossing the safe speed) are
     integrated one by one (:func:`_part`)."""
-    s0 = h * np.arange(v.shape[-1] - 1)
-    mass = contact.mass(s0, s0 + h)
     whole = (lo <= 0.0) & (hi >= 1.0)
     if impact.noisy:
         g = impact.probability_within(v, f_max)
         g0, g1 = g[..., :-1], g[..., 1:]
         easy = whole & (np.abs(g1 - g0) <= 2.0 * TOLERANCE)
-        out = np.where(easy, mass * 0.5 * (g0 + g1), 0.0)
+        out = mass * (0.5 * (g0 + g1))
+        out[~easy] = 0.0
     else:
         easy = whole
         out = np.where(easy, mass, 0.0)
@@ -207,29 +279,76 @@ def cell_success(v0: np.ndarray, v1: np.ndarray, s0: np.ndarray, h: float, conta
     return _part(v0, v1, s0, h, lo, hi, contact, impact, f_max)
 
 
-def _check(velocity: np.ndarray, tau_max: float, f_max: float) -> np.ndarray:
-    v = np.asarray(velocity, dtype=float)
-    if v.shape[-1] < 2:
-        raise ValueError(f"velocity needs >= 2 nodes, got shape {v.shape}")
+def _check_limits(tau_max: float, f_max: float) -> None:
     if not (tau_max > 0.0):
         raise ValueError(f"tau_max={tau_max!r}: must be > 0")
     if not (f_max > 0.0):
         raise ValueError(f"f_max={f_max!r}: must be > 0")
+
+
+def _check(velocity: np.ndarray, tau_max: float, f_max: float) -> np.ndarray:
+    v = np.asarray(velocity, dtype=float)
+    if v.shape[-1] < 2:
+        raise ValueError(f"velocity needs >= 2 nodes, got shape {v.shape}")
+    _check_limits(tau_max, f_max)
     return v
 
 
-def _success_parts(v: np.ndarray, h: float, contact: ContactDistribution, impact: ImpactModel, tau_max: float,
-                   f_max: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(each cell's share of Psi{S}, the time fraction of each cell, the force interval [lo, hi]
-    of each cell): what every Psi here starts from."""
-    t = np.concatenate([np.zeros(v.shape[:-1] + (1,)), np.cumsum(cell_times(v, h), axis=-1)], axis=-1)
-    u_time = _time_fraction(v, t, h, tau_max)
+def window_nodes(velocity: np.ndarray, resolution: float, contact: ContactDistribution) -> tuple[np.ndarray, np.ndarray]:
+    """(speeds, times): the node speeds and times (..., W + 1) of profile(s) ``velocity``
+    (..., N + 1) over the cells Psi{S} is evaluated on (the window of the module docstring).
+    :func:`window_success` takes them: a large batch of profiles can be made and cut down to its
+    windows in parts, then evaluated at once."""
+    v = np.asarray(velocity, dtype=float)
+    h = float(resolution)
+    i0, i1, _, _ = _window(contact, h, v.shape[-1] - 1)
+    dt = cell_times(v[..., :i1 + 1], h)
+    # The time to the window's start, then cell by cell.
+    t = np.cumsum(np.concatenate([np.sum(dt[..., :i0], axis=-1, keepdims=True), dt[..., i0:]], axis=-1), axis=-1)
+    return v[..., i0:i1 + 1], t
+
+
+@dataclass(frozen=True)
+class _Parts:
+    """What every Psi here starts from: the window (its first cell ``i0``, the cells' starts
+    ``s0`` and masses), its node speeds ``v``, its cells' force intervals [lo, hi] and shares of
+    Psi{S} ``cells``."""
+
+    i0: int
+    s0: np.ndarray
+    mass: np.ndarray
+    v: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    cells: np.ndarray
+
+
+def _window_parts(vw: np.ndarray, tw: np.ndarray, h: float, steps: int, contact: ContactDistribution,
+                  impact: ImpactModel, tau_max: float, f_max: float) -> _Parts:
+    """The :class:`_Parts` of profiles of ``steps`` cells given by their :func:`window_nodes`."""
+    i0, _, s0, mass = _window(contact, h, steps)
+    u_time = _time_fraction(vw, tw, h, tau_max)
     if not impact.noisy:
-        f_lo, f_hi = _force_interval(v, impact.safe_velocity(f_max))
+        f_lo, f_hi = _force_interval(vw, impact.safe_velocity(f_max))
     else:
         f_lo, f_hi = np.zeros_like(u_time), np.ones_like(u_time)
-    cells = _integral(v, h, f_lo, np.minimum(f_hi, u_time), contact, impact, f_max)
-    return cells, u_time, f_lo, f_hi
+    cells = _integral(vw, h, f_lo, np.minimum(f_hi, u_time), s0, mass, contact, impact, f_max)
+    return _Parts(i0, s0, mass, vw, f_lo, f_hi, cells)
+
+
+def _success_parts(v: np.ndarray, h: float, contact: ContactDistribution, impact: ImpactModel, tau_max: float,
+                   f_max: float) -> _Parts:
+    return _window_parts(*window_nodes(v, h, contact), h, v.shape[-1] - 1, contact, impact, tau_max, f_max)
+
+
+def window_success(speeds: np.ndarray, times: np.ndarray, resolution: float, steps: int,
+                   contact: ContactDistribution, impact: ImpactModel, tau_max: float, f_max: float) -> np.ndarray:
+    """Psi{S} (batch shape) of profiles of ``steps`` cells given by their :func:`window_nodes`:
+    :func:`success_probability`, in two steps."""
+    _check_limits(tau_max, f_max)
+    parts = _window_parts(np.asarray(speeds, dtype=float), np.asarray(times, dtype=float), float(resolution), steps,
+                          contact, impact, tau_max, f_max)
+    return np.clip(parts.cells.sum(axis=-1), 0.0, 1.0)
 
 
 def event_probabilities(velocity: np.ndarray, resolution: float, contact: ContactDistribution,
@@ -241,11 +360,12 @@ def event_probabilities(velocity: np.ndarray, resolution: float, contact: Contac
     """
     v = _check(velocity, tau_max, f_max)
     h = float(resolution)
-    cells, u_time, f_lo, f_hi = _success_parts(v, h, contact, impact, tau_max, f_max)
-    success = cells.sum(axis=-1)
-    f_and_im = _integral(v, h, f_lo, f_hi, contact, impact, f_max).sum(axis=-1)
+    parts = _success_parts(v, h, contact, impact, tau_max, f_max)
+    success = parts.cells.sum(axis=-1)
+    f_and_im = _integral(parts.v, h, parts.lo, parts.hi, parts.s0, parts.mass, contact, impact, f_max).sum(axis=-1)
     length = h * (v.shape[-1] - 1)
-    s_tau = h * u_time.sum(axis=-1)
+    t = np.concatenate([np.zeros(v.shape[:-1] + (1,)), np.cumsum(cell_times(v, h), axis=-1)], axis=-1)
+    s_tau = h * _time_fraction(v, t, h, tau_max).sum(axis=-1)
     in_time = contact.mass(0.0, s_tau)
     im = np.broadcast_to(contact.mass(0.0, length), success.shape).astype(float)
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -262,10 +382,12 @@ def event_probabilities(velocity: np.ndarray, resolution: float, contact: Contac
 
 def success_cells(velocity: np.ndarray, resolution: float, contact: ContactDistribution,
                   impact: ImpactModel, tau_max: float, f_max: float) -> np.ndarray:
-    """Psi{S} split by where contact happens: each cell's share (..., N); their sum is
-    :func:`success_probability` (a start in contact is no share of it)."""
+    """Psi{S} split by where contact happens: each cell's share (..., N), 0 outside the window
+    (module docstring); their sum is :func:`success_probability` (a start in contact is no share of it)."""
     v = np.asarray(velocity, dtype=float)
-    cells, *_ = _success_parts(v, float(resolution), contact, impact, tau_max, f_max)
+    parts = _success_parts(v, float(resolution), contact, impact, tau_max, f_max)
+    cells = np.zeros(v.shape[:-1] + (v.shape[-1] - 1,))
+    cells[..., parts.i0:parts.i0 + parts.cells.shape[-1]] = parts.cells
     return cells
 
 
@@ -274,6 +396,6 @@ def success_probability(velocity: np.ndarray, resolution: float, contact: Contac
     """Psi{S} of the profile(s) ``velocity``, the same value as ``event_probabilities(...).success``
     for about half the work (the other events are not computed)."""
     v = _check(velocity, tau_max, f_max)
-    cells, *_ = _success_parts(v, float(resolution), contact, impact, tau_max, f_max)
-    success = np.clip(cells.sum(axis=-1), 0.0, 1.0)
+    h = float(resolution)
+    success = window_success(*window_nodes(v, h, contact), h, v.shape[-1] - 1, contact, impact, tau_max, f_max)
     return float(success) if v.ndim == 1 else success

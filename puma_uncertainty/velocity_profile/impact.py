@@ -80,12 +80,15 @@ class ImpactModel:
 
     def probability_within(self, velocity: np.ndarray | float, f_max: float) -> np.ndarray:
         """P(F_peak <= f_max) at impact speed ``velocity``: Phi((f_max - mean) / noise), a step at 0 noise."""
-        margin = float(f_max) - self.peak_force(velocity)
+        speed = np.abs(np.asarray(velocity, dtype=float))
+        margin = float(f_max) - (self.gain * speed + self.offset)
         if not self.noisy:
             return (margin >= 0.0).astype(float)
-        sd = self.scatter(velocity)
         with np.errstate(divide="ignore", invalid="ignore"):
-            z = np.where(sd > 0, margin / np.where(sd > 0, sd, 1.0), np.where(margin >= 0, np.inf, -np.inf))
+            z = margin / (self.noise + self.noise_slope * speed)   # no scatter (at rest): +-inf, the step
+        nan = np.isnan(z)
+        if nan.any():   # 0 / 0 (on the step: within) or a NaN speed (not within)
+            z = np.where(nan, np.where(margin >= 0, np.inf, -np.inf), z)
         return special.ndtr(z)
 
     def velocity_for_probability(self, probability: float, f_max: float) -> float:

@@ -159,8 +159,13 @@ def cell_times(v: np.ndarray, h: float) -> np.ndarray:
     """Time [s] of each grid cell at constant acceleration: 2 h / (v_i + v_{i+1}) (inf at rest)."""
     v = np.asarray(v, dtype=float)
     den = v[..., :-1] + v[..., 1:]
-    with np.errstate(divide="ignore"):
-        return np.where(den > 0.0, 2.0 * h / np.where(den > 0.0, den, 1.0), np.inf)
+    out = np.abs(den)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        np.divide(2.0 * h, out, out=out)     # +-0: inf (a masked divide is several times slower)
+    rest = ~(den >= 0.0)
+    if rest.any():
+        out[rest] = np.inf
+    return out
 
 
 class VelocityProfile:
