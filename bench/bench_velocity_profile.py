@@ -8,6 +8,11 @@ the median and the half-range (spread) of the wall times and of the process CPU 
 (``time.process_time``: less sensitive to other processes on a shared machine); the ratio is
 step-by-step over the optimiser, of the medians of the same run.
 
+The planner node's own world: ``profile_calibrated_ms`` (goal < 50 ms) is the planning of the node's
+1 m request at 1 mm with its parameters (config/planner.yaml: the calibrated, noisy impact model),
+the median of as many calls as the comparison above after a warm-up (which fills the caches the
+node keeps between requests: the bound's speed lines, the Lagrangian pointwise table).
+
 Sweep (:mod:`puma_uncertainty.velocity_profile.sweep`, the calibrated impact model of
 config/planner.yaml): every scenario's Psi{S} of the optimiser, its bound and the baselines;
 ``profile_sweep_shortfall`` is the largest amount a baseline beats the optimiser by, and an
@@ -17,7 +22,6 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import replace
 
 from common import line, spread
 
@@ -71,17 +75,32 @@ def run(tiny: bool = False) -> dict[str, float]:
     line("profile_psi_step_by_step", sbs.success)
     constant = best_constant_velocity(pb)
     line("profile_psi_best_constant", constant.success, "", f"at {constant.constant_velocity:.3g} m/s")
-    # For reference (no goal): the same approach with the calibrated, noisy impact model.
-    noisy = replace(pb, impact=calibrated_impact(), f_max=20.0)
-    plan_optimised(noisy)
-    noisy_t, noisy_sp = spread([_once(lambda: plan_optimised(noisy))[0] for _ in range(1 if tiny else 5)])
-    line("profile_calibrated_ms", noisy_t * 1e3, "ms", f"optimiser wall, calibrated impact model, +- {noisy_sp * 1e3:.2g} ms")
+    # The planner node's own world: its parameters (the calibrated impact model), a 1 m request.
+    node = service_problem(2e-2 if tiny else 1e-3)
+    plan_optimised(node)   # warm-up, not timed (imports, the per-model caches)
+    timed_node = [_once(lambda: plan_optimised(node)) for _ in range(repeats)]
+    (node_t, node_sp), (node_c, node_csp) = spread([t[0] for t in timed_node]), spread([t[1] for t in timed_node])
+    line("profile_calibrated_ms", node_t * 1e3, "ms", f"the planner node's 1 m request, {node.steps} steps, its "
+         f"impact model {node.impact}, wall, median of {repeats}, +- {node_sp * 1e3:.2g} ms")
+    line("profile_calibrated_cpu_ms", node_c * 1e3, "ms", f"the same, CPU, +- {node_csp * 1e3:.2g} ms")
+    line("profile_calibrated_psi", timed_node[0][2].success, "", f"upper bound {timed_node[0][2].upper_bound:.4f}")
     shortfall = _sweep(SCENARIOS[:2] if tiny else SCENARIOS)
-    return {"profile_sweep_shortfall": shortfall, "profile_calibrated_ms": noisy_t * 1e3,
+    return {"profile_sweep_shortfall": shortfall, "profile_calibrated_ms": node_t * 1e3,
+            "profile_calibrated_cpu_ms": node_c * 1e3, "profile_calibrated_psi": timed_node[0][2].success,
             "profile_ms": opt_t * 1e3, "profile_cpu_ms": opt_c * 1e3, "profile_step_by_step_ms": sbs_t * 1e3,
             "profile_step_by_step_cpu_ms": sbs_c * 1e3, "profile_time_ratio_step_by_step_over_optimised": sbs_t / opt_t,
             "profile_cpu_ratio_step_by_step_over_optimised": sbs_c / opt_c, "profile_psi_optimised": opt.success,
             "profile_psi_step_by_step": sbs.success, "profile_psi_best_constant": constant.success}
+
+
+def service_problem(resolution: float) -> PlanningProblem:
+    """What the planner node plans for a 1 m request with its parameters (config/planner.yaml),
+    sigma_c and sigma_m its own until an estimate arrives."""
+    from puma_uncertainty.ros.velocity_profile_server import PARAMS, PREFIX, planning_problem
+
+    values = {p.name: p.default for p in PARAMS} | read_params_file(node_params_file("planner"), "planner")
+    values[PREFIX + "resolution"] = resolution
+    return planning_problem(values, 1.0, values[PREFIX + "sigma_c"], values[PREFIX + "sigma_m"])
 
 
 def calibrated_impact() -> ImpactModel:

@@ -25,6 +25,7 @@ GOALS = {
     "peg_speedup": (">=", 100.0, "eq. 13 time / sampling time at equal standard error"),
     "peg_ms_at_1e4": ("<", 5.0, "one direction decision at 10^4 samples [ms]"),
     "profile_ms": ("<", 50.0, "1 m approach at 1 mm resolution [ms]"),
+    "profile_calibrated_ms": ("<", 50.0, "the planner node's 1 m request at 1 mm, its calibrated impact model [ms]"),
     "joint_states_received_fraction": (">=", 0.99, "1 kHz joint_states received by another process"),
     "suite_s": ("<", 180.0, "puma-uncertainty run, default sizes [s]"),
     "campaign_vp_speedup": (">=", 1.7, "campaign trials/s, 2 Dask workers over 1 (velocity profile)"),

@@ -14,7 +14,7 @@ import pytest
 pytestmark = pytest.mark.ros  # starts ROS 2 nodes
 
 BENCH = Path(__file__).resolve().parent.parent / "bench"
-KEYS = {"sim_ratio", "sim_real_time_factor", "peg_speedup", "peg_ms_at_1e4", "profile_ms",
+KEYS = {"sim_ratio", "sim_real_time_factor", "peg_speedup", "peg_ms_at_1e4", "profile_ms", "profile_calibrated_ms",
         "joint_states_received_fraction"}
 
 

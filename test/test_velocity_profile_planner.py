@@ -168,3 +168,62 @@ def test_sweep_scenarios_no_baseline_beats_the_optimiser(scenario):
     baselines = [plan_step_by_step(pb).success, best_constant_velocity(pb).success, best_brake_profile(pb)[0]]
     assert opt.success >= max(baselines) - 1e-4, (opt.success, baselines)
     assert opt.upper_bound >= max(baselines + [opt.success])
+
+
+# --------------------------------------------------------------------------- the search's shortcuts
+
+def _random_targets(pb, rng, n=60):
+    knots = np.sort(rng.uniform(0.0, pb.steps * pb.resolution, (n, 6)), axis=1)
+    speeds = pb.v_max * rng.uniform(0.0, 1.0, (n, 6)) ** rng.uniform(1.0, 3.0, (n, 1))
+    s = pb.resolution * np.arange(pb.steps + 1)
+    return np.array([np.interp(s, k, sp) for k, sp in zip(knots, speeds)])
+
+
+@pytest.mark.parametrize("impact", [IMPACT, CALIBRATED], ids=["noise-free", "calibrated"])
+def test_closed_form_profiles_are_the_projections(impact):
+    """Brake and Lagrangian profiles are made without the projection's scans: the same to rounding."""
+    from puma_uncertainty.velocity_profile.optimiser import _pointwise, lagrangian_profiles
+    rng = np.random.default_rng(11)
+    for pb in (paper_problem(resolution=2e-3), PlanningProblem(ApproachModel(0.1, sigma_w0=0.004, sensed_distance=0.1),
+                                                               impact, tau_max=2.0, f_max=20.0, a_max=1.7)):
+        s = pb.resolution * np.arange(pb.steps + 1)
+        w, x = rng.uniform(0.0, pb.v_max, 300), rng.uniform(-0.1, 1.2 * s[-1], 300)
+        target = np.sqrt(w[:, None] ** 2 + 2.0 * pb.a_max * np.clip(x[:, None] - s, 0.0, None))
+        np.testing.assert_allclose(brake_profiles(pb, w, x), project(pb, target), rtol=0, atol=1e-12)
+        pw = _pointwise(pb.impact, pb.f_max, pb.v_max)
+        p_peak = float(pb.contact.pdf(pb.contact.mean))
+        lam = p_peak * pb.v_max * np.exp(rng.uniform(-19.0, 3.0, 300))
+        shift = pb.contact.std * rng.uniform(-3.0, 3.0, 300)
+        c = lam[:, None] / np.maximum(pb.contact.pdf(s + shift[:, None]), 1e-300)
+        np.testing.assert_allclose(lagrangian_profiles(pb, lam, shift), project(pb, pw.speeds(c)), rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("impact", [IMPACT, CALIBRATED], ids=["noise-free", "calibrated"])
+def test_windows_from_a_later_start_and_their_bounds(impact):
+    """The search evaluates profiles by their windows, made from where the brake profiles leave
+    the fastest profile; the grid's points by bounds first: the windows are the full profiles'
+    and the bounds hold Psi{S}."""
+    from puma_uncertainty.velocity_profile.events import window_bounds, window_nodes, window_success
+    from puma_uncertainty.velocity_profile.optimiser import _brake_start, _envelope
+    rng = np.random.default_rng(12)
+    pb = PlanningProblem(ApproachModel(0.5, sigma_w0=0.01, sensed_distance=0.5), impact, tau_max=6.0, f_max=20.0)
+    s = pb.resolution * np.arange(pb.steps + 1)
+    w, x = rng.uniform(0.005, pb.v_max, 200), pb.resolution * np.round(rng.uniform(0.3, s[-1], 200) / pb.resolution)
+    full = brake_profiles(pb, w, x)
+    start = _brake_start(pb, w, x)
+    assert 0 < start
+    np.testing.assert_array_equal(full[:, :start], np.broadcast_to(np.sqrt(_envelope(pb)[0][:start]), (200, start)))
+    speeds, times = window_nodes(full, pb.resolution, pb.contact)
+    later = window_nodes(brake_profiles(pb, w, x, start), pb.resolution, pb.contact, start, _envelope(pb)[1][start])
+    np.testing.assert_array_equal(later[0], speeds)
+    np.testing.assert_allclose(later[1], times, rtol=1e-14)
+    args = (pb.resolution, pb.steps, pb.contact, pb.impact, pb.tau_max, pb.f_max)
+    for v, some in ((full, True), (project(pb, _random_targets(pb, rng)), False)):
+        speeds, times = window_nodes(v, pb.resolution, pb.contact)
+        psi = window_success(speeds, times, *args)
+        np.testing.assert_allclose(psi, success_probability(v, pb.resolution, pb.contact, pb.impact, pb.tau_max,
+                                                            pb.f_max), rtol=0, atol=1e-15)
+        low, high = window_bounds(speeds, times, *args)
+        assert np.all(low <= psi) and np.all(psi <= high)
+        if impact is CALIBRATED and some:
+            assert np.max(high - low) > 1e-4   # bounds, not the value (a cell braking through G's transition)

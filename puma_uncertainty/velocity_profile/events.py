@@ -51,7 +51,7 @@ from .impact import ImpactModel
 from .model import ContactDistribution, cell_times
 
 __all__ = ["TAIL", "TOLERANCE", "EventProbabilities", "cell_integral", "cell_success", "event_probabilities", "success_cells",
-           "success_probability", "window_nodes", "window_success"]
+           "success_probability", "window_bounds", "window_nodes", "window_start", "window_success"]
 
 TOLERANCE = 1e-7
 # Contact mass outside the evaluated window of cells (both tails together).
@@ -231,9 +231,12 @@ def _window(contact: ContactDistribution, h: float, n: int) -> tuple[int, int, n
 
 
 def _integral(v: np.ndarray, h: float, lo: np.ndarray, hi: np.ndarray, s0: np.ndarray, mass: np.ndarray,
-              contact: ContactDistribution, impact: ImpactModel, f_max: float) -> np.ndarray:
+              contact: ContactDistribution, impact: ImpactModel, f_max: float,
+              bounds: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """Each cell's integral over [s0 + lo h, s0 + hi h] of p(s) P(F <= f_max | v(s)) ds (cells
-    starting at ``s0`` with contact masses ``mass``, node speeds ``v``).
+    starting at ``s0`` with contact masses ``mass``, node speeds ``v``); ``bounds``: (lower,
+    upper) bounds on them instead, the integrated cells by their mass times the smaller and the
+    larger P(F <= f_max) at their ends (monotone in a cell).
 
     Whole cells whose P(F <= f_max) is constant (noise-free: the indicator; noisy: within
     2 TOLERANCE between the ends) take the cell's mass times it, computed once for all
@@ -250,9 +253,15 @@ def _integral(v: np.ndarray, h: float, lo: np.ndarray, hi: np.ndarray, s0: np.nd
         easy = whole
         out = np.where(easy, mass, 0.0)
     rest = ~easy & (hi > lo)
+    if bounds:
+        out = (out, out.copy())
     if rest.any():
-        v0, v1 = v[..., :-1][rest], v[..., 1:][rest]
-        out[rest] = _part(v0, v1, np.broadcast_to(s0, lo.shape)[rest], h, lo[rest], hi[rest], contact, impact, f_max)
+        args = (v[..., :-1][rest], v[..., 1:][rest], np.broadcast_to(s0, lo.shape)[rest], h, lo[rest], hi[rest],
+                contact, impact, f_max)
+        if bounds:
+            out[0][rest], out[1][rest] = _part_bounds(*args)
+        else:
+            out[rest] = _part(*args)
     return out
 
 
@@ -264,6 +273,18 @@ def _part(v0: np.ndarray, v1: np.ndarray, s0: np.ndarray, h: float, lo: np.ndarr
         # The force interval already holds the indicator.
         return contact.mass(a, b)
     return cell_integral(v0, v1, s0, h, a, b, contact, impact, f_max)
+
+
+def _part_bounds(v0: np.ndarray, v1: np.ndarray, s0: np.ndarray, h: float, lo: np.ndarray, hi: np.ndarray,
+                 contact: ContactDistribution, impact: ImpactModel, f_max: float) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds on :func:`_part`: the part's mass times the smaller and the larger G at its ends."""
+    if not impact.noisy:
+        m = _part(v0, v1, s0, h, lo, hi, contact, impact, f_max)
+        return m, m
+    u = np.stack([lo, np.maximum(hi, lo)])
+    g = impact.probability_within(np.sqrt(np.maximum(v0**2 + (v1**2 - v0**2) * u, 0.0)), f_max)
+    m = contact.mass(s0 + u[0] * h, s0 + u[1] * h)
+    return m * np.min(g, axis=0), m * np.max(g, axis=0)
 
 
 def cell_success(v0: np.ndarray, v1: np.ndarray, s0: np.ndarray, h: float, contact: ContactDistribution,
@@ -294,18 +315,29 @@ def _check(velocity: np.ndarray, tau_max: float, f_max: float) -> np.ndarray:
     return v
 
 
-def window_nodes(velocity: np.ndarray, resolution: float, contact: ContactDistribution) -> tuple[np.ndarray, np.ndarray]:
-    """(speeds, times): the node speeds and times (..., W + 1) of profile(s) ``velocity``
-    (..., N + 1) over the cells Psi{S} is evaluated on (the window of the module docstring).
-    :func:`window_success` takes them: a large batch of profiles can be made and cut down to its
-    windows in parts, then evaluated at once."""
+def window_start(contact: ContactDistribution, resolution: float, steps: int) -> int:
+    """The first node of the window (module docstring) on a path of ``steps`` cells."""
+    return _window(contact, float(resolution), steps)[0]
+
+
+def window_nodes(velocity: np.ndarray, resolution: float, contact: ContactDistribution, start: int = 0,
+                 time: np.ndarray | float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """(speeds, times): the node speeds and times (..., W + 1) over the cells Psi{S} is evaluated
+    on (the window of the module docstring) of profile(s) whose node speeds from node ``start``
+    (at most :func:`window_start`) on are ``velocity`` (..., N + 1 - start), reached at ``time``
+    [s].  :func:`window_success` takes them: a large batch of profiles can be made (from where
+    they differ) and cut down to its windows in parts, then evaluated at once."""
     v = np.asarray(velocity, dtype=float)
     h = float(resolution)
-    i0, i1, _, _ = _window(contact, h, v.shape[-1] - 1)
-    dt = cell_times(v[..., :i1 + 1], h)
+    i0, i1, _, _ = _window(contact, h, start + v.shape[-1] - 1)
+    if start > i0:
+        raise ValueError(f"start={start!r}: after the window's first node {i0}")
+    dt = cell_times(v[..., :i1 + 1 - start], h)
     # The time to the window's start, then cell by cell.
-    t = np.cumsum(np.concatenate([np.sum(dt[..., :i0], axis=-1, keepdims=True), dt[..., i0:]], axis=-1), axis=-1)
-    return v[..., i0:i1 + 1], t
+    lead = np.sum(dt[..., :i0 - start], axis=-1, keepdims=True)
+    lead += np.asarray(time, dtype=float)[..., None]
+    t = np.cumsum(np.concatenate([lead, dt[..., i0 - start:]], axis=-1), axis=-1)
+    return v[..., i0 - start:i1 + 1 - start], t
 
 
 @dataclass(frozen=True)
@@ -324,15 +356,16 @@ class _Parts:
 
 
 def _window_parts(vw: np.ndarray, tw: np.ndarray, h: float, steps: int, contact: ContactDistribution,
-                  impact: ImpactModel, tau_max: float, f_max: float) -> _Parts:
-    """The :class:`_Parts` of profiles of ``steps`` cells given by their :func:`window_nodes`."""
+                  impact: ImpactModel, tau_max: float, f_max: float, bounds: bool = False) -> _Parts:
+    """The :class:`_Parts` of profiles of ``steps`` cells given by their :func:`window_nodes`
+    (``bounds``: ``cells`` the lower and upper bounds of :func:`_integral`)."""
     i0, _, s0, mass = _window(contact, h, steps)
     u_time = _time_fraction(vw, tw, h, tau_max)
     if not impact.noisy:
         f_lo, f_hi = _force_interval(vw, impact.safe_velocity(f_max))
     else:
         f_lo, f_hi = np.zeros_like(u_time), np.ones_like(u_time)
-    cells = _integral(vw, h, f_lo, np.minimum(f_hi, u_time), s0, mass, contact, impact, f_max)
+    cells = _integral(vw, h, f_lo, np.minimum(f_hi, u_time), s0, mass, contact, impact, f_max, bounds)
     return _Parts(i0, s0, mass, vw, f_lo, f_hi, cells)
 
 
@@ -349,6 +382,19 @@ def window_success(speeds: np.ndarray, times: np.ndarray, resolution: float, ste
     parts = _window_parts(np.asarray(speeds, dtype=float), np.asarray(times, dtype=float), float(resolution), steps,
                           contact, impact, tau_max, f_max)
     return np.clip(parts.cells.sum(axis=-1), 0.0, 1.0)
+
+
+def window_bounds(speeds: np.ndarray, times: np.ndarray, resolution: float, steps: int, contact: ContactDistribution,
+                  impact: ImpactModel, tau_max: float, f_max: float) -> tuple[np.ndarray, np.ndarray]:
+    """(lower, upper): bounds on :func:`window_success` of the same profiles, for less work: each
+    cell that it integrates by its mass times the smaller and the larger P(F <= f_max) at its
+    ends (its quadrature's nodes and weights keep it between them), widened by 1e-12 relative
+    and 1e-15 for rounding."""
+    _check_limits(tau_max, f_max)
+    low, high = _window_parts(np.asarray(speeds, dtype=float), np.asarray(times, dtype=float), float(resolution),
+                              steps, contact, impact, tau_max, f_max, bounds=True).cells
+    low, high = low.sum(axis=-1), high.sum(axis=-1)
+    return low * (1.0 - 1e-12) - 1e-15, high * (1.0 + 1e-12) + 1e-15
 
 
 def event_probabilities(velocity: np.ndarray, resolution: float, contact: ContactDistribution,

@@ -46,10 +46,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .events import TOLERANCE, window_nodes, window_success
+from .events import TOLERANCE, window_bounds, window_nodes, window_start, window_success
 from .impact import ImpactModel
 from .planner import Plan, PlanningProblem, _evaluate, best_constant_velocity, diagnose, fastest_profile
-from .model import VelocityProfile
+from .model import VelocityProfile, cell_times
 
 __all__ = ["brake_profiles", "lagrangian_profiles", "plan_optimised", "project", "upper_bound"]
 
@@ -61,8 +61,10 @@ MERGE = 4
 W_FLOOR = 2e-6
 # Rounds of a pattern search evaluated at once (the round and those after it if it fails).
 SPECULATE = 2
-# Profiles evaluated at once at most (the scores do not depend on how a batch is split).
+# Profiles made at once at most, and windows evaluated at once at most (larger arrays cost more in
+# page faults than the extra calls; the scores do not depend on how a batch is split).
 BATCH = 64
+WINDOWS = 256
 
 
 def project(problem: PlanningProblem, target: np.ndarray) -> np.ndarray:
@@ -89,28 +91,42 @@ def _nodes(problem: PlanningProblem) -> np.ndarray:
 
 
 @functools.lru_cache(maxsize=16)
-def _envelope(problem: PlanningProblem) -> np.ndarray:
-    """v^2 of the fastest feasible profile at the nodes (read-only): v_max, from rest at the start
-    and to rest at the end at a_max, the bounds :func:`project` enforces."""
-    ramp = 2.0 * problem.a_max * problem.resolution * np.arange(problem.steps + 1)
-    out = np.minimum(np.minimum(ramp, ramp[::-1]), problem.v_max**2)
-    out.flags.writeable = False
-    return out
+def _envelope(problem: PlanningProblem) -> tuple[np.ndarray, np.ndarray]:
+    """(v^2, times) of the fastest feasible profile at the nodes (read-only): v_max, from rest at
+    the start and to rest at the end at a_max, the bounds :func:`project` enforces."""
+    h = problem.resolution
+    ramp = 2.0 * problem.a_max * h * np.arange(problem.steps + 1)
+    v2 = np.minimum(np.minimum(ramp, ramp[::-1]), problem.v_max**2)
+    t = np.concatenate([[0.0], np.cumsum(cell_times(np.sqrt(v2), h))])
+    v2.flags.writeable = t.flags.writeable = False
+    return v2, t
 
 
-def brake_profiles(problem: PlanningProblem, w: np.ndarray | float, x: np.ndarray | float) -> np.ndarray:
-    """Full speed, brake at a_max to ``w`` [m/s] reached at ``x`` [m], hold ``w`` (broadcast over w, x).
+def brake_profiles(problem: PlanningProblem, w: np.ndarray | float, x: np.ndarray | float, start: int = 0) -> np.ndarray:
+    """Full speed, brake at a_max to ``w`` [m/s] reached at ``x`` [m], hold ``w`` (broadcast over
+    w, x): the node speeds from node ``start`` on.
 
     The projection of that target in closed form (it brakes no harder than a_max, so the
     projection only caps it by the fastest profile); the same to rounding, without its scans."""
-    s = _nodes(problem)
+    s = _nodes(problem)[start:]
     w = np.asarray(w, dtype=float)[..., None]
     x = np.asarray(x, dtype=float)[..., None]
     v2 = np.maximum(x - s, 0.0)   # in place from here (the batches are large)
     v2 *= 2.0 * problem.a_max
     v2 += w**2
-    np.minimum(v2, _envelope(problem), out=v2)
+    np.minimum(v2, _envelope(problem)[0][start:], out=v2)
     return np.sqrt(np.maximum(v2, 0.0, out=v2), out=v2)
+
+
+def _brake_start(problem: PlanningProblem, w: np.ndarray, x: np.ndarray) -> int:
+    """A node up to which all brake profiles (w, x) are the fastest profile: their brake curve
+    w^2 + 2 a (x - s) is above v_max^2 or above 2 a s there, two cells to spare for rounding."""
+    a, w2 = problem.a_max, np.square(w)
+    above_v_max = x - (problem.v_max**2 - w2) / (2.0 * a)
+    above_ramp = np.minimum(x, (w2 + 2.0 * a * x) / (4.0 * a))
+    limit = np.min(np.where(w >= problem.v_max, math.inf, np.maximum(above_v_max, above_ramp)))
+    return int(min(max(math.floor(limit / problem.resolution) - 2, 0), problem.steps)) if limit < math.inf \
+        else problem.steps
 
 
 class _Pointwise:
@@ -142,13 +158,24 @@ def _density(problem: PlanningProblem, s: np.ndarray) -> np.ndarray:
     return contact.pdf(s)
 
 
-def lagrangian_profiles(problem: PlanningProblem, multipliers: np.ndarray, shifts: np.ndarray,
-                        pointwise: _Pointwise | None = None) -> np.ndarray:
-    """Projected pointwise solutions (module docstring), shape multipliers.shape (broadcast with shifts) + (N + 1,)."""
-    pw = _pointwise(problem.impact, problem.f_max, problem.v_max) if pointwise is None else pointwise
+def _lagrangian(problem: PlanningProblem, multipliers: np.ndarray, shifts: np.ndarray, pw: _Pointwise,
+                latest: int) -> tuple[int, np.ndarray]:
+    """(start, node speeds from node ``start`` on) of :func:`lagrangian_profiles`, ``start`` (at
+    most ``latest``) a node up to which all are the fastest pointwise profile sqrt(min(2 a s, c)).
+
+    Their targets are the pointwise grid's last speed (c = its square, at most v_max^2) before
+    node j0, where c = lambda / p rises above the grid's top; there :func:`project` is known in
+    closed form: forwards the target capped by the start ramp, backwards capped by R - 2 a s, R
+    the backward pass's minimum from j0 on (w + 2 a s is nondecreasing before j0).  So the
+    scans run from j0 on only; the same profiles to rounding."""
     s = _nodes(problem)
     lam = np.asarray(multipliers, dtype=float)[..., None]
     shift = np.asarray(shifts, dtype=float)[..., None]
+    shape = np.broadcast_shapes(lam.shape, shift.shape)[:-1]
+    step = 2.0 * problem.a_max * problem.resolution
+    ramp = step * np.arange(s.size)
+    fast = float(pw.speeds(np.inf))
+    c_fast = min(fast**2, problem.v_max**2)
     # Where c = lambda / p is above the pointwise grid's top the speed is its last: outside
     # z^2 <= 2 ln(c_top / (lambda sqrt(2 pi) std)) (half a std dev more: rounding).
     j0, j1 = 0, s.size
@@ -156,13 +183,53 @@ def lagrangian_profiles(problem: PlanningProblem, multipliers: np.ndarray, shift
     if not contact.degenerate:
         top = 2.0 * math.log(pw.c[-1] / (math.sqrt(2.0 * math.pi) * contact.std)) - 2.0 * np.log(np.min(lam))
         reach = contact.std * (math.sqrt(max(float(top), 0.0)) + 0.5)
-        j0, j1 = np.searchsorted(s, [contact.mean - reach - np.max(shift), contact.mean + reach - np.min(shift)])
-    target = np.full(np.broadcast_shapes(lam.shape, shift.shape)[:-1] + s.shape, pw.speeds(np.inf))
+        j0, j1 = (int(j) for j in np.searchsorted(s, [contact.mean - reach - np.max(shift),
+                                                        contact.mean + reach - np.min(shift)]))
+    j0 = min(j0, s.size - 2)
+    j1 = max(j1, j0)
+    # y = min(target^2, v_max^2) - 2 a s from j0 on, after the forward pass's carry at j0 - 1.
+    y = np.full(shape + (s.size - j0 + 1,), fast)
     p = _density(problem, s[j0:j1] + shift)
     with np.errstate(divide="ignore", over="ignore"):
         c = np.where(p > 0, lam / np.where(p > 0, p, 1.0), np.inf)
-    target[..., j0:j1] = pw.speeds(c)
-    return project(problem, target)
+    y[..., 1:1 + j1 - j0] = pw.speeds(c)
+    np.square(y, out=y)
+    np.minimum(y, problem.v_max**2, out=y)
+    y[..., -1] = 0.0
+    if j0 == 0:
+        y[..., 1] = 0.0
+    y[..., 1:] -= ramp[j0:]
+    y[..., 0] = min(0.0, c_fast - ramp[j0 - 1]) if j0 > 0 else np.inf
+    np.minimum.accumulate(y, axis=-1, out=y)
+    z = y[..., 1:]
+    z += ramp[j0:]
+    z += ramp[j0:]
+    back = z[..., ::-1]
+    np.minimum.accumulate(back, axis=-1, out=back)
+    head = z[..., :1]
+    # Before j0: min(2 a s, c, R - 2 a s); it is the fastest profile up to where R - 2 a s crosses it.
+    cross = np.maximum((head - c_fast) / step, head / (2.0 * step))
+    start = int(min(max(math.floor(float(np.min(cross))) - 2, 0), j0, latest))
+    pre = np.minimum(np.minimum(ramp[start:j0], c_fast), head - ramp[start:j0])
+    v2 = np.concatenate([np.broadcast_to(pre, shape + pre.shape[-1:]), z - ramp[j0:]], axis=-1)
+    return start, np.sqrt(np.maximum(v2, 0.0, out=v2), out=v2)
+
+
+@functools.lru_cache(maxsize=16)
+def _fastest_times(problem: PlanningProblem, pw: _Pointwise) -> np.ndarray:
+    """The node times of the fastest pointwise profile sqrt(min(2 a s, c)) (read-only)."""
+    v = np.sqrt(np.minimum(2.0 * problem.a_max * problem.resolution * np.arange(problem.steps + 1),
+                           min(float(pw.speeds(np.inf))**2, problem.v_max**2)))
+    t = np.concatenate([[0.0], np.cumsum(cell_times(v, problem.resolution))])
+    t.flags.writeable = False
+    return t
+
+
+def lagrangian_profiles(problem: PlanningProblem, multipliers: np.ndarray, shifts: np.ndarray,
+                        pointwise: _Pointwise | None = None) -> np.ndarray:
+    """Projected pointwise solutions (module docstring), shape multipliers.shape (broadcast with shifts) + (N + 1,)."""
+    pw = _pointwise(problem.impact, problem.f_max, problem.v_max) if pointwise is None else pointwise
+    return _lagrangian(problem, multipliers, shifts, pw, 0)[1]
 
 
 _DIRECTIONS = np.array([(i, j) for i in (-1, 0, 1) for j in (-1, 0, 1) if (i, j) != (0, 0)], dtype=float)
@@ -218,10 +285,12 @@ class _PatternSearch:
 
 @dataclass
 class _Family:
-    """Profiles of two parameters (``profiles``: parameter rows -> node speeds), their grid, and the
-    pattern search's first steps, floors and bounds."""
+    """Profiles of two parameters (``profiles``: parameter rows -> node speeds; ``windows``: ->
+    their :func:`.events.window_nodes`), their grid, and the pattern search's first steps, floors
+    and bounds."""
 
     profiles: Callable[[np.ndarray], np.ndarray]
+    windows: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
     grid: np.ndarray
     steps: np.ndarray
     floors: np.ndarray
@@ -233,25 +302,34 @@ def _search(problem: PlanningProblem, families: dict[str, _Family], starts: int 
     """(parameters, Psi{S}) of each family's best profile: its grid scored, the best ``starts``
     points refined by :class:`_PatternSearch`; all families' profiles in one evaluation per round."""
 
-    h, contact = problem.resolution, problem.contact
-
     def score(rows: dict[str, list[np.ndarray]]) -> dict[str, list[np.ndarray]]:
-        batches = [(name, r) for name, rs in rows.items() for r in rs]
-        # Made in parts and cut down to their windows (large arrays cost more in page faults than
-        # the extra calls), evaluated at once.
-        windows = [window_nodes(families[name].profiles(r[i:i + BATCH]), h, contact)
-                   for name, r in batches for i in range(0, r.shape[0], BATCH)]
-        values = window_success(np.concatenate([w[0] for w in windows]), np.concatenate([w[1] for w in windows]), h,
-                                problem.steps, contact, problem.impact, problem.tau_max, problem.f_max)
-        out: dict[str, list[np.ndarray]] = {name: [] for name in rows}
-        for (name, r), part in zip(batches, np.split(values, np.cumsum([r.shape[0] for _, r in batches])[:-1])):
-            out[name].append(part)
-        return out
+        windows = [families[name].windows(np.concatenate(rs)) for name, rs in rows.items()]
+        speeds, times = np.concatenate([w[0] for w in windows]), np.concatenate([w[1] for w in windows])
+        values = np.concatenate([window_success(speeds[k:k + WINDOWS], times[k:k + WINDOWS], problem.resolution,
+                                                problem.steps, problem.contact, problem.impact, problem.tau_max,
+                                                problem.f_max) for k in range(0, speeds.shape[0], WINDOWS)])
+        sizes = [r.shape[0] for rs in rows.values() for r in rs]
+        parts = iter(np.split(values, np.cumsum(sizes)[:-1]))
+        return {name: [next(parts) for _ in rs] for name, rs in rows.items()}
 
-    grid_values = score({name: [f.grid] for name, f in families.items()})
-    searches = {name: [_PatternSearch(f.grid[k], grid_values[name][0][k], f.steps, f.floors, f.lower, f.upper)
-                       for k in np.argsort(-grid_values[name][0], kind="stable")[:starts]]
-                for name, f in families.items()}
+    def best_of(family: _Family) -> tuple[np.ndarray, np.ndarray]:
+        """(rows, Psi{S}) of the ``starts`` best grid points: only the points whose upper bound
+        reaches the lower bounds of ``starts`` others are evaluated (the others cannot be among
+        them; ties go to the first point, as among all)."""
+        speeds, times = family.windows(family.grid)
+        args = (problem.resolution, problem.steps, problem.contact, problem.impact, problem.tau_max, problem.f_max)
+        low, high = window_bounds(speeds, times, *args)
+        keep = np.arange(low.size) if low.size <= starts else np.flatnonzero(high >= np.sort(low)[-starts])
+        values = np.full(low.size, -math.inf)
+        values[keep] = np.concatenate([window_success(speeds[part], times[part], *args)
+                                       for part in (keep[i:i + WINDOWS] for i in range(0, keep.size, WINDOWS))])
+        top = np.argsort(-values, kind="stable")[:starts]
+        return family.grid[top], values[top]
+
+    searches = {}
+    for name, f in families.items():
+        rows, values = best_of(f)
+        searches[name] = [_PatternSearch(x, value, f.steps, f.floors, f.lower, f.upper) for x, value in zip(rows, values)]
     while True:
         active = {name: [s for s in ss if not s.done] for name, ss in searches.items()}
         active = {name: ss for name, ss in active.items() if ss}
@@ -280,12 +358,28 @@ def _brake_family(problem: PlanningProblem, grid: int) -> _Family:
         w_grid, w_step = np.array([problem.v_safe]), 0.0
     ww, xx = np.meshgrid(w_grid, np.linspace(0.0, length, 2 * grid), indexing="ij")
 
-    def profiles(rows):
+    first = window_start(contact, h, problem.steps)
+
+    def profiles(rows, start=0):
         # w reached at a node: between nodes the last braking cell runs above w (v^2 linear),
         # which costs up to ~1e-2 of Psi{S} at the low speeds where one cell spans 0 .. 0.045 m/s.
-        return brake_profiles(problem, rows[:, 0], h * np.round(rows[:, 1] / h))
+        return brake_profiles(problem, rows[:, 0], h * np.round(rows[:, 1] / h), start)
 
-    return _Family(profiles, np.column_stack([ww.ravel(), xx.ravel()]), np.array([w_step, 0.25 * spread]),
+    def windows(rows):
+        # In parts of similar x, each made from where its profiles leave the fastest profile.
+        order = np.argsort(rows[:, 1], kind="stable")
+        speeds, times = [], []
+        for k in range(0, order.size, BATCH):
+            part = rows[order[k:k + BATCH]]
+            start = min(_brake_start(problem, part[:, 0], h * np.round(part[:, 1] / h)), first)
+            v, t = window_nodes(profiles(part, start), h, contact, start, _envelope(problem)[1][start])
+            speeds.append(v)
+            times.append(t)
+        out = np.empty((2, rows.shape[0], speeds[0].shape[-1]))
+        out[0, order], out[1, order] = np.concatenate(speeds), np.concatenate(times)
+        return out[0], out[1]
+
+    return _Family(profiles, windows, np.column_stack([ww.ravel(), xx.ravel()]), np.array([w_step, 0.25 * spread]),
                    np.array([min(w_step, W_FLOOR), h]), np.array([1e-4 * v_max, 0.0]), np.array([v_max, length]))
 
 
@@ -300,7 +394,21 @@ def _lagrangian_family(problem: PlanningProblem, grid: int, pw: _Pointwise) -> _
     def profiles(rows):
         return lagrangian_profiles(problem, np.exp(rows[:, 0]), rows[:, 1], pw)
 
-    return _Family(profiles, np.column_stack([ll.ravel(), dd.ravel()]), np.array([0.5, 0.25 * spread]),
+    first = window_start(contact, problem.resolution, problem.steps)
+    times = _fastest_times(problem, pw)
+
+    def windows(rows):
+        # In parts (large arrays cost more in page faults than the extra calls), each made from
+        # where its profiles leave the fastest pointwise profile.
+        speeds, node_times = [], []
+        for k in range(0, rows.shape[0], BATCH):
+            start, v = _lagrangian(problem, np.exp(rows[k:k + BATCH, 0]), rows[k:k + BATCH, 1], pw, first)
+            v, t = window_nodes(v, problem.resolution, contact, start, times[start])
+            speeds.append(v)
+            node_times.append(t)
+        return np.concatenate(speeds), np.concatenate(node_times)
+
+    return _Family(profiles, windows, np.column_stack([ll.ravel(), dd.ravel()]), np.array([0.5, 0.25 * spread]),
                    np.array([1e-3, problem.resolution]), np.array([log_lam[0] - 5.0, -3.0 * spread]),
                    np.array([log_lam[-1] + 3.0, 3.0 * spread]))
 
@@ -402,12 +510,17 @@ def upper_bound(problem: PlanningProblem, multipliers: int = 40) -> float:
         k = np.searchsorted(hx, x)
         out = np.where(lam[:, None] > 0, hs[k] * p[None, :] + hb[k] * lam[:, None], np.max(g_hi) * p[None, :])
         if capped.size:
-            barred = np.arange(g_merged.size)[None, :] > column[capped, None] // MERGE
-            slopes = g_merged[None, :] * p[capped][:, None]
+            # Where the density is 0 the best allowed line is the fastest (1 / v smallest).
+            top = column[capped] // MERGE
+            zero = p[capped] == 0.0
+            out[:, capped[zero]] = g_merged[top[zero]] * 0.0 - lam[:, None] * inv_merged[top[zero]]
+            rest, top = capped[~zero], top[~zero]
+            barred = np.arange(g_merged.size)[None, :] > top[:, None]
+            slopes = g_merged[None, :] * p[rest][:, None]
             for i, value in enumerate(lam):   # lambda by lambda: small arrays
                 lines = slopes - value * inv_merged[None, :]
                 lines[barred] = -np.inf
-                out[i, capped] = lines.max(axis=1)
+                out[i, rest] = lines.max(axis=1)
         return out
 
     def bound(lam):

@@ -18,6 +18,7 @@ beats it is :mod:`.optimiser`.
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field, replace
 from functools import cached_property
@@ -133,13 +134,18 @@ def _finish(problem: PlanningProblem, v: np.ndarray) -> np.ndarray:
     return np.minimum(np.minimum(v, problem.v_max), brake)
 
 
+@functools.lru_cache(maxsize=16)
+def _fastest(problem: PlanningProblem) -> np.ndarray:
+    """:func:`fastest_profile`, cached (read-only): every constant speed profile is it capped."""
+    s = problem.resolution * np.arange(problem.steps + 1)
+    out = _finish(problem, np.sqrt(2.0 * problem.a_max * s))
+    out.flags.writeable = False
+    return out
+
+
 def constant_velocity_profile(problem: PlanningProblem, speed: np.ndarray | float) -> np.ndarray:
     """Node speeds (..., N + 1): accelerate at a_max from rest to ``speed``, hold, brake at the end."""
-    h = problem.resolution
-    s = h * np.arange(problem.steps + 1)
-    sp = np.asarray(speed, dtype=float)[..., None]
-    ramp = np.sqrt(2.0 * problem.a_max * s)
-    return _finish(problem, np.minimum(ramp, sp))
+    return np.minimum(_fastest(problem), np.asarray(speed, dtype=float)[..., None])
 
 
 def fastest_profile(problem: PlanningProblem) -> np.ndarray:
