@@ -37,16 +37,18 @@ planner:
     # the fit, 1.070 on 120 held-out impacts (40 at each of 0.0275, 0.0575, 0.09 m/s).  Reproduce (about
     # 1 min; --ros: through the node, the same impacts):
     #   ./dev exec python -m puma_uncertainty.suite.calibrate_impact 40 40
-    # Held-out speeds: test/test_velocity_profile_calibration.py.  After a change, refresh the cached sweep:
+    # Held-out speeds: test/test_velocity_profile_calibration.py.  The coefficients are the node's defaults
+    # (ros/velocity_profile_server.py); after a change, write this file again and refresh the cached sweep:
+    #   ./dev exec python -m puma_uncertainty.nodes.parameter_files
     #   ./dev exec python -m puma_uncertainty.suite.vp_sweep
     # impact model: peak force per impact speed [N s/m] (sqrt(k m_eff)) [1e-06 .. 10000000.0]
-    velocity_profile.impact_gain: 757.4  # the node's default: 400.0
+    velocity_profile.impact_gain: 757.4
     # impact model: peak force at zero speed [N] [-10000.0 .. 10000.0]
-    velocity_profile.impact_offset: -0.07  # the node's default: 0.0
+    velocity_profile.impact_offset: -0.07
     # impact model: std dev of the peak force at zero speed [N] [0.0 .. 10000.0]
-    velocity_profile.impact_noise: 0.0  # the node's default: 0.0
+    velocity_profile.impact_noise: 0.0
     # impact model: growth of that std dev with speed [N s/m] [0.0 .. 10000000.0]
-    velocity_profile.impact_noise_slope: 38.8  # the node's default: 0.0
+    velocity_profile.impact_noise_slope: 38.8
     # planner: optimised (search with an upper bound) or step_by_step (the paper's rule) (one of: optimised, step_by_step)
     velocity_profile.method: "optimised"
     # the frame of requests and plans

@@ -31,10 +31,13 @@ NODE = "vp_server_test"
 @pytest.fixture(scope="module")
 def ros():
     rclpy.init()
+    # The paper's setting (bench/bench_velocity_profile.py's problem): a noise-free impact model
+    # whose safe speed is 5 cm/s, not the node's calibrated default.
     node = rclpy.create_node(NODE, parameter_overrides=[
         Parameter("velocity_profile.sigma_w0", value=0.02), Parameter("velocity_profile.sigma_w", value=0.05),
         Parameter("velocity_profile.sensed_distance", value=0.5), Parameter("velocity_profile.f_max", value=22.0),
-        Parameter("velocity_profile.impact_offset", value=2.0), Parameter("velocity_profile.map_columns", value=80),
+        Parameter("velocity_profile.impact_gain", value=400.0), Parameter("velocity_profile.impact_offset", value=2.0),
+        Parameter("velocity_profile.impact_noise_slope", value=0.0), Parameter("velocity_profile.map_columns", value=80),
         Parameter("velocity_profile.map_rows", value=40)])
     server = VelocityProfileServer(node)
     client = rclpy.create_node("vp_client_test")

@@ -1,8 +1,8 @@
 """config/<node>.yaml and the README's parameter tables, written from the nodes' ``Param`` rows.
 
-The rows are the one source of every parameter's name, default, range and description (a config
-file's deliberate other values, with their reason, are :data:`CONFIGURED`); this writes them out
-for users::
+The rows are the one source of every parameter's name, default, range and description, and a
+node's defaults are its world's (the config file restates them; where a value comes from is a
+comment above it, :data:`COMMENTS`); this writes them out for users::
 
     ./dev exec python -m puma_uncertainty.nodes.parameter_files          # rewrite the files
     ./dev exec python -m puma_uncertainty.nodes.parameter_files --check  # exit 1 if they drifted
@@ -54,8 +54,8 @@ NOTES = {
                 "and the fixtures out: their defaults follow the arm.",
 }
 
-CONFIGURED: dict[str, tuple[str, dict[str, Any]]] = {
-    "planner": ("""\
+COMMENTS: dict[str, dict[str, str]] = {
+    "planner": {"velocity_profile.impact_gain": """\
 Impact model F_peak = gain v + offset + (noise + noise_slope v) N(0, 1) [N], v [m/s]: calibrated
 on puma_sim in process (transport.in_process: the node's trial outcomes, one seed per trial):
 280 impacts (40 at each of 0.02, 0.035, 0.05, 0.065, 0.08, 0.1, 0.12 m/s; config/puma_sim.yaml,
@@ -66,16 +66,13 @@ ticks) of the velocity-profile trial (contact threshold 2 N, hold 5 N, puma_sim'
 the fit, 1.070 on 120 held-out impacts (40 at each of 0.0275, 0.0575, 0.09 m/s).  Reproduce (about
 1 min; --ros: through the node, the same impacts):
   ./dev exec python -m puma_uncertainty.suite.calibrate_impact 40 40
-Held-out speeds: test/test_velocity_profile_calibration.py.  After a change, refresh the cached sweep:
-  ./dev exec python -m puma_uncertainty.suite.vp_sweep""", {
-        "velocity_profile.impact_gain": 757.4,
-        "velocity_profile.impact_offset": -0.07,
-        "velocity_profile.impact_noise": 0.0,
-        "velocity_profile.impact_noise_slope": 38.8,
-    }),
+Held-out speeds: test/test_velocity_profile_calibration.py.  The coefficients are the node's defaults
+(ros/velocity_profile_server.py); after a change, write this file again and refresh the cached sweep:
+  ./dev exec python -m puma_uncertainty.nodes.parameter_files
+  ./dev exec python -m puma_uncertainty.suite.vp_sweep"""},
 }
-"""Values a config file sets other than the rows' defaults, and why: puma_sim's calibration of the
-planner's impact model (the node's defaults stay generic)."""
+"""Comments above parameters of a config file: where their values come from (the planner's impact
+model: its calibration on puma_sim)."""
 
 
 def _yaml_value(value: Any) -> str:
@@ -103,24 +100,15 @@ def yaml_text(node: str, rows: Sequence[Param]) -> str:
     if node in NOTES:
         lines.append(f"# {NOTES[node]}")
     lines += [f"{node}:", "  ros__parameters:"]
-    why, configured = CONFIGURED.get(node, ("", {}))
-    unknown = sorted(set(configured) - {row.name for row in rows})
+    comments = COMMENTS.get(node, {})
+    unknown = sorted(set(comments) - {row.name for row in rows})
     if unknown:
-        raise ValueError(f"{node}: configured values for parameters it does not have: {unknown}")
+        raise ValueError(f"{node}: comments for parameters it does not have: {unknown}")
     for row in rows:
         bounds = f" [{row.low!r} .. {row.high!r}]" if row.low is not None and row.high is not None else ""
-        if row.name in configured and why:
-            lines += [f"    # {line}".rstrip() for line in why.splitlines()]
-            why = ""
+        lines += [f"    # {line}".rstrip() for line in comments.get(row.name, "").splitlines()]
         lines.append(f"    # {description(row)}{bounds}")
-        if row.name in configured:
-            value = configured[row.name]
-            reason = row.validate(value)
-            if reason is not None:
-                raise ValueError(f"{node}: configured {reason}")
-            lines.append(f"    {row.name}: {_yaml_value(value)}  # the node's default: {_yaml_value(row.default)}")
-        else:
-            lines.append(f"    {row.name}: {_yaml_value(row.default)}")
+        lines.append(f"    {row.name}: {_yaml_value(row.default)}")
     return "\n".join(lines) + "\n"
 
 

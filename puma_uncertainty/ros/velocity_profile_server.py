@@ -25,8 +25,8 @@ Uncertainty: the obstacle position along the approach has variance
 ``sigma_w0^2 + sigma_w^2 * sensed_distance`` (``sensed_distance`` < 0: sensed from the start pose,
 i.e. the start-goal distance); the robot's ``sigma_c`` [m] / ``sigma_m`` [m^(1/2)] come from
 :meth:`update_sigmas` (the estimator's ``uncertainty/estimate``), initially from the parameters.
-Impact model: ``F_peak = impact_gain * v + impact_offset`` (+ N(0, (impact_noise + impact_noise_slope v)^2)), calibrated
-against puma_sim (``velocity_profile.impact.calibrate``).
+Impact model: ``F_peak = impact_gain * v + impact_offset`` (+ N(0, (impact_noise + impact_noise_slope v)^2)), by
+default the one calibrated against puma_sim (``velocity_profile.impact.calibrate``; config/planner.yaml says how).
 
 Bad input -- NaN poses, start == goal, a frame other than ``frame_id`` (an empty frame means
 ``frame_id``), limits that make no sense together (target force >= f_max) -- is answered with an
@@ -85,11 +85,12 @@ PARAMS = [
           "< 0: sensed from the start pose", -1.0, 100.0),
     Param(PREFIX + "sigma_c", 0.0, "robot: start-pose std dev [m] until an estimate arrives", 0.0, 1.0),
     Param(PREFIX + "sigma_m", 0.0, "robot: control noise [m^(1/2)] until an estimate arrives", 0.0, 1.0),
-    Param(PREFIX + "impact_gain", 400.0, "impact model: peak force per impact speed [N s/m] (sqrt(k m_eff))",
+    # The impact model calibrated on puma_sim (how: nodes.parameter_files.COMMENTS, config/planner.yaml).
+    Param(PREFIX + "impact_gain", 757.4, "impact model: peak force per impact speed [N s/m] (sqrt(k m_eff))",
           1e-6, 1e7),
-    Param(PREFIX + "impact_offset", 0.0, "impact model: peak force at zero speed [N]", -1e4, 1e4),
+    Param(PREFIX + "impact_offset", -0.07, "impact model: peak force at zero speed [N]", -1e4, 1e4),
     Param(PREFIX + "impact_noise", 0.0, "impact model: std dev of the peak force at zero speed [N]", 0.0, 1e4),
-    Param(PREFIX + "impact_noise_slope", 0.0, "impact model: growth of that std dev with speed [N s/m]", 0.0, 1e7),
+    Param(PREFIX + "impact_noise_slope", 38.8, "impact model: growth of that std dev with speed [N s/m]", 0.0, 1e7),
     Param(PREFIX + "method", "optimised", "planner: optimised (search with an upper bound) or step_by_step "
           "(the paper's rule)", choices=METHODS),
     Param(PREFIX + "frame_id", "base_link", "the frame of requests and plans"),

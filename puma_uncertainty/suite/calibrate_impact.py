@@ -4,7 +4,7 @@ Calibration (``python -m puma_uncertainty.suite.calibrate_impact [REPETITIONS [H
 at ``CALIBRATION_SPEEDS`` on puma_sim in process (``transport.in_process.InProcessSim``: the same
 trial outcomes as through the node, much faster; ``--ros``: through the node), Gaussian maximum
 likelihood (``velocity_profile.impact.calibrate``, heteroscedastic), printed as the
-``velocity_profile.impact_*`` values of ``nodes/parameter_files.CONFIGURED``; then impacts at the
+``velocity_profile.impact_*`` defaults of ``ros/velocity_profile_server.py``; then impacts at the
 ``HELD_OUT_SPEEDS`` between them, and the model's scatter ratio (``impact.scatter_ratio``: rms of
 the standardized residuals, 1 when the scatter is right) on both.
 """
