@@ -149,6 +149,36 @@ def test_events_within_1e6_of_a_quadrature_reference_when_braking_through_the_sa
         assert abs(ev.force - (1.0 - im + f_and_im)) < 1e-6
 
 
+def _reference_narrow(prof, contact, impact, tau, f_max):
+    """Psi{S} as the mean of G over the contact law by composite 20-point Gauss-Legendre in its
+    standard score (4000 parts over +-12), independent of events.py; tau_max beyond the whole
+    support (no jump in the integrand)."""
+    x, w = np.polynomial.legendre.leggauss(20)
+    edges = np.linspace(-12.0, 12.0, 4001)
+    a, b = edges[:-1, None], edges[1:, None]
+    z = 0.5 * (a + b) + 0.5 * (b - a) * x
+    sc = contact.mean + contact.std * z
+    assert np.all(prof.time_at(sc) <= tau) and np.all((sc > 0) & (sc <= prof.length))
+    g = impact.probability_within(prof.velocity_at(sc), f_max)
+    return float(np.sum(0.5 * (b - a) * w * np.exp(-0.5 * z * z) / math.sqrt(2.0 * math.pi) * g))
+
+
+@pytest.mark.parametrize("std", [1e-6, 1e-5, 1e-4])
+@pytest.mark.parametrize("mean", [0.0785, 0.079, 0.0795, 0.0797])
+def test_events_within_1e6_for_contact_laws_narrower_than_a_cell(mean, std):
+    # The contact law a small part of a cell (h = 1 mm) at the cells that brake through the safe
+    # speeds: quadrature on the whole cell would miss where G changes (it did: 1.6e-4 off).
+    h = 1e-3
+    s = h * np.arange(301)
+    brake = np.sqrt(0.012**2 + 2.0 * np.clip(0.08 - s, 0.0, None))
+    v = np.minimum.reduce([np.sqrt(2.0 * s), np.full_like(s, 0.25), brake, np.sqrt(2.0 * (s[-1] - s))])
+    prof = VelocityProfile(h, v)
+    contact = ContactDistribution(mean, std)
+    for f_max in (15.0, 20.0, 30.0):
+        psi = event_probabilities(v, h, contact, CALIBRATED, 60.0, f_max).success
+        assert abs(psi - _reference_narrow(prof, contact, CALIBRATED, 60.0, f_max)) < 1e-6, f_max
+
+
 def test_a_start_in_contact_is_neither_success_nor_impact():
     # A slow safe profile, no time limit in effect: every contact in (0, L] is a success.
     h = 1e-3

@@ -504,11 +504,22 @@ def upper_bound(problem: PlanningProblem, multipliers: int = 40) -> float:
     # phi(p) = max_k [p g_hi_k - lambda / v_k]: over all intervals by their upper envelope in
     # x = p / lambda; the capped cells (start ramp, end brake, where a cell may use only the
     # intervals whose lower end is below its cap) directly, on the merged intervals.
-    def phi(p, lam):
+    # phi at the cells' smallest and largest densities at once: the cells twice over.
+    n = lo_s.size
+    p_both, column, capped = np.concatenate([p_lo, p_hi]), np.tile(column, 2), np.concatenate([capped, capped + n])
+
+    live = np.flatnonzero(p_both > 0.0)
+
+    def envelope(p, lam):
         with np.errstate(divide="ignore", invalid="ignore"):
             x = np.where(lam[:, None] > 0, p[None, :] / np.where(lam[:, None] > 0, lam[:, None], 1.0), np.inf)
         k = np.searchsorted(hx, x)
-        out = np.where(lam[:, None] > 0, hs[k] * p[None, :] + hb[k] * lam[:, None], np.max(g_hi) * p[None, :])
+        return np.where(lam[:, None] > 0, hs[k] * p[None, :] + hb[k] * lam[:, None], np.max(g_hi) * p[None, :])
+
+    def phi(p, lam):
+        # Where the density is 0 (most of a long approach) the same value for every cell.
+        out = np.broadcast_to(envelope(np.zeros(1), lam), (lam.size, p.size)).copy()
+        out[:, live] = envelope(p[live], lam)
         if capped.size:
             # Where the density is 0 the best allowed line is the fastest (1 / v smallest).
             top = column[capped] // MERGE
@@ -524,7 +535,8 @@ def upper_bound(problem: PlanningProblem, multipliers: int = 40) -> float:
         return out
 
     def bound(lam):
-        lo_v, hi_v = phi(p_lo, lam), phi(p_hi, lam)
+        both = phi(p_both, lam)
+        lo_v, hi_v = both[:, :n], both[:, n:]
         # phi is convex in p: its integral over a cell is at most the chord's (theta: where the
         # cell's mean density lies between its smallest and largest); the same for max(0, phi).
         cell = width * ((1.0 - theta) * lo_v + theta * hi_v)
