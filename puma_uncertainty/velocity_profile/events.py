@@ -123,7 +123,9 @@ def _quantile_rule(contact: ContactDistribution, upper: np.ndarray, pa: np.ndarr
     if contact.degenerate:
         return np.full(p.shape, contact.mean)
     z = special.ndtri(np.minimum(np.maximum(p, 1e-300), 1.0))
-    return contact.mean + contact.std * np.where(upper[..., None], -z, z)
+    z *= np.where(upper, -contact.std, contact.std)[..., None]
+    z += contact.mean
+    return z
 
 
 @functools.lru_cache(maxsize=64)
@@ -162,11 +164,14 @@ def cell_integral(v0: np.ndarray, v1: np.ndarray, s0: np.ndarray, h: float, a: n
     v0, v1, s0, a, b = (np.ravel(x) for x in (v0, v1, s0, a, b))
     c0 = v0**2
     dc = v1**2 - c0
+    # v^2 = c0 + dc (s - s0) / h = start + slope s in the cell
+    start, slope = c0 - dc * (s0 / h), dc / h
 
     def g(s, cells):
-        """G at lengths s (cells, k) in the parts of ``cells``."""
-        u = (np.minimum(np.maximum(s, a[cells, None]), b[cells, None]) - s0[cells, None]) / h
-        return impact.probability_within(np.sqrt(np.maximum(c0[cells, None] + dc[cells, None] * u, 0.0)), f_max)
+        """G at lengths s (cells, k) in the parts of ``cells`` (a node may leave its part by rounding)."""
+        v2 = slope[cells, None] * s
+        v2 += start[cells, None]
+        return impact.probability_within(np.sqrt(np.maximum(v2, 0.0, out=v2), out=v2), f_max)
 
     # Per part: its ends and the transition band's, G and the contact law's cdf and sf there.
     every = np.arange(a.size)
