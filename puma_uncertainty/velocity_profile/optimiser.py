@@ -20,6 +20,14 @@ check that the result is at least the paper's step-by-step rule, the best consta
 the best brake profile of an independent finer search, within 1e-4, on the sweep of
 :mod:`.sweep`; nothing more is claimed.
 
+How the search spends its time (:func:`_search`): the pattern searches of both families run in
+lock step, each round's candidates (and the next round's, should it fail: it does not move the
+point) in one evaluation; a candidate is made only from the node where it leaves the fastest
+profile and evaluated on the window of cells that hold the contact law
+(:func:`.events.window_nodes`); of a grid, only the points whose upper bound reaches the lower
+bound of the second best are evaluated (:func:`.events.window_bounds`).  The values are those of
+the whole profiles to rounding, the decisions the same (test/test_velocity_profile_reference.py).
+
 Upper bound (:func:`upper_bound`).  For a feasible profile with s_tau the length reached at
 tau_max, time(s_tau) <= tau_max, so for every lambda >= 0
 
