@@ -25,13 +25,14 @@ between its ends takes the mean of the ends (error <= TOLERANCE times its mass, 
 monotonicity); in the others G runs through its transition within the cell: the part where G
 lies within TOLERANCE of 0 or 1 (G monotone: an interval at either end, found from the speeds of
 those probabilities) takes the mean of its ends too, and the rest, the transition band, is
-integrated in probability space (nodes at quantiles of the contact law), split into parts of
-equal probability (more where G changes more), each by adaptive bisection with 5-point Gauss-Legendre rules until
-the two-halves estimate differs from the whole by at most TOLERANCE times the part's mass.  The
+integrated in probability space (nodes at quantiles of the contact law: a law narrower than the
+band is not missed), split into parts of equal probability, one per 1.5 of the force margin's
+standard score across it, each by adaptive bisection with 5-point Gauss-Legendre rules until the
+two-halves estimate differs from the whole by at most TOLERANCE times the part's mass.  The
 masses sum to <= 1, so the total error is <= TOLERANCE = 1e-7 (the bisection's estimate; tests
-check 1e-6 against an independent reference).  Only the cells within the window that holds all
-but TAIL = 1e-12 of the contact law are evaluated; the others count as 0 (so Psi{S} is low by
-at most TAIL, never high).
+check 1e-6 against independent references, contact laws narrower than a cell included).  Only
+the cells within the window that holds all but TAIL = 1e-12 of the contact law are evaluated;
+the others count as 0 (so Psi{S} is low by at most TAIL, never high).
 
 Also returned, as in the paper: Psi{IM}, Psi{F|IM}, Psi{F} = 1 - Psi{IM}(1 - Psi{F|IM}), and
 Psi{TT} Psi{F}, the (wrong) product under independence, for comparison; and Psi{C0}.
