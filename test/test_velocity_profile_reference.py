@@ -3,8 +3,9 @@ evaluation and search (commit 8c1fb6d: velocity_profile_reference.json, made by
 velocity_profile_reference.py): Psi{S} to 1e-6, the same upper bound, the same family and profile.
 
 The profile's tolerance: 1e-9 m/s at every node where the plan's Psi{S} is not ~0 (>= NEGLIGIBLE).
-The brake profiles are now made in closed form instead of by the projection's scans, which
-rounds differently (up to ~1e-13 m/s); everything else is the same profile to the bit.  Below
+The brake profiles, and the Lagrangian ones where their targets are the fastest speed, are now
+made in closed form instead of by the projection's scans, which rounds differently (up to
+~1e-13 m/s; test_velocity_profile_planner checks 1e-12 against the projection).  Below
 NEGLIGIBLE every profile is as good as another (the planner says why Psi{S} is ~0): there the
 Psi{S} and the reason are checked.
 """
