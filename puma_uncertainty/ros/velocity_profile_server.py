@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Mapping
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import numpy as np
@@ -49,11 +50,12 @@ from std_msgs.msg import Float64
 from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
 from visualization_msgs.msg import MarkerArray
 
-from puma_uncertainty.ros.conversions import (all_finite, array_to_vector3, array_to_quaternion, arrays_to_pose,
-                                              pose_to_arrays, to_duration, to_time)
+from puma_uncertainty.ros.conversions import (all_finite, array_to_quaternion, array_to_vector3, pose_to_arrays,
+                                              to_duration)
 from puma_uncertainty.ros.markers import velocity_profile_markers
 from puma_uncertainty.ros.parameters import Param, ParameterTable
 from puma_uncertainty.ros.qos import LATCHED
+from puma_uncertainty.ros.raw_messages import stamp_parts
 from puma_uncertainty.velocity_profile.impact import ImpactModel
 from puma_uncertainty.velocity_profile.model import ApproachModel
 from puma_uncertainty.velocity_profile.optimiser import plan_optimised
@@ -117,6 +119,23 @@ def planning_problem(v: Mapping[str, Any], distance: float, sigma_c: float, sigm
                            overshoot_sigmas=float(v[PREFIX + "overshoot_sigmas"]))
 
 
+def _poses(profile: Any, p0: np.ndarray, q0: np.ndarray, direction: np.ndarray, frame: str) -> list[PoseStamped]:
+    """The answer's poses: every grid node along ``direction`` from ``p0`` at its planned time, the
+    start orientation (fields set in plain floats: the message classes' constructors are the cost)."""
+    positions = (p0[None, :] + profile.s[:, None] * direction[None, :]).tolist()
+    qx, qy, qz, qw = (float(c) for c in q0)
+    out = []
+    for (x, y, z), t in zip(positions, profile.t.tolist()):
+        msg = PoseStamped()
+        msg.header.frame_id = frame
+        msg.header.stamp.sec, msg.header.stamp.nanosec = stamp_parts(t)
+        position, orientation = msg.pose.position, msg.pose.orientation
+        position.x, position.y, position.z = x, y, z
+        orientation.x, orientation.y, orientation.z, orientation.w = qx, qy, qz, qw
+        out.append(msg)
+    return out
+
+
 class VelocityProfileServer:
     """See the module docstring.  ``update_sigmas(sigma_c, sigma_m)`` follows new estimates."""
 
@@ -134,6 +153,7 @@ class VelocityProfileServer:
         self.last_plan: Plan | None = None
         self.last_map: SuccessMap | None = None
         self.last_reason = ""
+        self._publishing = ThreadPoolExecutor(max_workers=1, thread_name_prefix="velocity-profile-publish")
 
     # ---------------------------------------------------------------- configuration
     def update_sigmas(self, sigma_c: float, sigma_m: float) -> None:
@@ -193,17 +213,13 @@ class VelocityProfileServer:
             self._warn(self.last_reason)
             return response
         direction = (p1 - p0) / np.linalg.norm(p1 - p0)
-        prof = plan.profile
-        for s, t in zip(prof.s, prof.t):
-            msg = PoseStamped()
-            msg.header.frame_id = frame
-            msg.header.stamp = to_time(float(t))
-            msg.pose = arrays_to_pose(p0 + s * direction, q0)
-            response.plan.poses.append(msg)
+        response.plan.poses = _poses(plan.profile, p0, q0, direction, frame)
         self.last_reason = plan.reason
         if plan.success < NEGLIGIBLE:
             self._warn(f"velocity profile: Psi{{S}} = {plan.success:.2e} ~ 0: {plan.reason}")
-        self._publish(plan, p0, q0, direction)
+        # the latched trajectory, markers, Psi{S} and map after the answer (its caller waits for nothing
+        # else), in the order of the requests
+        self._publishing.submit(self._publish, plan, p0, q0, direction)
         return response
 
     def _publish(self, plan: Plan, p0: np.ndarray, q0: np.ndarray, direction: np.ndarray) -> None:
