@@ -48,7 +48,7 @@
   <test_depend>python3-pytest</test_depend>
   <test_depend>rosidl_parser</test_depend>
   <test_depend>python3-pytest-timeout</test_depend>
-  <test_depend>python3-pytest-rerunfailures</test_depend>
+  <test_depend>python3-pytest-xdist</test_depend>
   <test_depend>python3-psutil</test_depend>
   <!-- From PyPI (requirements-dev.txt): an independent reader of the recorder's MCAP bags. -->
   <test_depend>python3-mcap-pip</test_depend>

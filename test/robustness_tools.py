@@ -1,36 +1,29 @@
-"""Shared helpers of the robustness tests (issue 9): a message fuzzer, node processes, /rosout, graph.
+"""Helpers of the robustness tests (issue 9): a message fuzzer, what the nodes must reject, their
+normal requests.  Sessions, node processes and waits are ros_helpers'.
 
 * :class:`Fuzzer` builds, for any message or service-request class, a seeded mix of valid and
   invalid content from rosidl introspection (``get_fields_and_field_types()`` / ``SLOT_TYPES``):
   NaN and infinities, huge values, empty and mismatched arrays, unknown joint names, wrong or empty
   frame_ids, stamps in the past and the future.  Each mutation is labelled with its kind.
-* :class:`ChildNode` is the package's NodeProcess of ``puma_uncertainty.nodes.<name>`` (its own
-  process group, one log file, stopped by signals then SIGKILL of the group) with test helpers.
-* :class:`Harness` is a test-side rclpy context with one node spun in a thread; it listens to
-  ``/rosout`` (:class:`RosoutListener`), discovers a node's subscriptions, services and parameters
-  from the graph, calls services and sets parameters.
 * :func:`non_finite_leaves` walks any message and lists the numeric fields that are not finite.
+* :func:`probes` are the bad inputs each node must reject with a logged reason, and
+  :func:`normal_request` asserts that a node still does its job.
 
 ROS is imported lazily so that ``import robustness_tools`` works without a ROS environment.
 """
 from __future__ import annotations
 
 import importlib
+import itertools
 import math
-import os
 import random
 import re
-import signal
 import struct
-import subprocess
-import threading
-import time
-from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
-from puma_uncertainty.clients.processes import NodeProcess
+from ros_helpers import Collector, RosSession, message_class, publish_paced, wait_until
 
 JOINT_NAMES = tuple(f"joint_{i}" for i in range(1, 7))
 UNKNOWN_JOINTS = ("joint_7", "joint_0", "JOINT_1", "", "joint_1 ", "élbow")
@@ -47,19 +40,6 @@ FLOAT32_MAX = 3.4028234e38
 
 
 # -- introspection ---------------------------------------------------------------------------------
-def message_class(type_name: str) -> type:
-    """The Python class of ``pkg/msg/Name`` (or ``pkg/Name``)."""
-    parts = type_name.split("/")
-    if len(parts) == 2:
-        parts = [parts[0], "msg", parts[1]]
-    module = importlib.import_module(".".join(parts[:-1]))
-    return getattr(module, parts[-1])
-
-
-def service_class(type_name: str) -> type:
-    return message_class(type_name if type_name.count("/") == 2 else type_name.replace("/", "/srv/", 1))
-
-
 def _slot_class(slot: Any) -> type:
     return getattr(importlib.import_module(".".join(slot.namespaces)), slot.name)
 
@@ -389,337 +369,6 @@ def non_finite_leaves(msg: Any, prefix: str = "") -> list[str]:
     return bad
 
 
-# -- node processes ----------------------------------------------------------------------------------
-class ChildNode(NodeProcess):
-    """The package's :class:`NodeProcess` of ``puma_uncertainty.nodes.<name>`` with what the tests
-    read and do besides: its output, one signal's own exit code, and whether it is idle.  The
-    command line, process group, log file and the final SIGKILL of the group are the package's."""
-
-    def __init__(self, name: str, log_dir: Path, parameters: Mapping[str, Any] | None = None,
-                 env: Mapping[str, str] | None = None) -> None:
-        super().__init__(name, f"puma_uncertainty.nodes.{name}", Path(log_dir) / f"{name}.log", parameters, env=env)
-
-    def start(self) -> "ChildNode":
-        super().start()
-        return self
-
-    @property
-    def pid(self) -> int:
-        assert self.proc is not None
-        return self.proc.pid
-
-    def stdout(self) -> str:
-        """stdout and stderr of every start so far: one log holds both."""
-        return self.log_text()
-
-    stderr = stdout
-
-    def send_signal(self, signum: int) -> None:
-        """``signum`` to the node process alone (as a user's kill would)."""
-        if self.alive():
-            os.kill(self.pid, signum)
-
-    def wait(self, timeout: float) -> int | None:
-        """The exit code, or None if the node still runs after ``timeout`` s."""
-        assert self.proc is not None
-        try:
-            return self.proc.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            return None
-
-    def stop(self, signum: int = signal.SIGINT, timeout: float = 20.0) -> int | None:  # type: ignore[override]
-        """``signum`` to the process group: the exit code it gives within ``timeout`` s, which a test
-        asserts on (None if it did not stop; the package's escalating stop then ends the group)."""
-        if self.proc is None:
-            return None
-        if self.alive():
-            try:
-                os.killpg(self.pid, signum)
-            except ProcessLookupError:
-                pass
-        code = self.wait(timeout)
-        super().stop(grace=1.0)
-        return code
-
-    def wait_idle(self, quiet: float = 0.3, cpu: float = 0.03, timeout: float = 60.0) -> bool:
-        """Until the node's main thread (its executor: run_node spins there) used less than ``cpu`` s
-        of CPU in ``quiet`` s, i.e. it has taken what was queued for it.  False on timeout."""
-        import psutil
-
-        def used(ps: Any) -> float:
-            for t in ps.threads():
-                if t.id == self.pid:
-                    return t.user_time + t.system_time
-            return sum(ps.cpu_times()[:2])
-
-        try:
-            ps = psutil.Process(self.pid)
-            deadline = time.monotonic() + timeout
-            last = used(ps)
-            while time.monotonic() < deadline:
-                time.sleep(quiet)
-                now = used(ps)
-                if now - last < cpu:
-                    return True
-                last = now
-        except psutil.NoSuchProcess:
-            pass
-        return False
-
-
-class Processes:
-    """A set of ChildNode stopped together (use as a context manager or in a fixture)."""
-
-    def __init__(self, log_dir: Path, env: Mapping[str, str] | None = None) -> None:
-        self.log_dir = Path(log_dir)
-        self.env = env
-        self.items: list[ChildNode] = []
-
-    def start(self, name: str, parameters: Mapping[str, Any] | None = None) -> ChildNode:
-        proc = ChildNode(name, self.log_dir, parameters, env=self.env)
-        self.items.append(proc)
-        return proc.start()
-
-    def stop_all(self) -> None:
-        for proc in reversed(self.items):
-            proc.stop(signal.SIGINT, timeout=15)
-
-    def __enter__(self) -> "Processes":
-        return self
-
-    def __exit__(self, *exc: Any) -> None:
-        self.stop_all()
-
-
-# -- the test-side ROS harness ------------------------------------------------------------------
-@dataclass
-class LogLine:
-    name: str
-    level: int
-    msg: str
-    wall: float
-
-
-class RosoutListener:
-    """Collects /rosout lines (reliable, transient local, depth 1000: what rcl's rosout offers)."""
-
-    def __init__(self, node: Any) -> None:
-        from rcl_interfaces.msg import Log
-        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-
-        qos = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.lines: list[LogLine] = []
-        self._lock = threading.Lock()
-        self.sub = node.create_subscription(Log, "/rosout", self._on_log, qos)
-
-    def _on_log(self, msg: Any) -> None:
-        level = msg.level[0] if isinstance(msg.level, (bytes, bytearray)) else int(msg.level)  # `byte` field
-        with self._lock:
-            self.lines.append(LogLine(msg.name, level, msg.msg, time.monotonic()))
-
-    def select(self, node: str | None = None, min_level: int = 30, pattern: str | None = None,
-               since: float = 0.0) -> list[LogLine]:
-        rx = re.compile(pattern, re.IGNORECASE) if pattern else None
-        with self._lock:
-            lines = list(self.lines)
-        return [ln for ln in lines if (node is None or ln.name == node) and ln.level >= min_level
-                and ln.wall >= since and (rx is None or rx.search(ln.msg))]
-
-    def wait_for(self, pattern: str, node: str | None = None, timeout: float = 10.0, since: float = 0.0,
-                 min_level: int = 30) -> LogLine | None:
-        deadline = time.monotonic() + timeout
-        while True:
-            found = self.select(node, min_level, pattern, since)
-            if found:
-                return found[0]
-            if time.monotonic() > deadline:
-                return None
-            time.sleep(0.05)
-
-
-class Harness:
-    """A test-side rclpy context, one node in a spinning executor, a /rosout listener."""
-
-    def __init__(self, name: str = "robustness_probe") -> None:
-        import rclpy
-        from rclpy.context import Context
-        from rclpy.executors import MultiThreadedExecutor
-        from rclpy.signals import SignalHandlerOptions
-
-        self.context = Context()
-        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
-        self.node = rclpy.create_node(name, context=self.context)
-        self.executor = MultiThreadedExecutor(num_threads=2, context=self.context)
-        self.executor.add_node(self.node)
-        self._running = True
-        self.spin_errors: list[str] = []
-        self._thread = threading.Thread(target=self._spin, name="harness", daemon=True)
-        self._thread.start()
-        self.rosout = RosoutListener(self.node)
-        self._clients: dict[tuple[str, str], Any] = {}
-
-    def _spin(self) -> None:
-        # Publishers and subscriptions are created and destroyed from the test thread while this
-        # one waits on them; rclpy may then raise InvalidHandle once: keep spinning.
-        while self._running and self.context.ok():
-            try:
-                self.executor.spin_once(timeout_sec=0.1)
-            except Exception as error:  # noqa: BLE001
-                if self._running and self.context.ok():
-                    self.spin_errors.append(repr(error))
-
-    def close(self) -> None:
-        import rclpy
-
-        self._running = False
-        self._thread.join(timeout=5.0)
-        try:
-            self.executor.shutdown(timeout_sec=5.0)
-            self.node.destroy_node()
-        finally:
-            rclpy.try_shutdown(context=self.context)
-
-    def __enter__(self) -> "Harness":
-        return self
-
-    def __exit__(self, *exc: Any) -> None:
-        self.close()
-
-    # graph ----------------------------------------------------------------------------------
-    def wait_for_node(self, name: str, timeout: float = 60.0, proc: ChildNode | None = None,
-                      services: Iterable[str] = ()) -> None:
-        """Until node ``name`` is in the graph with ``services`` (absolute names) offered."""
-        wanted = set(services)
-        deadline = time.monotonic() + timeout
-        while True:
-            if proc is not None and not proc.alive():
-                raise AssertionError(f"{name} exited ({proc.proc.returncode}) while starting:\n{proc.stderr()[-3000:]}")
-            names = self.node.get_node_names_and_namespaces()
-            if (name, "/") in names:
-                have = {n for n, _ in self.node.get_service_names_and_types_by_node(name, "/")}
-                if wanted <= have:
-                    return
-            if time.monotonic() > deadline:
-                raise AssertionError(f"{name} not up after {timeout:.0f} s\n{proc.stderr()[-3000:] if proc else ''}")
-            time.sleep(0.1)
-
-    def subscriptions_of(self, name: str) -> dict[str, str]:
-        return {t: types[0] for t, types in self.node.get_subscriber_names_and_types_by_node(name, "/")}
-
-    def publications_of(self, name: str) -> dict[str, str]:
-        return {t: types[0] for t, types in self.node.get_publisher_names_and_types_by_node(name, "/")}
-
-    def services_of(self, name: str) -> dict[str, str]:
-        return {t: types[0] for t, types in self.node.get_service_names_and_types_by_node(name, "/")}
-
-    def subscription_qos(self, topic: str, node_name: str) -> Any:
-        for info in self.node.get_subscriptions_info_by_topic(topic):
-            if info.node_name == node_name:
-                return info.qos_profile
-        return None
-
-    def publisher_for(self, topic: str, type_name: str, node_name: str, depth: int = 5000) -> Any:
-        """A publisher matching ``node_name``'s subscription QoS (reliability, durability), deep."""
-        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-
-        qos = self.subscription_qos(topic, node_name)
-        rel = ReliabilityPolicy.RELIABLE if qos is None or qos.reliability == ReliabilityPolicy.RELIABLE \
-            else ReliabilityPolicy.BEST_EFFORT
-        dur = DurabilityPolicy.TRANSIENT_LOCAL if qos is not None and \
-            qos.durability == DurabilityPolicy.TRANSIENT_LOCAL else DurabilityPolicy.VOLATILE
-        profile = QoSProfile(depth=depth, history=HistoryPolicy.KEEP_LAST, reliability=rel, durability=dur)
-        return self.node.create_publisher(message_class(type_name), topic, profile)
-
-    @staticmethod
-    def wait_matched(pub: Any, n: int = 1, timeout: float = 20.0) -> None:
-        deadline = time.monotonic() + timeout
-        while pub.get_subscription_count() < n:
-            if time.monotonic() > deadline:
-                raise AssertionError(f"no subscriber on {pub.topic_name} after {timeout:.0f} s")
-            time.sleep(0.05)
-
-    # services --------------------------------------------------------------------------------
-    def client(self, srv_type: type | str, name: str) -> Any:
-        cls = service_class(srv_type) if isinstance(srv_type, str) else srv_type
-        key = (name, cls.__name__)
-        if key not in self._clients:
-            self._clients[key] = self.node.create_client(cls, name)
-        return self._clients[key]
-
-    def call(self, srv_type: type | str, name: str, request: Any = None, timeout: float = 30.0) -> Any:
-        """The response of one call, or None on timeout."""
-        cli = self.client(srv_type, name)
-        if not cli.wait_for_service(timeout_sec=min(timeout, 20.0)):
-            return None
-        if request is None:
-            request = (service_class(srv_type) if isinstance(srv_type, str) else srv_type).Request()
-        future = cli.call_async(request)
-        done = threading.Event()
-        future.add_done_callback(lambda _f: done.set())
-        if not done.wait(timeout):
-            cli.remove_pending_request(future)
-            return None
-        return future.result()
-
-    # parameters -----------------------------------------------------------------------------
-    def list_parameters(self, node: str) -> list[str]:
-        from rcl_interfaces.srv import ListParameters
-
-        res = self.call(ListParameters, f"/{node}/list_parameters", ListParameters.Request())
-        assert res is not None, f"/{node}/list_parameters did not answer"
-        return list(res.result.names)
-
-    def describe_parameters(self, node: str, names: Sequence[str]) -> dict[str, Any]:
-        from rcl_interfaces.srv import DescribeParameters
-
-        res = self.call(DescribeParameters, f"/{node}/describe_parameters", DescribeParameters.Request(names=list(names)))
-        assert res is not None, f"/{node}/describe_parameters did not answer"
-        return {d.name: d for d in res.descriptors}
-
-    def get_parameters(self, node: str, names: Sequence[str]) -> dict[str, Any]:
-        """name -> Python value (from ParameterValue)."""
-        from rcl_interfaces.srv import GetParameters
-
-        res = self.call(GetParameters, f"/{node}/get_parameters", GetParameters.Request(names=list(names)))
-        assert res is not None, f"/{node}/get_parameters did not answer"
-        if len(res.values) == len(names):
-            return {n: parameter_value(v) for n, v in zip(names, res.values)}
-        out = {}  # rclpy leaves unset parameters out of the answer: one at a time then
-        for name in names:
-            one = self.call(GetParameters, f"/{node}/get_parameters", GetParameters.Request(names=[name]))
-            assert one is not None, f"/{node}/get_parameters did not answer"
-            out[name] = parameter_value(one.values[0]) if one.values else None
-        return out
-
-    def set_parameter(self, node: str, name: str, value: Any) -> Any:
-        """Set one parameter from a rcl_interfaces ParameterValue; the SetParametersResult (None: no answer)."""
-        from rcl_interfaces.msg import Parameter
-        from rcl_interfaces.srv import SetParameters
-
-        res = self.call(SetParameters, f"/{node}/set_parameters",
-                        SetParameters.Request(parameters=[Parameter(name=name, value=value)]), timeout=20.0)
-        return None if res is None else res.results[0]
-
-
-def parameter_value(v: Any) -> Any:
-    """The Python value of a rcl_interfaces/ParameterValue."""
-    return {1: lambda: v.bool_value, 2: lambda: v.integer_value, 3: lambda: v.double_value,
-            4: lambda: v.string_value, 5: lambda: bytes(v.byte_array_value), 6: lambda: list(v.bool_array_value),
-            7: lambda: list(v.integer_array_value), 8: lambda: list(v.double_array_value),
-            9: lambda: list(v.string_array_value)}.get(v.type, lambda: None)()
-
-
-def make_parameter_value(type_id: int, value: Any) -> Any:
-    from rcl_interfaces.msg import ParameterValue
-
-    attr = {1: "bool_value", 2: "integer_value", 3: "double_value", 4: "string_value", 5: "byte_array_value",
-            6: "bool_array_value", 7: "integer_array_value", 8: "double_array_value", 9: "string_array_value"}
-    pv = ParameterValue(type=type_id)
-    if type_id in attr:
-        setattr(pv, attr[type_id], [bytes([b]) for b in value] if type_id == 5 else value)
-    return pv
-
 
 def same_value(a: Any, b: Any) -> bool:
     """Equality with NaN == NaN (a parameter that stayed NaN stayed what it was)."""
@@ -729,88 +378,6 @@ def same_value(a: Any, b: Any) -> bool:
         return len(a) == len(b) and all(same_value(x, y) for x, y in zip(a, b))
     return a == b
 
-
-def tracebacks(text: str) -> list[str]:
-    """The Python tracebacks in a process's output."""
-    return [m.group(0) for m in re.finditer(r"Traceback \(most recent call last\):(?:\n.+)+", text)]
-
-
-class Collector:
-    """Subscribes to topics (any types) and keeps every message, thread-safe."""
-
-    def __init__(self, harness: Harness, topics: Mapping[str, str], qos_for: Callable[[str], Any] | None = None,
-                 keep: int = 100_000) -> None:
-        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-
-        self.messages: dict[str, list[tuple[float, Any]]] = {t: [] for t in topics}
-        self._lock = threading.Lock()
-        self._keep = keep
-        self.subs = []
-        for topic, type_name in topics.items():
-            qos = qos_for(topic) if qos_for else None
-            if qos is None:
-                qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
-                                 durability=DurabilityPolicy.TRANSIENT_LOCAL if topic in LATCHED_TOPICS
-                                 else DurabilityPolicy.VOLATILE)
-            self.subs.append(harness.node.create_subscription(message_class(type_name), topic,
-                                                              self._callback(topic), qos))
-        self.harness = harness
-
-    def _callback(self, topic: str) -> Callable[[Any], None]:
-        def on(msg: Any) -> None:
-            with self._lock:
-                box = self.messages[topic]
-                if len(box) < self._keep:
-                    box.append((time.monotonic(), msg))
-        return on
-
-    def count(self, topic: str) -> int:
-        with self._lock:
-            return len(self.messages[topic])
-
-    def since(self, topic: str, t: float = 0.0) -> list[Any]:
-        with self._lock:
-            return [m for w, m in self.messages[topic] if w >= t]
-
-    def non_finite(self) -> dict[str, list[str]]:
-        out: dict[str, list[str]] = {}
-        with self._lock:
-            snapshot = {t: list(v) for t, v in self.messages.items()}
-        for topic, items in snapshot.items():
-            bad = []
-            for _, msg in items:
-                bad += non_finite_leaves(msg)
-                if len(bad) > 20:
-                    break
-            if bad:
-                out[topic] = bad[:20]
-        return out
-
-    def close(self) -> None:
-        for sub in self.subs:
-            self.harness.node.destroy_subscription(sub)
-        self.subs = []
-
-
-# Topics the project publishes latched (transient local): subscribe to them the same way.
-LATCHED_TOPICS = {"/uncertainty/estimate", "/uncertainty_estimator/status", "/recorder/status",
-                  "/velocity_profile", "/planner/success_probability",
-                  "/planner/success_map", "/peg_in_hole/success_probability", "/peg_in_hole/plan"}
-
-
-def publish_burst(pub: Any, messages: Iterable[Any], chunk: int = 50, pause: float = 0.02) -> int:
-    """Publish ``messages`` in chunks of ``chunk`` with ``pause`` s between them, so that a node
-    taking them at a few thousand per second keeps up with the reader histories (depth >= 50).
-    (``wait_for_all_acked`` is no pacer: Fast DDS acknowledges at heartbeats, seconds apart.)
-    The number published."""
-    n = 0
-    for msg in messages:
-        pub.publish(msg)
-        n += 1
-        if n % chunk == 0:
-            time.sleep(pause)
-    time.sleep(pause)
-    return n
 
 
 # -- the project's nodes: valid messages, probes of rejected input, normal requests -----------------
@@ -1033,18 +600,30 @@ def estimator_streams(seed: int = 7, t0: float = 0.0) -> tuple:
     return ex.command_times + t0, ex.command_velocities, ex.pose_times + t0, ex.pose_positions
 
 
-def feed_estimator(h: Harness, streams: tuple, node: str = "uncertainty_estimator") -> None:
-    """Publish valid commands then poses (paced) to the estimator."""
+def estimator_counts(h: RosSession, node: str = "uncertainty_estimator", timeout: float = 10.0) -> dict[str, int]:
+    """The sample counts on the estimator's latched ~/status (zeros before it has published any)."""
+    from puma_uncertainty.ros.status import status_counts
+
+    return {"n_commands": 0, "n_poses": 0, "n_invalid": 0,
+            **status_counts(h.latest(f"/{node}/status", "diagnostic_msgs/msg/DiagnosticArray", timeout))}
+
+
+def feed_estimator(h: RosSession, streams: tuple, node: str = "uncertainty_estimator") -> None:
+    """Publish valid commands then poses (paced by the acknowledgements) to the estimator, and wait
+    until its ~/status counts them all."""
     from geometry_msgs.msg import PoseWithCovarianceStamped, TwistStamped
 
     from puma_uncertainty.ros.conversions import array_to_point, array_to_vector3, to_time
+    from puma_uncertainty.ros.status import status_counts
 
     ct, cv, pt, pp = streams
+    before = estimator_counts(h, node, timeout=1.0)
     cmd = h.publisher_for("/cmd_vel", "geometry_msgs/msg/TwistStamped", node)
     pose = h.publisher_for("/tool_pose", "geometry_msgs/msg/PoseWithCovarianceStamped", node)
+    status = Collector(h, {f"/{node}/status": "diagnostic_msgs/msg/DiagnosticArray"})
     try:
-        Harness.wait_matched(cmd)
-        Harness.wait_matched(pose)
+        RosSession.wait_matched(cmd)
+        RosSession.wait_matched(pose)
 
         def commands() -> Iterator[Any]:
             for t, v in zip(ct, cv):
@@ -1063,67 +642,56 @@ def feed_estimator(h: Harness, streams: tuple, node: str = "uncertainty_estimato
                 msg.pose.pose.orientation.w = 1.0
                 yield msg
 
-        publish_burst(cmd, commands(), chunk=50, pause=0.03)  # within SENSOR_STREAM's depth of 100
-        publish_burst(pose, poses(), chunk=50, pause=0.03)
-        time.sleep(0.5)  # let the callbacks take the last chunk
+        publish_paced(cmd, commands())
+        publish_paced(pose, poses())
+
+        def taken() -> bool:
+            seen = status.since(f"/{node}/status")
+            counts = status_counts(seen[-1]) if seen else {}
+            return (counts.get("n_commands", 0) >= before["n_commands"] + len(ct)
+                    and counts.get("n_poses", 0) + counts.get("n_invalid", 0)
+                    >= before["n_poses"] + before["n_invalid"] + len(pt))
+        wait_until(taken, 60.0, f"{node}'s ~/status counting the {len(ct)} commands and {len(pt)} poses fed")
     finally:
+        status.close()
         h.node.destroy_publisher(cmd)
         h.node.destroy_publisher(pose)
 
 
-def latest(h: Harness, topic: str, type_name: str, timeout: float = 10.0) -> Any:
-    """The latched message on ``topic`` (None if none within ``timeout``)."""
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-
-    got: list[Any] = []
-    qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-    sub = h.node.create_subscription(message_class(type_name), topic, got.append, qos)
-    try:
-        deadline = time.monotonic() + timeout
-        while not got and time.monotonic() < deadline:
-            time.sleep(0.05)
-        return got[-1] if got else None
-    finally:
-        h.node.destroy_subscription(sub)
-
-
-def sim_moves(h: Harness, timeout: float = 20.0) -> None:
-    """Assert that a valid cmd_vel (0.05 m/s along x) moves puma_sim's tool along x, with the
-    joint_states finite and within the limits."""
-    got: list[Any] = []
-    js: list[Any] = []
-    sub = h.node.create_subscription(message_class("geometry_msgs/msg/PoseStamped"), "/ground_truth/tool_pose",
-                                     got.append, 100)
-    sub_js = h.node.create_subscription(message_class("sensor_msgs/msg/JointState"), "/joint_states", js.append, 100)
+def sim_moves(h: RosSession, timeout: float = 30.0) -> None:
+    """Assert that a valid cmd_vel (0.05 m/s along x, held for puma_sim's cmd_vel_timeout, 0.5 s of
+    sim time by default) moves puma_sim's tool along x, with the joint_states finite and within the
+    limits."""
+    got = Collector(h, {"/ground_truth/tool_pose": "geometry_msgs/msg/PoseStamped",
+                        "/joint_states": "sensor_msgs/msg/JointState"})
     pub = h.node.create_publisher(message_class("geometry_msgs/msg/TwistStamped"), "/cmd_vel", 10)
     try:
-        deadline = time.monotonic() + timeout
-        while not got and time.monotonic() < deadline:
-            time.sleep(0.05)
-        assert got, "no ground_truth/tool_pose"
-        x0 = got[-1].pose.position
-        x1, moved = x0, 0.0
-        while time.monotonic() < deadline:
-            pub.publish(_twist(linear_x=0.05))
-            time.sleep(0.1)
-            x1 = got[-1].pose.position
-            moved = x1.x - x0.x
-            if moved > 0.01:
-                break
+        wait_until(lambda: got.count("/ground_truth/tool_pose"), timeout, "ground_truth/tool_pose")
+        RosSession.wait_matched(pub)
+        x0 = got.since("/ground_truth/tool_pose")[-1].pose.position
+
+        def moved() -> float:
+            return got.since("/ground_truth/tool_pose")[-1].pose.position.x - x0.x
+        pub.publish(_twist(linear_x=0.05))
+        try:
+            wait_until(lambda: moved() > 0.01, timeout, "the tool moving")
+        except AssertionError:
+            raise AssertionError(f"a valid cmd_vel of 0.05 m/s along x moved the tool by {moved()!r} m only") from None
         pub.publish(_twist())
-        assert moved > 0.01, f"a valid cmd_vel of 0.05 m/s along x moved the tool by {moved!r} m only"
-        assert abs(x1.y - x0.y) < 0.5 * moved and abs(x1.z - x0.z) < 0.5 * moved, "moved in the wrong direction"
+        x1 = got.since("/ground_truth/tool_pose")[-1].pose.position
+        assert abs(x1.y - x0.y) < 0.5 * moved() and abs(x1.z - x0.z) < 0.5 * moved(), "moved in the wrong direction"
+        js = got.since("/joint_states")
         assert js, "no joint_states"
         problems = joints_within_limits(js)
         assert not problems, f"joint_states outside the limits or not finite: {problems}"
     finally:
-        h.node.destroy_subscription(sub)
-        h.node.destroy_subscription(sub_js)
+        got.close()
         h.node.destroy_publisher(pub)
 
 
-def normal_request(h: Harness, node: str, collector: Collector | None = None, bag: Path | None = None) -> None:
-    """Assert that ``node`` answers its normal request correctly (issue 9's list)."""
+def normal_request(h: RosSession, node: str) -> None:
+    """Assert that ``node`` answers its normal request correctly (issue 9's list); the recorder's:
+    a new topic recorded (its ~/status counts what is in the bag)."""
     from std_srvs.srv import Trigger
 
     if node == "puma_sim":
@@ -1138,7 +706,7 @@ def normal_request(h: Harness, node: str, collector: Collector | None = None, ba
         feed_estimator(h, estimator_streams())
         res = h.call(Trigger, "/uncertainty_estimator/fit", timeout=60.0)
         assert res is not None and res.success, f"~/fit on valid data: {res}"
-        msg = latest(h, "/uncertainty/estimate", "diagnostic_msgs/msg/DiagnosticArray")
+        msg = h.latest("/uncertainty/estimate", "diagnostic_msgs/msg/DiagnosticArray")
         assert msg is not None, "no uncertainty/estimate after a successful fit"
         bad = non_finite_leaves(msg)
         assert not bad, f"NaN in uncertainty/estimate: {bad[:10]}"
@@ -1152,20 +720,46 @@ def normal_request(h: Harness, node: str, collector: Collector | None = None, ba
         assert res is not None and len(res.plan.poses) > 0, "plan_peg_in_hole: no plan for a valid request"
         assert not [p for p in res.plan.poses if non_finite_leaves(p)], "non-finite peg-in-hole plan"
     elif node == "recorder":
-        assert bag is not None
-        string = message_class("std_msgs/msg/String")
-        pub = h.node.create_publisher(string, "/robustness/heartbeat", 10)
+        recorded_heartbeats(h)
+
+
+_HEARTBEATS = itertools.count()
+
+
+def recorded_heartbeats(h: RosSession, n: int = 20) -> None:
+    """Assert that the recorder (all-topics mode) takes up a new topic (one of its own per call) and
+    records ``n`` messages of it: its ~/status counts what is in the bag."""
+    from puma_uncertainty.ros.status import status_counts
+
+    topic = f"/robustness/heartbeat_{next(_HEARTBEATS)}"
+    string = message_class("std_msgs/msg/String")
+    pub = h.node.create_publisher(string, topic, 10)
+    status = Collector(h, {"/recorder/status": "diagnostic_msgs/msg/DiagnosticArray"})
+    try:
+        def recorded() -> int:
+            seen = status.since("/recorder/status")
+            return status_counts(seen[-1]).get(topic, 0) if seen else 0
+        wait_until(lambda: pub.get_subscription_count(), 30.0, f"the recorder subscribing to {topic}")
+        for i in range(n):
+            pub.publish(string(data=f"beat {i}"))
         try:
-            size0 = bag_size(bag)
-            deadline = time.monotonic() + 30.0
-            while bag_size(bag) <= size0:
-                assert time.monotonic() < deadline, f"the bag {bag} stopped growing"
-                for _ in range(20):  # MCAP writes whole chunks (~1 MB): give it one
-                    pub.publish(string(data="x" * 65536))
-                time.sleep(0.2)
-        finally:
-            h.node.destroy_publisher(pub)
+            wait_until(lambda: recorded() >= n, 30.0, f"{n} {topic} in the recorder's ~/status")
+        except AssertionError:
+            raise AssertionError(f"the recorder recorded {recorded()} of {n} messages on {topic}") from None
+    finally:
+        status.close()
+        h.node.destroy_publisher(pub)
 
 
-def bag_size(path: Path) -> int:
-    return sum(f.stat().st_size for f in Path(path).rglob("*") if f.is_file()) if Path(path).exists() else 0
+def non_finite_published(collector: Collector) -> dict[str, list[str]]:
+    """topic -> the non-finite fields of what ``collector`` received there (the first 20)."""
+    out: dict[str, list[str]] = {}
+    for topic in collector.messages:
+        bad: list[str] = []
+        for msg in collector.since(topic):
+            bad += non_finite_leaves(msg)
+            if len(bad) > 20:
+                break
+        if bad:
+            out[topic] = bad[:20]
+    return out

@@ -12,20 +12,11 @@ maximum-likelihood 99.7 % intervals (3 sigma), the project's band for a test tha
 """
 from __future__ import annotations
 
-import os
-import signal
-import subprocess
-import sys
 import threading
-import time
 
+import numpy as np
 import pytest
-import rclpy
 from geometry_msgs.msg import PoseWithCovarianceStamped, TwistStamped
-from rclpy.executors import SingleThreadedExecutor
-from std_srvs.srv import SetBool
-
-from test_sim_ros_harness import harness  # noqa: F401  (fixture)
 
 from puma_uncertainty.estimation.estimator import EstimatorConfig, UncertaintyEstimator
 from puma_uncertainty.protocols.control import (ControlUncertaintyProtocol, arm_places,
@@ -33,7 +24,7 @@ from puma_uncertainty.protocols.control import (ControlUncertaintyProtocol, arm_
 from puma_uncertainty.robot.arms import resolve_arm
 from puma_uncertainty.ros.conversions import to_seconds
 from puma_uncertainty.ros.qos import COMMANDS, SENSOR_STREAM
-from puma_uncertainty.ros.spinning import spin_in_thread
+from ros_helpers import RosSession, idle, last_stamp, set_sim_paused, wait_until
 
 pytestmark = pytest.mark.ros  # starts ROS 2 nodes
 
@@ -44,9 +35,9 @@ LEVEL = 0.997   # 3 sigma
 
 
 @pytest.mark.parametrize("robot", ["ur5", "panda"])
-def test_puma_sim_runs_the_arm_and_publishes_its_joints(harness, robot):  # noqa: F811
+def test_puma_sim_runs_the_arm_and_publishes_its_joints(sim_harness, robot):
     spec = resolve_arm(robot)
-    h = harness(topics=("joint_states", "ground_truth/joint_states", "wrist_wrench"), robot=robot,
+    h = sim_harness(topics=("joint_states", "ground_truth/joint_states", "wrist_wrench"), robot=robot,
                 real_time_factor=5.0)
     h.wait_for(lambda: len(h.received("joint_states")) >= 3 and len(h.received("wrist_wrench")) >= 3, 20.0)
     for topic in ("joint_states", "ground_truth/joint_states"):
@@ -62,62 +53,37 @@ def test_puma_sim_runs_the_arm_and_publishes_its_joints(harness, robot):  # noqa
         "table", "block", "hole"]
 
 
-def _start_sim(*params: str, capture: bool = True) -> subprocess.Popen:
-    args = [x for p in params for x in ("-p", p)]
-    out = subprocess.PIPE if capture else subprocess.DEVNULL
-    return subprocess.Popen([sys.executable, "-m", "puma_uncertainty.nodes.puma_sim", "--ros-args"] + args,
-                            stdout=out, stderr=out, text=True, start_new_session=True)
-
-
-def _stop(proc: subprocess.Popen) -> None:
-    if proc.poll() is None:
-        os.killpg(proc.pid, signal.SIGINT)
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
-
-
-def test_bad_arms_stop_puma_sim_at_start_up_with_the_reason():
+def test_bad_arms_stop_puma_sim_at_start_up_with_the_reason(node_processes):
     puma_urdf = str(resolve_arm("puma560").urdf)
-    cases = {  # parameters: what stderr must say
-        ("robot:=kuka",): "unknown robot 'kuka'",
-        ("robot:=/no/such/arm.urdf",): "no/such/arm.urdf",
-        (f"robot:={puma_urdf}", "flange_link:=wrist_plate"): "flange_link 'wrist_plate' not found",
-        ("robot:=ur5", "tool_link:=gripper_tip"): "tool_link 'gripper_tip' not found",
-        ("robot:=panda", "sensor_joint:=wrist_ft"): "sensor_joint 'wrist_ft' not found",
-        ("robot:=panda", "table_position:=[0.0, 0.0]"): "fixture 'table' intersects link",
+    cases = {  # parameters: what the log must say
+        (("robot", "kuka"),): "unknown robot 'kuka'",
+        (("robot", "/no/such/arm.urdf"),): "no/such/arm.urdf",
+        (("robot", puma_urdf), ("flange_link", "wrist_plate")): "flange_link 'wrist_plate' not found",
+        (("robot", "ur5"), ("tool_link", "gripper_tip")): "tool_link 'gripper_tip' not found",
+        (("robot", "panda"), ("sensor_joint", "wrist_ft")): "sensor_joint 'wrist_ft' not found",
+        (("robot", "panda"), ("table_position", (0.0, 0.0))): "fixture 'table' intersects link",
     }
-    procs = {params: _start_sim(*params) for params in cases}   # all at once: each start-up takes seconds
-    try:
-        for params, expected in cases.items():
-            proc = procs[params]
-            try:
-                _, err = proc.communicate(timeout=90)
-            except subprocess.TimeoutExpired:
-                pytest.fail(f"puma_sim {params} still running: it must refuse to start")
-            assert proc.returncode == 1, (params, proc.returncode, err)
-            assert expected in err, (params, err)
-            assert "Traceback" not in err, err
-    finally:
-        for proc in procs.values():
-            _stop(proc)
+    procs = {params: node_processes.start("puma_sim", dict(params)) for params in cases}  # at once: seconds each
+    for params, expected in cases.items():
+        proc = procs[params]
+        code = proc.wait(timeout=90)
+        assert code is not None, f"puma_sim {params} still running: it must refuse to start"
+        log = proc.log_text()
+        assert code == 1, (params, code, log)
+        assert expected in log, (params, log)
+        assert "Traceback" not in log, log
 
 
 class Streams:
-    """A node recording cmd_vel and tool_pose (the estimator's inputs), spun on its own thread."""
+    """cmd_vel and tool_pose (the estimator's inputs) as a node of ``session`` receives them."""
 
-    def __init__(self, context: rclpy.Context) -> None:
-        self.node = rclpy.create_node("arm_experiment", context=context)
+    def __init__(self, session: RosSession) -> None:
         self.lock = threading.Lock()
         self.commands: list[tuple[float, list[float]]] = []
         self.poses: list[tuple[float, list[float]]] = []
+        self.node = session.create_node("arm_experiment")
         self.node.create_subscription(TwistStamped, "cmd_vel", self._on_cmd, COMMANDS)
         self.node.create_subscription(PoseWithCovarianceStamped, "tool_pose", self._on_pose, SENSOR_STREAM)
-        self.executor = SingleThreadedExecutor(context=context)
-        self.executor.add_node(self.node)
-        self.thread = spin_in_thread(self.executor)
 
     def _on_cmd(self, msg: TwistStamped) -> None:
         v = msg.twist.linear
@@ -129,30 +95,13 @@ class Streams:
         with self.lock:
             self.poses.append((to_seconds(msg.header.stamp), [p.x, p.y, p.z]))
 
-    def close(self) -> None:
-        self.executor.shutdown(timeout_sec=5.0)
-        self.thread.join(timeout=10.0)
-        self.node.destroy_node()
-
-
-def _wait(predicate, timeout: float, what: str) -> None:
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        assert time.monotonic() < deadline, f"timed out waiting for {what}"
-        time.sleep(0.01)
-
-
-def _set_paused(node, paused: bool) -> None:
-    client = node.create_client(SetBool, "/puma_sim/set_paused")
-    assert client.wait_for_service(timeout_sec=30.0)
-    future = client.call_async(SetBool.Request(data=paused))
-    _wait(future.done, 30.0, "set_paused")
-    assert future.result().success, future.result().message
-    node.destroy_client(client)
+    def last_pose_time(self) -> float:
+        with self.lock:
+            return max((t for t, _ in self.poses), default=-np.inf)
 
 
 @pytest.mark.parametrize("robot", ["ur5", pytest.param("panda", marks=pytest.mark.slow)])  # one arm in CI
-def test_short_control_uncertainty_experiment_recovers_the_sigmas(robot):
+def test_short_control_uncertainty_experiment_recovers_the_sigmas(robot, node_processes):
     from puma_uncertainty.clients.control import ControlUncertaintyClient
 
     spec = resolve_arm(robot)
@@ -161,36 +110,25 @@ def test_short_control_uncertainty_experiment_recovers_the_sigmas(robot):
                                                   places=middle)
     lines = protocol.lines()
     assert len(lines) == 64 and lines[0].q_start.shape == (spec.n_joints,)
-    sim = _start_sim(f"robot:={robot}", f"seed:={SEEDS[robot]}", f"sigma_c:={SIGMA_C}", f"sigma_m:={SIGMA_M}",
-                     "real_time_factor:=10.0", "publish_rate:=50.0", "start_paused:=true",
-                     f"cmd_vel_timeout:={CMD_VEL_TIMEOUT}",
-                     # the line's speed reached within one control period, as in the suite's control step:
-                     # at the default 5 m/s^2 the arm travels v^2/2a less than commanded (0.2 m/s: 4 mm),
-                     # which biases sigma_c low and sigma_m high (docs/ARCHITECTURE.md)
-                     "max_tool_acceleration:=50.0", capture=False)
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    streams = Streams(context)
-    client_node = rclpy.create_node("arm_experiment_client", context=context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(client_node)
-    spinner = spin_in_thread(executor)
-    try:
-        client = ControlUncertaintyClient(client_node, spin=time.sleep)
-        _wait(lambda: client.cmd_vel.get_subscription_count() >= 2, 60.0, "puma_sim's cmd_vel subscription")
-        _wait(lambda: streams.node.count_publishers("tool_pose") >= 1, 60.0, "puma_sim's tool_pose")
-        _set_paused(client_node, False)
+    sim = node_processes.start("puma_sim", {
+        "robot": robot, "seed": SEEDS[robot], "sigma_c": SIGMA_C, "sigma_m": SIGMA_M, "real_time_factor": 10.0,
+        "publish_rate": 50.0, "start_paused": True, "cmd_vel_timeout": CMD_VEL_TIMEOUT,
+        # the line's speed reached within one control period, as in the suite's control step:
+        # at the default 5 m/s^2 the arm travels v^2/2a less than commanded (0.2 m/s: 4 mm),
+        # which biases sigma_c low and sigma_m high (docs/ARCHITECTURE.md)
+        "max_tool_acceleration": 50.0})
+    with RosSession("arm_experiment_client") as session:
+        streams = Streams(session)
+        client = ControlUncertaintyClient(session.node, spin=idle)
+        wait_until(lambda: client.cmd_vel.get_subscription_count() >= 2, 60.0, "puma_sim's cmd_vel subscription",
+                   [sim])
+        wait_until(lambda: streams.node.count_publishers("tool_pose") >= 1, 60.0, "puma_sim's tool_pose")
+        set_sim_paused(session, False)
         commanded = client.run(protocol, lines=lines)
-        _set_paused(client_node, True)
-        time.sleep(0.5)   # the messages in flight arrive
+        # the poses in flight: up to the last one puma_sim published (50 Hz grid) before it paused
+        last = last_stamp(set_sim_paused(session, True), 50.0)
+        wait_until(lambda: streams.last_pose_time() >= last, 60.0, f"the poses up to t = {last:.3f} s")
         assert len(commanded) == len(lines)
-    finally:
-        _stop(sim)
-        executor.shutdown(timeout_sec=5.0)
-        spinner.join(timeout=10.0)
-        client_node.destroy_node()
-        streams.close()
-        rclpy.shutdown(context=context)
     est = UncertaintyEstimator(EstimatorConfig(command_timeout=CMD_VEL_TIMEOUT, interval_level=LEVEL))
     with streams.lock:
         for t, v in streams.commands:

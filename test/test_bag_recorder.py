@@ -2,22 +2,13 @@
 from __future__ import annotations
 
 import json
-import os
 import signal
-import subprocess
-import sys
-import threading
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from mcap.reader import make_reader
-from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
@@ -26,33 +17,17 @@ from puma_uncertainty.bag.reader import read_messages, topics
 from puma_uncertainty.nodes.recorder import TopicRecorder, subscription_qos
 from puma_uncertainty.bag.writer import BagWriter
 from puma_uncertainty.ros.qos import LATCHED, SENSOR_STREAM
-from puma_uncertainty.ros.spinning import spin_in_thread
+from ros_helpers import RosSession, wait_until
 
 pytestmark = pytest.mark.ros  # starts ROS 2 nodes
 
 WAIT = 30.0  # generous upper bound for discovery on a loaded machine, not a timing assertion
 
 
-def _wait_for(condition, what: str, timeout: float = WAIT) -> None:
-    deadline = time.monotonic() + timeout
-    while not condition():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"gave up waiting for {what}")
-        time.sleep(0.02)
-
-
 @pytest.fixture
-def ros() -> Iterator[tuple[Context, SingleThreadedExecutor]]:
-    context = Context()
-    rclpy.init(context=context)
-    executor = SingleThreadedExecutor(context=context)
-    thread = spin_in_thread(executor)
-    try:
-        yield context, executor
-    finally:
-        executor.shutdown()
-        rclpy.try_shutdown(context=context)
-        thread.join(timeout=10)
+def ros() -> Iterator[RosSession]:
+    with RosSession("bag_recorder_test", threads=1) as session:
+        yield session
 
 
 def _mcap_counts(path: Path) -> dict[str, int]:
@@ -68,11 +43,8 @@ def _mcap_counts(path: Path) -> dict[str, int]:
 
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
 def test_in_process_recording_is_complete(tmp_path: Path, ros, storage: str) -> None:
-    context, executor = ros
-    pub_node = Node("test_publisher", context=context)
-    rec_node = Node("test_recorder", context=context)
-    executor.add_node(pub_node)
-    executor.add_node(rec_node)
+    pub_node = ros.create_node("test_publisher")
+    rec_node = ros.create_node("test_recorder")
     latched = pub_node.create_publisher(String, "/latched", LATCHED)
     stream = pub_node.create_publisher(JointState, "/joint_states", SENSOR_STREAM)
     # published before the recorder exists: only transient-local durability brings it in
@@ -80,18 +52,18 @@ def test_in_process_recording_is_complete(tmp_path: Path, ros, storage: str) -> 
     bag = tmp_path / "bag"
     writer = BagWriter(bag, storage)
     recorder = TopicRecorder(rec_node, writer, ["/latched", "joint_states", "/later"], discovery_period=0.1)
-    _wait_for(lambda: set(recorder.subscribed) >= {"/latched", "/joint_states"}, "subscriptions")
-    _wait_for(lambda: stream.get_subscription_count() > 0, "matching")
-    _wait_for(lambda: recorder.received.get("/latched") == 1, "the latched message")
+    wait_until(lambda: set(recorder.subscribed) >= {"/latched", "/joint_states"}, WAIT, "subscriptions")
+    wait_until(lambda: stream.get_subscription_count() > 0, WAIT, "matching")
+    wait_until(lambda: recorder.received.get("/latched") == 1, WAIT, "the latched message")
     later = pub_node.create_publisher(String, "/later", SENSOR_STREAM)
-    _wait_for(lambda: "/later" in recorder.subscribed and later.get_subscription_count() > 0, "late topic")
+    wait_until(lambda: "/later" in recorder.subscribed and later.get_subscription_count() > 0, WAIT, "late topic")
     for i in range(200):
         # every third one with empty arrays (the case rosbags' decoder rejects)
         stream.publish(JointState(name=["j"] * (i % 3 > 0), position=[float(i)] * (i % 3 > 0)))
         if i % 10 == 0:
             later.publish(String(data=f"later {i}"))
-    _wait_for(lambda: recorder.received.get("/joint_states") == 200
-              and recorder.received.get("/later") == 20, "all messages")
+    wait_until(lambda: recorder.received.get("/joint_states") == 200
+               and recorder.received.get("/later") == 20, WAIT, "all messages")
     counts = recorder.stop()
     assert counts == {"/latched": 1, "/joint_states": 200, "/later": 20}
     assert (bag / "metadata.yaml").is_file()
@@ -105,31 +77,24 @@ def test_in_process_recording_is_complete(tmp_path: Path, ros, storage: str) -> 
     assert [m.data for topic, _, _, m in records if topic == "/latched"] == ["estimate"]
     if storage == "mcap":
         assert _mcap_counts(bag / "bag.mcap") == counts
-    pub_node.destroy_node()
-    rec_node.destroy_node()
 
 
 def test_all_topics_mode_records_what_it_discovers(tmp_path: Path, ros) -> None:
-    context, executor = ros
-    pub_node = Node("test_all_publisher", context=context)
-    rec_node = Node("test_all_recorder", context=context)
-    executor.add_node(pub_node)
-    executor.add_node(rec_node)
+    pub_node = ros.create_node("test_all_publisher")
+    rec_node = ros.create_node("test_all_recorder")
     pub = pub_node.create_publisher(String, "/chatter", SENSOR_STREAM)
     hidden = pub_node.create_publisher(String, "/_hidden/chatter", SENSOR_STREAM)
     writer = BagWriter(tmp_path / "bag")
     recorder = TopicRecorder(rec_node, writer, discovery_period=0.1, exclude=["/rosout"])
-    _wait_for(lambda: "/chatter" in recorder.subscribed and pub.get_subscription_count() > 0, "discovery")
+    wait_until(lambda: "/chatter" in recorder.subscribed and pub.get_subscription_count() > 0, WAIT, "discovery")
     for i in range(30):
         pub.publish(String(data=str(i)))
         hidden.publish(String(data="no"))
-    _wait_for(lambda: recorder.received.get("/chatter") == 30, "messages")
+    wait_until(lambda: recorder.received.get("/chatter") == 30, WAIT, "messages")
     counts = recorder.stop()
     assert "/_hidden/chatter" not in counts and "/rosout" not in counts
     assert {t: c for t, (_, c) in topics(tmp_path / "bag").items()} == counts
     assert _mcap_counts(tmp_path / "bag" / "bag.mcap") == {t: c for t, c in counts.items() if c}
-    pub_node.destroy_node()
-    rec_node.destroy_node()
 
 
 def test_subscription_qos_follows_the_publishers() -> None:
@@ -140,57 +105,39 @@ def test_subscription_qos_follows_the_publishers() -> None:
     assert best_effort.reliability != SENSOR_STREAM.reliability
 
 
-def _start_recorder(bag: Path, storage: str) -> subprocess.Popen:
-    return subprocess.Popen(
-        [sys.executable, "-m", "puma_uncertainty.nodes.recorder", "--ros-args",
-         "-p", f"output:={bag}", "-p", f"storage:={storage}", "-p", "topics:=[/counter]",
-         "-p", "discovery_period:=0.1"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True, env=os.environ.copy())
+def _start_recorder(procs, bag: Path, storage: str):
+    return procs.start("recorder", {"output": str(bag), "storage": storage, "topics": ["/counter"],
+                                    "discovery_period": 0.1})
 
 
 @pytest.mark.parametrize(("storage", "signum"), [("mcap", signal.SIGINT), ("sqlite3", signal.SIGTERM)])
-def test_recorder_process_stopped_by_signal_keeps_everything(tmp_path: Path, ros, storage: str,
+def test_recorder_process_stopped_by_signal_keeps_everything(tmp_path: Path, ros, node_processes, storage: str,
                                                               signum: int) -> None:
-    context, executor = ros
-    node = Node("test_counter", context=context)
-    executor.add_node(node)
+    node = ros.create_node("test_counter")
     pub = node.create_publisher(String, "/counter", SENSOR_STREAM)
     bag = tmp_path / "bag"
-    proc = _start_recorder(bag, storage)
-    stop = threading.Event()
+    proc = _start_recorder(node_processes, bag, storage)
     published = []
 
-    def publish() -> None:
-        i = 0
-        while not stop.is_set():
-            pub.publish(String(data=str(i)))
-            published.append(i)
-            i += 1
-            time.sleep(0.002)
+    def publish() -> None:  # a stream at 500 Hz of the node's clock
+        pub.publish(String(data=str(len(published))))
+        published.append(len(published))
 
-    worker = threading.Thread(target=publish)
     status: list[dict[str, str]] = []
     node.create_subscription(DiagnosticArray, "/recorder/status",
                              lambda m: status.append({kv.key: kv.value for kv in m.status[0].values}), LATCHED)
+    wait_until(lambda: pub.get_subscription_count() > 0, WAIT, "the recorder's subscription")
+    timer = node.create_timer(0.002, publish)
     try:
-        _wait_for(lambda: pub.get_subscription_count() > 0, "the recorder's subscription")
-        worker.start()
-        _wait_for(lambda: len(published) > 300, "publishing")
+        wait_until(lambda: len(published) > 300, WAIT, "publishing")
         # ~/status reports what is in the bag so far: the count of /counter grows
-        _wait_for(lambda: int(status[-1].get("/counter", 0) if status else 0) > 0, "the recorder's status")
+        wait_until(lambda: int(status[-1].get("/counter", 0) if status else 0) > 0, WAIT, "the recorder's status")
         reported = int(status[-1]["/counter"])
-        os.killpg(proc.pid, signum)  # in the middle of the stream
-        out, err = proc.communicate(timeout=WAIT)
+        code = proc.stop(signum)  # in the middle of the stream
     finally:
-        stop.set()
-        if worker.is_alive():
-            worker.join()
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
-        node.destroy_node()
-    assert proc.returncode == 0, err.decode()
-    line = next(x for x in out.decode().splitlines() if x.startswith("recorded: "))
+        timer.cancel()
+    assert code == 0, proc.log_text()[-3000:]
+    line = next(x for x in proc.log_text().splitlines() if x.startswith("recorded: "))
     counts = json.loads(line[len("recorded: "):])["counts"]
     assert counts["/counter"] >= reported > 0
     assert {t: c for t, (_, c) in topics(bag).items()} == counts
@@ -206,14 +153,8 @@ def test_recorder_process_stopped_by_signal_keeps_everything(tmp_path: Path, ros
             assert deserialize_message(message.data, String).data == str(values[0])
 
 
-def test_recorder_node_refuses_an_existing_output(tmp_path: Path) -> None:
+def test_recorder_node_refuses_an_existing_output(tmp_path: Path, node_processes) -> None:
     (tmp_path / "bag").mkdir()
-    proc = _start_recorder(tmp_path / "bag", "mcap")
-    try:
-        _, err = proc.communicate(timeout=WAIT)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
-    assert proc.returncode == 1
-    assert "exists already" in err.decode()
+    proc = _start_recorder(node_processes, tmp_path / "bag", "mcap")
+    assert proc.wait(timeout=WAIT) == 1
+    assert "exists already" in proc.log_text()

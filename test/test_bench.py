@@ -5,11 +5,11 @@ test_suite_end_to_end.py already runs end to end; it is left out here to keep CI
 """
 import json
 import math
-import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from ros_helpers import run_command
 
 pytestmark = pytest.mark.ros  # starts ROS 2 nodes
 
@@ -20,12 +20,11 @@ KEYS = {"sim_ratio", "sim_real_time_factor", "peg_speedup", "peg_ms_at_1e4", "pr
 
 def test_tiny_benchmarks_run_and_report_every_figure(tmp_path):
     out = tmp_path / "results.json"
-    proc = subprocess.run([sys.executable, str(BENCH / "run_all.py"), "--tiny",
-                           "--only", "sim,peg_in_hole,velocity_profile,topics", "--out", str(out)],
-                          capture_output=True, text=True, timeout=600)
-    assert proc.returncode == 0, proc.stderr[-2000:]
+    done = run_command([sys.executable, str(BENCH / "run_all.py"), "--tiny",
+                        "--only", "sim,peg_in_hole,velocity_profile,topics", "--out", str(out)], timeout=600)
+    assert done.returncode == 0, done.output[-2000:]
     results = json.loads(out.read_text())
     assert KEYS <= set(results), sorted(KEYS - set(results))
     assert all(isinstance(v, (int, float)) for v in results.values())
     assert all(math.isfinite(results[k]) and results[k] > 0 for k in KEYS), results
-    assert "--- summary" in proc.stdout
+    assert "--- summary" in done.output

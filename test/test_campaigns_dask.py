@@ -9,13 +9,13 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import psutil
 import pytest
 import yaml
+from ros_helpers import wait_until
 
 from puma_uncertainty import cli
 from puma_uncertainty.campaigns.runner import connect, run_campaign
@@ -99,11 +99,9 @@ class Cluster:
         file = tmp_path / "scheduler.json"
         self.scheduler = self._start("scheduler", "scheduler", "--host", "127.0.0.1", "--port", "0",
                                      *LOOPBACK_HTTP, "--scheduler-file", str(file))
-        deadline = time.monotonic() + START_TIMEOUT
-        while not (file.exists() and file.stat().st_size > 0):
-            assert self.scheduler.poll() is None, (tmp_path / "scheduler.log").read_text()
-            assert time.monotonic() < deadline, "the scheduler did not write its file"
-            time.sleep(0.1)
+        wait_until(lambda: self.scheduler.poll() is not None or (file.exists() and file.stat().st_size > 0),
+                   START_TIMEOUT, "the scheduler's file")
+        assert self.scheduler.poll() is None, (tmp_path / "scheduler.log").read_text()
         self.address = json.loads(file.read_text())["address"]
         self.workers = [self._start(f"worker{i}", "worker", self.address, "--host", "127.0.0.1", "--nthreads", "1",
                                     "--no-nanny", *LOOPBACK_HTTP, "--name", f"w{i}") for i in range(workers)]

@@ -13,8 +13,6 @@ from rclpy.serialization import serialize_message
 from std_msgs.msg import String
 
 from puma_uncertainty import cli
-from puma_uncertainty.bag.writer import BagWriter
-from puma_uncertainty.ros.spinning import spin_in_thread
 
 SUBCOMMANDS = [["run"], ["experiment"], ["estimate"], ["record"], ["report"]]
 
@@ -120,11 +118,9 @@ def test_failed_run_is_left_marked_incomplete(capsys, tmp_path: Path) -> None:
 
 
 def _bag(path: Path) -> Path:
-    writer = BagWriter(path)
-    writer.add_topic("/chatter", "std_msgs/msg/String")
-    writer.write("/chatter", serialize_message(String(data="x")), 1)
-    writer.close()
-    return path
+    from ros_helpers import write_bag
+
+    return write_bag(path, [("/chatter", "std_msgs/msg/String", 1, serialize_message(String(data="x")))])
 
 
 def test_estimate_input_errors(capsys, tmp_path: Path) -> None:
@@ -176,31 +172,15 @@ def test_console_script_and_module_entry_points(tmp_path: Path) -> None:
 def test_estimate_from_a_synthetic_bag(capsys, tmp_path: Path) -> None:
     """The protocol's core-level streams written as a bag: the CLI's estimate covers the injected values."""
     import numpy as np
-    from geometry_msgs.msg import PoseWithCovarianceStamped, TwistStamped
+    from ros_helpers import stream_records, write_bag
 
     from puma_uncertainty.protocols.control import ControlUncertaintyProtocol, simulate
-    from puma_uncertainty.ros.conversions import to_time
 
     protocol = ControlUncertaintyProtocol(n_directions=8, n_runs=4, places=(("middle", (0.6, -0.15, 0.5)),))
     sigma_c, sigma_m = 5e-4, 0.01
     run = simulate(protocol, sigma_c, sigma_m, np.random.default_rng(11))
-    writer = BagWriter(tmp_path / "bag", "sqlite3")
-    writer.add_topic("/cmd_vel", "geometry_msgs/msg/TwistStamped")
-    writer.add_topic("/tool_pose", "geometry_msgs/msg/PoseWithCovarianceStamped")
-    records = []
-    for t, v in zip(run.command_times, run.command_velocities):
-        msg = TwistStamped()
-        msg.header.stamp = to_time(float(t))
-        msg.twist.linear.x, msg.twist.linear.y, msg.twist.linear.z = (float(x) for x in v)
-        records.append((float(t), "/cmd_vel", serialize_message(msg)))
-    for t, p in zip(run.pose_times, run.pose_positions):
-        msg = PoseWithCovarianceStamped()
-        msg.header.stamp = to_time(float(t))
-        msg.pose.pose.position.x, msg.pose.pose.position.y, msg.pose.pose.position.z = (float(x) for x in p)
-        records.append((float(t), "/tool_pose", serialize_message(msg)))
-    for t, topic, data in sorted(records, key=lambda r: r[0]):
-        writer.write(topic, data, int(round(t * 1e9)))
-    writer.close()
+    write_bag(tmp_path / "bag", stream_records((run.command_times, run.command_velocities, run.pose_times,
+                                                run.pose_positions)), "sqlite3")
     code, out, err = _run(capsys, "estimate", "--bag", str(tmp_path / "bag"), "--json")
     assert code == 0, err
     estimate = json.loads(out)
@@ -232,44 +212,29 @@ def test_estimate_from_a_synthetic_bag(capsys, tmp_path: Path) -> None:
 @pytest.mark.ros  # starts ROS 2 nodes
 def test_record_subcommand_records_until_sigint(tmp_path: Path) -> None:
     import signal
-    import threading
-    import time
 
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
+    from ros_helpers import Collector, RosSession, process_group, signal_group, wait_until
 
     from puma_uncertainty.bag.reader import read_messages
+    from puma_uncertainty.ros.status import status_counts
 
-    context = Context()
-    rclpy.init(context=context)
-    node = rclpy.create_node("cli_record_test", context=context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    spinner = spin_in_thread(executor)
-    pub = node.create_publisher(String, "/chatter", 10)
     bag = tmp_path / "bag"
-    proc = subprocess.Popen([sys.executable, "-m", "puma_uncertainty.cli", "record", "--out", str(bag),
-                             "--storage", "sqlite3", "--discovery-period", "0.1", "/chatter"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
-    try:
-        deadline = time.monotonic() + 30
-        while pub.get_subscription_count() == 0:
-            assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read() if proc.stderr else ""
-            time.sleep(0.05)
+    with RosSession("cli_record_test") as session, process_group(
+            [sys.executable, "-m", "puma_uncertainty.cli", "record", "--out", str(bag), "--storage", "sqlite3",
+             "--discovery-period", "0.1", "/chatter"]) as proc:
+        pub = session.node.create_publisher(String, "/chatter", 10)
+        status = Collector(session, {"/recorder/status": "diagnostic_msgs/msg/DiagnosticArray"})
+
+        def recorded() -> int:
+            seen = status.since("/recorder/status")
+            return status_counts(seen[-1]).get("/chatter", 0) if seen else 0
+        wait_until(lambda: proc.poll() is None and pub.get_subscription_count(), 30.0, "the recorder's subscription")
         for i in range(10):
             pub.publish(String(data=str(i)))
-        assert pub.wait_for_all_acked()
-        time.sleep(0.5)
-        os.killpg(proc.pid, signal.SIGINT)
+        wait_until(lambda: recorded() == 10 or proc.poll() is not None, 30.0, "10 messages recorded")
+        signal_group(proc, signal.SIGINT)
         out, err = proc.communicate(timeout=30)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
-        executor.shutdown()
-        rclpy.try_shutdown(context=context)
-        spinner.join(timeout=5)
+        status.close()
     assert proc.returncode == 0, err
     assert [m.data for _, _, _, m in read_messages(bag)] == [str(i) for i in range(10)]
     assert '"/chatter": 10' in out

@@ -1,7 +1,7 @@
 """Each input kind a robot records gives the estimate of the PoseWithCovarianceStamped form (ROS-free bags)."""
 import numpy as np
 import pytest
-from rosbags.rosbag1 import Writer as Writer1
+from ros_helpers import write_bag as write_rosbag2, write_ros1_bag
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from puma_uncertainty.bag.writer import BagWriter
@@ -104,21 +104,13 @@ def command_messages(b: Build, stamped, ct, cv):
 
 
 def write_bag(path, records, ros1=False):
-    records = sorted(records, key=lambda r: r[2])
+    """``records`` (messages of the typestore) serialized into a ROS 1 bag or a rosbag2."""
     if ros1:
-        with Writer1(path) as w:
-            conns = {}
-            for topic, type_name, t_ns, msg in records:
-                if topic not in conns:
-                    conns[topic] = w.add_connection(topic, type_name, typestore=NOETIC)
-                w.write(conns[topic], t_ns, NOETIC.serialize_ros1(msg, type_name))
-        return path
-    with BagWriter(path, "mcap") as w:
-        for topic, type_name, t_ns, msg in records:
-            if not w.has_topic(topic):
-                w.add_topic(topic, type_name)
-            w.write(topic, msg if isinstance(msg, bytes) else bytes(JAZZY.serialize_cdr(msg, type_name)), t_ns)
-    return path
+        return write_ros1_bag(path, [(topic, type_name, t_ns, NOETIC.serialize_ros1(msg, type_name))
+                                     for topic, type_name, t_ns, msg in records], NOETIC)
+    return write_rosbag2(path, [(topic, type_name, t_ns, msg if isinstance(msg, bytes)
+                                 else bytes(JAZZY.serialize_cdr(msg, type_name)))
+                                for topic, type_name, t_ns, msg in records])
 
 
 def _same(a, b):

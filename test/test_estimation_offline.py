@@ -1,35 +1,15 @@
 """The offline estimator on bags written with puma_uncertainty.bag: same numbers as the live path."""
 import numpy as np
 import pytest
-from geometry_msgs.msg import PoseWithCovarianceStamped, TwistStamped
-from rclpy.serialization import serialize_message
+from ros_helpers import stream_records, write_bag
 
 from puma_uncertainty.bag.writer import BagWriter
 from puma_uncertainty.estimation.estimator import EstimationError, UncertaintyEstimator
 from puma_uncertainty.estimation.offline import estimate_from_bag
 from puma_uncertainty.protocols.control import ControlUncertaintyProtocol, simulate
-from puma_uncertainty.ros.conversions import array_to_point, array_to_vector3, to_time
 
 PROTOCOL = ControlUncertaintyProtocol(n_runs=2, places=(("middle", (0.6, -0.15005, 0.5)),))
 TWIST, POSE = "geometry_msgs/msg/TwistStamped", "geometry_msgs/msg/PoseWithCovarianceStamped"
-
-
-def write_bag(path, streams, storage="mcap", nan_pose=False, topics=("/cmd_vel", "/tool_pose")):
-    ct, cv, pt, pp = streams
-    with BagWriter(path, storage) as bag:
-        bag.add_topic(topics[0], TWIST)
-        bag.add_topic(topics[1], POSE)
-        events = [(t, 0, v) for t, v in zip(ct, cv)] + [(t, 1, p) for t, p in zip(pt, pp)]
-        for k, (t, kind, x) in enumerate(sorted(events, key=lambda e: (e[0], e[1]))):
-            if kind == 0:
-                msg = TwistStamped()
-                msg.twist.linear = array_to_vector3(x)
-            else:
-                msg = PoseWithCovarianceStamped()
-                msg.pose.pose.position = array_to_point(x if not (nan_pose and k == 50) else np.full(3, np.nan))
-            msg.header.stamp = to_time(float(t))
-            bag.write(topics[kind], serialize_message(msg), int(t * 1e9) + k)
-    return path
 
 
 @pytest.fixture(scope="module")
@@ -40,7 +20,7 @@ def streams():
 
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
 def test_bag_gives_the_estimate_of_its_numbers(tmp_path, streams, storage):
-    bag = write_bag(tmp_path / "bag", streams, storage)
+    bag = write_bag(tmp_path / "bag", stream_records(streams), storage)
     offline = estimate_from_bag(bag)
     est = UncertaintyEstimator()
     ct, cv, pt, pp = streams
@@ -58,12 +38,12 @@ def test_clear_errors(tmp_path, streams):
     (tmp_path / "notabag").mkdir()
     with pytest.raises(ValueError, match="not a rosbag2 bag"):
         estimate_from_bag(tmp_path / "notabag")
-    bag = write_bag(tmp_path / "bag", streams)
+    bag = write_bag(tmp_path / "bag", stream_records(streams))
     with pytest.raises(ValueError, match="pose_topic='/measured' is not in bag"):
         estimate_from_bag(bag, pose_topic="measured")
     with pytest.raises(ValueError, match="has type"):
         estimate_from_bag(bag, command_topic="tool_pose")
-    nan = write_bag(tmp_path / "nan", streams, nan_pose=True)
+    nan = write_bag(tmp_path / "nan", stream_records(streams, nan_pose=50))
     with pytest.raises(ValueError, match="finite"):
         estimate_from_bag(nan)
     assert estimate_from_bag(nan, skip_invalid=True).n_invalid == 1
@@ -74,6 +54,6 @@ def test_clear_errors(tmp_path, streams):
     with pytest.raises(ValueError, match="no messages"):
         estimate_from_bag(empty)
     ct, cv, pt, pp = streams
-    few = write_bag(tmp_path / "few", (ct[:4], cv[:4], pt[:400], pp[:400]))
+    few = write_bag(tmp_path / "few", stream_records((ct[:4], cv[:4], pt[:400], pp[:400])))
     with pytest.raises(EstimationError, match="too few samples"):
         estimate_from_bag(few)

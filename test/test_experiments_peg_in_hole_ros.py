@@ -8,79 +8,43 @@ predicted Psi at the 3-standard-error level (two-sided p > 0.0027).
 """
 from __future__ import annotations
 
-import os
-import signal
-import subprocess
-import sys
-import threading
 import time
 
 import numpy as np
 import pytest
-import rclpy
-from rclpy.executors import MultiThreadedExecutor
 from rclpy.parameter import Parameter
 
 from puma_uncertainty.clients import peg_in_hole as pc
 from puma_uncertainty.nodes.planner import Planner
 from puma_uncertainty.peg_in_hole import paper_setting as ps
-from puma_uncertainty.ros.spinning import spin_in_thread
+from ros_helpers import RosSession
 
 pytestmark = pytest.mark.ros  # starts ROS 2 nodes
 
 N_TRIALS = 30
 # sigma_w0: the suite's velocity-profile world (its fixtures scattered by 1 cm at each reset), which
 # the peg client must switch off: the 2-D model plans for fixtures where they are drawn
-SIM_ARGS = {"real_time_factor": "0.0", "publish_rate": "50.0", "joint_state_rate": "10.0", "clock_rate": "10.0",
-            "seed": "5", "sigma_w0": "0.01"}
+SIM_ARGS = {"real_time_factor": 0.0, "publish_rate": 50.0, "joint_state_rate": 10.0, "clock_rate": 10.0,
+            "seed": 5, "sigma_w0": 0.01}
 
 
 @pytest.fixture
-def ros_nodes(tmp_path):
-    cmd = [sys.executable, "-m", "puma_uncertainty.nodes.puma_sim", "--ros-args"]
-    for k, v in SIM_ARGS.items():
-        cmd += ["-p", f"{k}:={v}"]
-    log = open(tmp_path / "puma_sim.log", "w")  # a file, not a pipe: a full pipe would stall the sim
-    sim = subprocess.Popen(cmd, env=dict(os.environ), stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    planner = client = executor = thread = None
-    try:
+def ros_nodes(node_processes):
+    sim = node_processes.start("puma_sim", SIM_ARGS)
+    with RosSession("peg_in_hole_ros_test") as session:
         # a smaller planning sample than the node's default: the test is the trials against the plan's prediction
-        planner = Planner(context=context, parameter_overrides=[
-            Parameter("peg_in_hole.n_samples", value=2000), Parameter("peg_in_hole.executed_samples", value=500)])
-        client = rclpy.create_node("peg_in_hole_ros_test", context=context)
-        executor = MultiThreadedExecutor(num_threads=2, context=context)
-        executor.add_node(planner)
-        executor.add_node(client)
-        thread = spin_in_thread(executor)
-        yield client, sim, tmp_path / "puma_sim.log"
-    finally:
-        if executor is not None:
-            executor.shutdown(timeout_sec=5.0)
-        if thread is not None:
-            thread.join(timeout=10.0)
-        for node in (client, planner):
-            if node is not None:
-                node.destroy_node()
-        rclpy.try_shutdown(context=context)
-        if sim.poll() is None:
-            os.killpg(sim.pid, signal.SIGINT)
-            try:
-                sim.wait(timeout=15)
-            except subprocess.TimeoutExpired:
-                os.killpg(sim.pid, signal.SIGKILL)
-                sim.wait()
-        log.close()
+        session.add(Planner(context=session.context, parameter_overrides=[
+            Parameter("peg_in_hole.n_samples", value=2000), Parameter("peg_in_hole.executed_samples", value=500)]))
+        yield session.node, sim
 
 
 def test_pybullet_trials_agree_with_the_predicted_success(ros_nodes):
-    node, sim, log = ros_nodes
+    node, sim = ros_nodes
     scene, model = ps.scene("notch"), ps.PAPER_MODEL
     t = time.monotonic()
     result = pc.run_sim_trials(node, scene, model, n_trials=N_TRIALS, seed=11, n_predict=20_000)
     wall = time.monotonic() - t
-    assert sim.poll() is None, log.read_text()
+    assert sim.alive(), sim.log_text()
     records = result.records
     assert result.trials == len(records) == N_TRIALS
     print(f"\npuma_sim: {result.successes}/{result.trials} = {result.rate:.3f}, predicted "

@@ -44,7 +44,8 @@ def test_stamps_are_whole_nanoseconds_as_ros_carries_them() -> None:
 def test_trial_seeds_depend_on_the_campaign_seed_and_index_only() -> None:
     seeds = {trial_seed(c, i) for c in range(5) for i in range(200)}
     assert len(seeds) == 1000 and all(0 <= s < 2 ** 31 - 1 for s in seeds)
-    assert trial_seed(3, 7) == trial_seed(3, 7)
+    # pinned: a changed mapping would silently change every campaign's trials
+    assert trial_seed(3, 7) == 3_055_443 and trial_seed(0, 0) == 1
 
 
 def test_one_three_sigma_binomial_check() -> None:

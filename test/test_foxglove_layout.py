@@ -15,23 +15,19 @@ from __future__ import annotations
 import copy
 import json
 import os
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
-from rclpy.executors import MultiThreadedExecutor
 from rclpy.parameter import Parameter
-
-from test_ros_visualization import _call
+from ros_helpers import RosSession, wait_until
 
 from puma_uncertainty.bag.reader import message_class
 from puma_uncertainty.bag.foxglove_layout import check_layout, layout_topics, load_layout, missing_topics
 from puma_uncertainty.paths import config_file
 from puma_uncertainty.peg_in_hole import paper_setting as ps
 from puma_uncertainty.ros.qos import LATCHED
-from puma_uncertainty.ros.spinning import spin_in_thread
 
 
 def test_the_layout_is_a_foxglove_layout_and_reads_the_project_topics():
@@ -82,48 +78,40 @@ ESTIMATE = "/uncertainty/estimate"
 @pytest.fixture
 def suite_nodes():
     """puma_sim, planner and uncertainty_estimator at the root, as the suite starts them, and a peer."""
-    import rclpy
-
     from puma_uncertainty.nodes.planner import Planner
     from puma_uncertainty.nodes.puma_sim import PumaSim
     from puma_uncertainty.nodes.uncertainty_estimator import UncertaintyEstimatorNode
 
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    # real time: at real_time_factor 0 the simulation thread holds the GIL the planner's services need
-    nodes = [PumaSim(context=context, parameter_overrides=[Parameter("real_time_factor", value=1.0)]),
-             Planner(context=context, parameter_overrides=[Parameter("peg_in_hole.n_samples", value=400),
-                                                           Parameter("peg_in_hole.n_grid", value=24),
-                                                           Parameter("peg_in_hole.executed_samples", value=200),
-                                                           Parameter("peg_in_hole.max_steps", value=3)]),
-             UncertaintyEstimatorNode(context=context)]
-    peer = rclpy.create_node("layout_test_peer", context=context)
-    executor = MultiThreadedExecutor(num_threads=2, context=context)
-    for node in nodes + [peer]:
-        executor.add_node(node)
-    thread = spin_in_thread(executor)
-    try:
-        yield peer
-    finally:
-        nodes[0].close()
-        executor.shutdown(timeout_sec=5.0)
-        thread.join(timeout=10.0)
-        for node in nodes + [peer]:
-            node.destroy_node()
-        rclpy.shutdown(context=context)
+    with RosSession("layout_test_peer") as session:
+        context = session.context
+        # real time: at real_time_factor 0 the simulation thread holds the GIL the planner's services need
+        session.add(PumaSim(context=context, parameter_overrides=[Parameter("real_time_factor", value=1.0)]))
+        session.add(Planner(context=context, parameter_overrides=[Parameter("peg_in_hole.n_samples", value=400),
+                                                                  Parameter("peg_in_hole.n_grid", value=24),
+                                                                  Parameter("peg_in_hole.executed_samples", value=200),
+                                                                  Parameter("peg_in_hole.max_steps", value=3)]))
+        session.add(UncertaintyEstimatorNode(context=context))
+        yield session
+
+
+def _call(session, service, request):
+    from nav_msgs.srv import GetPlan
+
+    answer = session.call(GetPlan, service, request, timeout=60.0)
+    assert answer is not None, f"{service}: no answer"
+    return answer
 
 
 def test_every_layout_topic_is_published_by_the_suites_nodes(suite_nodes):
     from nav_msgs.srv import GetPlan
 
-    peer = suite_nodes
+    session = suite_nodes
+    peer = session.node
     wanted = layout_topics(load_layout())
-    deadline = time.monotonic() + 30.0
-    while True:  # discovery: every topic announced, with its type
+    try:  # discovery: every topic announced, with its type
+        wait_until(lambda: wanted <= set(dict(peer.get_topic_names_and_types())), 30.0, "the layout's topics")
+    finally:
         graph = dict(peer.get_topic_names_and_types())
-        if wanted <= set(graph) or time.monotonic() > deadline:
-            break
-        time.sleep(0.1)
     assert wanted <= set(graph), sorted(wanted - set(graph))
     received: dict[str, int] = {t: 0 for t in wanted}
     for topic in wanted:
@@ -138,21 +126,21 @@ def test_every_layout_topic_is_published_by_the_suites_nodes(suite_nodes):
         pose.header.frame_id = "base_link"
         pose.pose.position.x, pose.pose.position.z = 0.6, z
         pose.pose.orientation.w = 1.0
-    assert _call(peer, "/planner/plan_velocity_profile", req).plan.poses
+    assert _call(session, "/planner/plan_velocity_profile", req).plan.poses
     scene = ps.scene("notch")
     req = GetPlan.Request()
     req.start.pose.position.x, req.start.pose.position.y = (float(c) for c in scene.start)
     req.goal.pose.position.x, req.goal.pose.position.y = (float(c) for c in np.asarray(scene.goal_midpoint))
-    assert _call(peer, "/planner/plan_peg_in_hole", req).plan.poses
+    assert _call(session, "/planner/plan_peg_in_hole", req).plan.poses
     # the estimate needs an experiment's lines: in the suite the control step publishes the merged one
     # there (control_step.py) as the estimator does after a fit; here its publisher and type must exist
     assert graph[ESTIMATE] == ["diagnostic_msgs/msg/DiagnosticArray"]
     assert peer.get_publishers_info_by_topic(ESTIMATE)
-    deadline = time.monotonic() + 30.0
     silent = wanted - {ESTIMATE}
-    while any(received[t] == 0 for t in silent) and time.monotonic() < deadline:
-        time.sleep(0.05)
-    assert all(received[t] for t in silent), sorted(t for t in silent if received[t] == 0)
+    try:
+        wait_until(lambda: all(received[t] for t in silent), 30.0, "a message on every layout topic")
+    finally:
+        assert all(received[t] for t in silent), sorted(t for t in silent if received[t] == 0)
 
 
 RESULTS = os.environ.get("PUMA_UNCERTAINTY_RESULTS")

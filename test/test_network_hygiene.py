@@ -2,13 +2,10 @@
 from __future__ import annotations
 
 import os
-import signal
-import subprocess
-import sys
-import time
 
 import psutil
 import pytest
+from ros_helpers import RosSession
 
 pytestmark = pytest.mark.ros  # starts ROS 2 nodes
 
@@ -26,37 +23,17 @@ def _udp_sockets(proc: psutil.Process) -> list:
 
 
 @pytest.mark.parametrize("node", NODES)
-def test_node_binds_loopback_only(node: str, tmp_path) -> None:
+def test_node_binds_loopback_only(node: str, node_processes, tmp_path) -> None:
     env = dict(os.environ)
     # The default: whatever the caller had, the node applies the loopback profile itself.
     for name in ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE", "PUMA_UNCERTAINTY_DDS",
                  "ROS_AUTOMATIC_DISCOVERY_RANGE"):
         env.pop(name, None)
-    args = [sys.executable, "-m", f"puma_uncertainty.nodes.{node}"]
-    if node == "recorder":
-        args += ["--ros-args", "-p", f"output:={tmp_path / 'bag'}"]
-    proc = subprocess.Popen(args, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                            start_new_session=True)
-    try:
-        ps = psutil.Process(proc.pid)
-        deadline = time.monotonic() + 30.0
-        sockets: list = []
-        # Participants open their sockets at start-up; wait until they stop appearing.
-        while time.monotonic() < deadline and proc.poll() is None:
-            now = _udp_sockets(ps)
-            if now and len(now) == len(sockets):
-                break
-            sockets = now
-            time.sleep(1.0)
-        assert proc.poll() is None, proc.stderr.read().decode() if proc.stderr else ""
-        sockets = _udp_sockets(ps)
-        assert sockets, f"{node} opened no socket: is DDS running?"
-        outside = [s for s in sockets if s.laddr.ip not in ("127.0.0.1", "::1")]
-        assert not outside, f"{node} bound outside loopback: {outside}"
-    finally:
-        os.killpg(proc.pid, signal.SIGINT)
-        try:
-            proc.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
+    proc = node_processes.start(node, {"output": str(tmp_path / "bag")} if node == "recorder" else {}, env=env)
+    # in the graph: its participant is up with every transport it opens (its locators are announced)
+    with RosSession("hygiene_probe") as session:
+        session.wait_for_node(node, 60.0, proc)
+    sockets = _udp_sockets(psutil.Process(proc.pid))
+    assert sockets, f"{node} opened no socket: is DDS running?"
+    outside = [s for s in sockets if s.laddr.ip not in ("127.0.0.1", "::1")]
+    assert not outside, f"{node} bound outside loopback: {outside}"

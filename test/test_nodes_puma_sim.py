@@ -1,7 +1,6 @@
 """puma_sim node: bad input is rejected (node alive, arm still, warning), parameters validated,
 ~/reset and ~/set_paused, the same seed gives identical messages."""
 import math
-import time
 
 import numpy as np
 import pytest
@@ -9,7 +8,7 @@ from builtin_interfaces.msg import Duration
 from rclpy.parameter import Parameter
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from test_sim_ros_harness import by_stamp, harness  # noqa: F401  (fixture)
+from ros_helpers import by_stamp
 
 from puma_uncertainty.nodes.puma_sim import parameter_table
 from puma_uncertainty.paths import config_file
@@ -41,8 +40,8 @@ def trajectory(names, positions, seconds=1.0):
 
 
 @pytest.mark.parametrize("case", ["nan", "inf", "frame", "names", "lengths", "limits"])
-def test_bad_input_is_rejected_and_the_arm_holds_still(harness, case, capfd):  # noqa: F811
-    h = harness(topics=("ground_truth/tool_pose",), real_time_factor=5.0)
+def test_bad_input_is_rejected_and_the_arm_holds_still(sim_harness, case, capfd):
+    h = sim_harness(topics=("ground_truth/tool_pose",), real_time_factor=5.0)
     t0 = h.sim_time
     if case == "nan":
         h.send_velocity([math.nan, 0.0, 0.0])
@@ -72,8 +71,8 @@ def test_bad_input_is_rejected_and_the_arm_holds_still(harness, case, capfd):  #
     assert expected in capfd.readouterr().err
 
 
-def test_too_fast_is_clamped_to_the_limit_with_a_warning(harness):  # noqa: F811
-    h = harness(topics=("ground_truth/tool_pose",), real_time_factor=5.0, start_paused=True, sigma_m=0.0,
+def test_too_fast_is_clamped_to_the_limit_with_a_warning(sim_harness):
+    h = sim_harness(topics=("ground_truth/tool_pose",), real_time_factor=5.0, start_paused=True, sigma_m=0.0,
                 max_tool_speed=0.1)
     t = round(h.sim_time, 3) + 0.1
     h.send_velocity([3.0, 0.0, 0.0], stamp=t)
@@ -86,8 +85,8 @@ def test_too_fast_is_clamped_to_the_limit_with_a_warning(harness):  # noqa: F811
     assert any("clamped" in r for r in h.node.rejections)
 
 
-def test_invalid_parameters_are_refused_with_a_reason(harness):  # noqa: F811
-    h = harness(topics=())
+def test_invalid_parameters_are_refused_with_a_reason(sim_harness):
+    h = sim_harness(topics=())
     node = h.node
     for name, value, why in [("sigma_c", -1.0, "range"), ("noise_model", "gaussian", "expected one of"),
                              ("publish_rate", 300.0, "divide"), ("home", [0.0] * 5, "6 joint"),
@@ -101,8 +100,8 @@ def test_invalid_parameters_are_refused_with_a_reason(harness):  # noqa: F811
     h.wait_for(lambda: node.sim.config.sigma_c == 1e-3, 5.0)
 
 
-def test_reset_redraws_fixtures_and_pause_stops_time(harness):  # noqa: F811
-    h = harness(topics=("ground_truth/tool_pose",), real_time_factor=5.0, sigma_w0=0.005)
+def test_reset_redraws_fixtures_and_pause_stops_time(sim_harness):
+    h = sim_harness(topics=("ground_truth/tool_pose",), real_time_factor=5.0, sigma_w0=0.005)
     before = h.node.sim.fixture("table").offset.copy()
     h.send_velocity([0.05, 0.0, 0.0])
     h.wait_sim(h.sim_time + 0.4)
@@ -114,15 +113,19 @@ def test_reset_redraws_fixtures_and_pause_stops_time(harness):  # noqa: F811
     assert np.linalg.norm(position(h.received("ground_truth/tool_pose")[-1]) - home) < 1e-5
     h.pause(True)
     t = h.sim_time
-    time.sleep(0.3)
-    assert h.sim_time == t
+    # the simulation thread runs on while paused: it takes up commands (stamped far ahead here), one
+    # after the other, and the time stays
+    for k in (1, 2, 3):
+        h.send_velocity([0.0, 0.0, 0.01], stamp=t + 100.0 + k)
+        h.wait_for(lambda: h.node.sim.pending_commands == k, 10.0, f"command {k} queued while paused")
+        assert h.sim_time == t
     h.pause(False)
     h.wait_sim(t + 0.05)
 
 
-def _seeded_run(harness, seed):  # noqa: F811
-    h = harness(topics=("tool_pose", "ground_truth/tool_pose", "joint_states", "wrist_wrench"),
-                real_time_factor=5.0, start_paused=True, seed=seed, sigma_w0=0.002)
+def _seeded_run(sim_harness, seed):
+    h = sim_harness(topics=("tool_pose", "ground_truth/tool_pose", "joint_states", "wrist_wrench"),
+                    real_time_factor=5.0, start_paused=True, seed=seed, sigma_w0=0.002)
     t = 0.05
     for k in range(4):
         h.send_velocity([0.1 * math.cos(k), 0.1 * math.sin(k), 0.02], stamp=t + 0.2 * k)
@@ -137,9 +140,9 @@ def _seeded_run(harness, seed):  # noqa: F811
     return out
 
 
-def test_same_seed_gives_identical_messages(harness):  # noqa: F811
-    a, b = _seeded_run(harness, 3), _seeded_run(harness, 3)
-    c = _seeded_run(harness, 4)
+def test_same_seed_gives_identical_messages(sim_harness):
+    a, b = _seeded_run(sim_harness, 3), _seeded_run(sim_harness, 3)
+    c = _seeded_run(sim_harness, 4)
     for topic in a:
         common = sorted(set(a[topic]) & set(b[topic]))
         assert len(common) >= 95, topic

@@ -6,7 +6,7 @@ import pytest
 
 from puma_uncertainty.peg_in_hole import optimiser as op
 from puma_uncertainty.peg_in_hole import paper_setting as ps
-from puma_uncertainty.peg_in_hole.success import PaperEstimator, SamplingEstimator
+from puma_uncertainty.peg_in_hole.success import PaperEstimator
 from puma_uncertainty.peg_in_hole.trials import simulate_trials
 
 
@@ -75,4 +75,3 @@ def test_decide_falls_back_far_from_everything():
     assert d.fallback
     to_goal = sc.goal_midpoint - np.array([-2.9, 2.4])
     assert d.phi == pytest.approx(math.atan2(to_goal[1], to_goal[0]))
-    assert isinstance(SamplingEstimator, type)

@@ -3,7 +3,6 @@ import re
 from pathlib import Path
 
 import pytest
-import rclpy
 
 ROOT = Path(__file__).resolve().parent.parent
 README = (ROOT / "README.md").read_text()
@@ -23,17 +22,12 @@ def test_first_code_block_holds_the_two_commands_ci_runs():
 def test_every_parameter_is_in_the_readme(module, cls):
     import importlib
 
-    rclpy.init()
-    try:
-        node = getattr(importlib.import_module(f"puma_uncertainty.nodes.{module}"), cls)()
-        try:
-            names = set(node._parameters) - {"use_sim_time", "start_type_description_service"}
-        finally:
-            if hasattr(node, "close"):
-                node.close()
-            node.destroy_node()
-    finally:
-        rclpy.try_shutdown()
+    from ros_helpers import RosSession
+
+    with RosSession(spin=False) as session:
+        node = session.add(getattr(importlib.import_module(f"puma_uncertainty.nodes.{module}"), cls)(
+            context=session.context))
+        names = set(node._parameters) - {"use_sim_time", "start_type_description_service"}
     table = re.search(rf"<!-- parameters:{module} -->\n(.*?)<!-- /parameters:{module} -->", README, re.S)
     assert table, f"README has no parameter table for {module}"
     missing = sorted(n for n in names if f"| `{n}` |" not in table.group(1))

@@ -29,6 +29,7 @@ pytest.importorskip("rclpy")
 pytestmark = pytest.mark.ros
 
 import robustness_tools as rt  # noqa: E402
+from ros_helpers import Collector, RosSession, message_class, publish_paced, service_class, tracebacks, wait_until  # noqa: E402
 
 SEED = int(os.environ.get("PUMA_UNCERTAINTY_FUZZ_SEED", "9"))
 SKIP_TOPICS = {"/rosout", "/parameter_events"}
@@ -48,7 +49,7 @@ THROTTLE = {"puma_sim": 1.0, "uncertainty_estimator": 5.0, "planner": 5.0, "reco
 
 @pytest.fixture(scope="module")
 def harness():
-    with rt.Harness("robustness_fuzz") as h:
+    with RosSession("robustness_fuzz", rosout=True) as h:
         yield h
 
 
@@ -60,17 +61,16 @@ def node_parameters(node: str, tmp_path) -> dict:
     return {}
 
 
-def check_state(h, node, proc, collector, problems, when, bag=None):
+def check_state(h, node, proc, collector, problems, when):
     """After a batch: alive, normal request, no NaN published, the arm within its limits."""
     if not proc.alive():
         problems.append(f"{when}: {node} died (exit {proc.proc.returncode}):\n{proc.stderr()[-4000:]}")
         return False
-    proc.wait_idle()  # let it take what is still queued for it
     try:
-        rt.normal_request(h, node, collector, bag)
+        rt.normal_request(h, node)
     except AssertionError as error:
         problems.append(f"{when}: normal request failed: {error}")
-    bad = collector.non_finite()
+    bad = rt.non_finite_published(collector)
     if bad:
         problems.append(f"{when}: non-finite values published: {bad}")
     for topic in ("/joint_states", "/ground_truth/joint_states"):
@@ -81,11 +81,11 @@ def check_state(h, node, proc, collector, problems, when, bag=None):
     return proc.alive()
 
 
-def fuzz_topics(h, node, subs, proc, collector, problems, bag, n_messages):
+def fuzz_topics(h, node, subs, proc, collector, problems, n_messages):
     stats = {}
     for topic in sorted(set(subs) - SKIP_TOPICS):
         type_name = subs[topic]
-        cls = rt.message_class(type_name)
+        cls = message_class(type_name)
         fuzzer = rt.Fuzzer(SEED ^ zlib.crc32(f"{node}{topic}".encode()),
                            frames=("map",) if "belief" in topic else ("base_link",))
         valid = rt.valid_message(topic, type_name)
@@ -100,11 +100,13 @@ def fuzz_topics(h, node, subs, proc, collector, problems, bag, n_messages):
         pub = h.publisher_for(topic, type_name, node, depth=1000)
         try:
             h.wait_matched(pub)
-            sent = rt.publish_burst(pub, messages(), chunk=100)
+            # acknowledged: in the node's reader before its normal request (a draining subscription
+            # takes the whole backlog in the executor's cycle that serves the request)
+            sent = publish_paced(pub, messages(), chunk=100)
         finally:
             h.node.destroy_publisher(pub)
         stats[topic] = (sent, dict(kinds))
-        if not check_state(h, node, proc, collector, problems, f"after {sent} fuzzed messages on {topic}", bag):
+        if not check_state(h, node, proc, collector, problems, f"after {sent} fuzzed messages on {topic}"):
             break
     return stats
 
@@ -117,11 +119,13 @@ def check_rejections_logged(h, node, proc, since, problems):
         pub = h.publisher_for(probe.topic, _type_name(probe.build()), node, depth=10)
         try:
             h.wait_matched(pub)
-            start = time.monotonic()
             line = None
-            while line is None and time.monotonic() - start < THROTTLE[node] + 4.0:
+            # a throttled warning comes once per period: a probe each half second, for a period and more
+            for _ in range(2 * int(THROTTLE[node]) + 20):
                 pub.publish(probe.build())
                 line = h.rosout.wait_for(probe.reason, node, timeout=0.5, since=since)
+                if line is not None:
+                    break
             if line is None:
                 problems.append(f"{probe.kind} on {probe.topic}: no warning matching {probe.reason!r} "
                                 f"(its warnings: {[ln.msg for ln in h.rosout.select(node, 30, None, since)][-5:]})")
@@ -142,7 +146,7 @@ def fuzz_services(h, node, proc, problems):
     for name, type_name in sorted(services.items()):
         if name.endswith(SKIP_SERVICE_SUFFIXES):
             continue
-        cls = rt.service_class(type_name)
+        cls = service_class(type_name)
         fuzzer = rt.Fuzzer(SEED ^ zlib.crc32(name.encode()), frames=("map",) if "peg" in name else ("base_link",))
         requests = list(fuzzer.every_field_bad(cls.Request, rt.valid_request(type_name, name), per_field=2))
         if not requests:  # no fields to spoil (Trigger) or only booleans: repeated calls
@@ -167,45 +171,43 @@ def fuzz_services(h, node, proc, problems):
 
 @pytest.mark.parametrize("n_messages", [1_000, pytest.param(100_000, marks=pytest.mark.slow)])
 @pytest.mark.parametrize("node", ["puma_sim", "uncertainty_estimator", "planner", "recorder"])
-def test_fuzz_topics_and_services(node, n_messages, harness, tmp_path):
+def test_fuzz_topics_and_services(node, n_messages, harness, node_processes, tmp_path):
     h = harness
     problems: list[str] = []
-    bag = tmp_path / "bag" if node == "recorder" else None
     min_subs, min_services = MINIMUM[node]
-    with rt.Processes(tmp_path) as procs:
-        seeds = []
-        if node == "recorder":  # topics for it to discover (and record)
-            seeds = [h.node.create_publisher(rt.message_class("geometry_msgs/msg/TwistStamped"), "/cmd_vel", 10),
-                     h.node.create_publisher(rt.message_class("sensor_msgs/msg/JointState"), "/joint_states", 10)]
-        since = time.monotonic()
-        proc = procs.start(node, node_parameters(node, tmp_path))
-        h.wait_for_node(node, 90.0, proc, min_services)
-        deadline = time.monotonic() + 30.0
-        while not min_subs <= set(h.subscriptions_of(node)) and time.monotonic() < deadline:
-            time.sleep(0.1)
+    seeds = []
+    if node == "recorder":  # topics for it to discover (and record)
+        seeds = [h.node.create_publisher(message_class("geometry_msgs/msg/TwistStamped"), "/cmd_vel", 10),
+                 h.node.create_publisher(message_class("sensor_msgs/msg/JointState"), "/joint_states", 10)]
+    since = time.monotonic()
+    proc = node_processes.start(node, node_parameters(node, tmp_path))
+    h.wait_for_node(node, 90.0, proc, min_services)
+    try:
+        wait_until(lambda: min_subs <= set(h.subscriptions_of(node)), 30.0, f"{node}'s subscriptions")
+    finally:
         subs = h.subscriptions_of(node)
-        assert min_subs <= set(subs), f"{node} subscribes {sorted(subs)}, expected at least {sorted(min_subs)}"
-        for pub in seeds:
-            h.node.destroy_publisher(pub)
-        publications = {t: ty for t, ty in h.publications_of(node).items() if t not in SKIP_TOPICS}
-        collector = rt.Collector(h, publications)
-        try:
-            stats = fuzz_topics(h, node, subs, proc, collector, problems, bag, n_messages)
-            if proc.alive():
-                check_rejections_logged(h, node, proc, since, problems)
-            if proc.alive():
-                counts = fuzz_services(h, node, proc, problems)
-                check_state(h, node, proc, collector, problems, "after the service requests", bag)
-            else:
-                counts = {}
-        finally:
-            collector.close()
-        print(f"\n{node}: topics {stats}\n{node}: service requests {counts}")
+    assert min_subs <= set(subs), f"{node} subscribes {sorted(subs)}, expected at least {sorted(min_subs)}"
+    for pub in seeds:
+        h.node.destroy_publisher(pub)
+    publications = {t: ty for t, ty in h.publications_of(node).items() if t not in SKIP_TOPICS}
+    collector = Collector(h, publications)
+    try:
+        stats = fuzz_topics(h, node, subs, proc, collector, problems, n_messages)
         if proc.alive():
-            code = proc.stop(signal.SIGINT, timeout=20.0)
-            if code != 0:
-                problems.append(f"SIGINT: exit code {code}\n{proc.stderr()[-3000:]}")
-            tb = rt.tracebacks(proc.stdout())
-            if tb:
-                problems.append(f"tracebacks in the output of {node}:\n" + "\n".join(tb[:3]))
+            check_rejections_logged(h, node, proc, since, problems)
+        if proc.alive():
+            counts = fuzz_services(h, node, proc, problems)
+            check_state(h, node, proc, collector, problems, "after the service requests")
+        else:
+            counts = {}
+    finally:
+        collector.close()
+    print(f"\n{node}: topics {stats}\n{node}: service requests {counts}")
+    if proc.alive():
+        code = proc.stop(signal.SIGINT, timeout=20.0)
+        if code != 0:
+            problems.append(f"SIGINT: exit code {code}\n{proc.stderr()[-3000:]}")
+        tb = tracebacks(proc.stdout())
+        if tb:
+            problems.append(f"tracebacks in the output of {node}:\n" + "\n".join(tb[:3]))
     assert not problems, f"{node}: {len(problems)} problem(s):\n- " + "\n- ".join(problems)

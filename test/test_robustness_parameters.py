@@ -19,6 +19,7 @@ import pytest
 pytest.importorskip("rclpy")
 
 import robustness_tools as rt  # noqa: E402
+from ros_helpers import Collector, RosSession, make_parameter_value, tracebacks  # noqa: E402
 
 pytestmark = pytest.mark.ros  # starts ROS 2 nodes
 
@@ -36,7 +37,7 @@ MINIMUM = {
 
 @pytest.fixture(scope="module")
 def harness():
-    with rt.Harness("robustness_parameters") as h:
+    with RosSession("robustness_parameters", rosout=True) as h:
         yield h
 
 
@@ -91,75 +92,74 @@ def bad_values(d, current):
 
 
 @pytest.mark.parametrize("node", ["puma_sim", "uncertainty_estimator", "planner", "recorder"])
-def test_wrong_types_and_out_of_range(node, harness, tmp_path):
+def test_wrong_types_and_out_of_range(node, harness, node_processes, tmp_path):
     h = harness
     problems: list[str] = []
     params = {"planner": rt.FAST_PLANNER, "recorder": {"output": str(tmp_path / "bag")}}.get(node, {})
     ready = {"puma_sim": {"/puma_sim/reset"}, "uncertainty_estimator": {"/uncertainty_estimator/fit"},
              "planner": {"/planner/plan_peg_in_hole"}, "recorder": set()}[node]
-    with rt.Processes(tmp_path) as procs:
-        proc = procs.start(node, params)
-        h.wait_for_node(node, 90.0, proc, ready | {f"/{node}/set_parameters"})
-        events = rt.Collector(h, {"/parameter_events": "rcl_interfaces/msg/ParameterEvent"})
-        names = h.list_parameters(node)
-        assert MINIMUM[node] <= set(names), f"{node} parameters {sorted(names)} lack {MINIMUM[node] - set(names)}"
-        descriptors = h.describe_parameters(node, names)
-        before = h.get_parameters(node, names)
-        tried = refused = accepted = 0
-        own_refusals = 0
-        for name in names:
-            d = descriptors[name]
-            for label, ptype, value, must_refuse in bad_values(d, before[name]):
-                tried += 1
-                result = h.set_parameter(node, name, rt.make_parameter_value(ptype, value))
-                if result is None:
-                    problems.append(f"{name} = {label}: no answer" + ("" if proc.alive() else " (node died)"))
-                    if not proc.alive():
-                        break
-                    continue
-                if result.successful:
-                    accepted += 1
-                    print(f"  accepted: {name} = {label} ({_short(value)})")
-                    if must_refuse:
-                        problems.append(f"{name} = {label} ({_short(value)}): accepted, expected a refusal")
-                    back = h.set_parameter(node, name, rt.make_parameter_value(d.type, before[name])) \
-                        if before[name] is not None else None
-                    if before[name] is not None and (back is None or not back.successful):
-                        problems.append(f"{name}: cannot set back {_short(before[name])} after {label}: {back}")
-                else:
-                    refused += 1
-                    if not result.reason.strip():
-                        problems.append(f"{name} = {label}: refused without a reason")
-                    if result.reason.startswith(name) or "refused" in result.reason or "must be" in result.reason:
-                        own_refusals += 1
-            if not proc.alive():
-                problems.append(f"{node} died:\n{proc.stderr()[-3000:]}")
-                break
-        undeclared = h.set_parameter(node, "no_such_parameter", rt.make_parameter_value(T_DOUBLE, 1.0))
-        if undeclared is None or undeclared.successful:
-            problems.append(f"an undeclared parameter was accepted: {undeclared}")
-        if proc.alive():
-            after = h.get_parameters(node, names)
-            changed = [n for n in names if not rt.same_value(before[n], after[n])]
-            if changed:
-                problems.append(f"values changed by refused or restored sets: "
-                                f"{[(n, _short(before[n]), _short(after[n])) for n in changed]}")
-            try:
-                rt.normal_request(h, node, bag=tmp_path / "bag")
-            except AssertionError as error:
-                problems.append(f"normal request after the parameter fuzz: {error}")
-            mine = [m for m in events.since("/parameter_events") if m.node == f"/{node}"]
-            bad = [b for m in mine for b in rt.non_finite_leaves(m)]
-            if bad:
-                problems.append(f"parameter events with non-finite values: {bad[:5]}")
-            if own_refusals and not h.rosout.select(node, 30, r"refused parameter"):
-                problems.append("the node's own refusals were not logged ('refused parameter ...')")
-            events.close()
-            code = proc.stop(signal.SIGINT)
-            if code != 0 or rt.tracebacks(proc.stderr()):
-                problems.append(f"SIGINT after the parameter fuzz: exit {code}\n{proc.stderr()[-2000:]}")
-        print(f"\n{node}: {len(names)} parameters, {tried} bad sets: {refused} refused, {accepted} accepted "
-              f"(and set back)")
+    proc = node_processes.start(node, params)
+    h.wait_for_node(node, 90.0, proc, ready | {f"/{node}/set_parameters"})
+    events = Collector(h, {"/parameter_events": "rcl_interfaces/msg/ParameterEvent"})
+    names = h.list_parameters(node)
+    assert MINIMUM[node] <= set(names), f"{node} parameters {sorted(names)} lack {MINIMUM[node] - set(names)}"
+    descriptors = h.describe_parameters(node, names)
+    before = h.get_parameters(node, names)
+    tried = refused = accepted = 0
+    own_refusals = 0
+    for name in names:
+        d = descriptors[name]
+        for label, ptype, value, must_refuse in bad_values(d, before[name]):
+            tried += 1
+            result = h.set_parameter(node, name, make_parameter_value(ptype, value))
+            if result is None:
+                problems.append(f"{name} = {label}: no answer" + ("" if proc.alive() else " (node died)"))
+                if not proc.alive():
+                    break
+                continue
+            if result.successful:
+                accepted += 1
+                print(f"  accepted: {name} = {label} ({_short(value)})")
+                if must_refuse:
+                    problems.append(f"{name} = {label} ({_short(value)}): accepted, expected a refusal")
+                back = h.set_parameter(node, name, make_parameter_value(d.type, before[name])) \
+                    if before[name] is not None else None
+                if before[name] is not None and (back is None or not back.successful):
+                    problems.append(f"{name}: cannot set back {_short(before[name])} after {label}: {back}")
+            else:
+                refused += 1
+                if not result.reason.strip():
+                    problems.append(f"{name} = {label}: refused without a reason")
+                if result.reason.startswith(name) or "refused" in result.reason or "must be" in result.reason:
+                    own_refusals += 1
+        if not proc.alive():
+            problems.append(f"{node} died:\n{proc.stderr()[-3000:]}")
+            break
+    undeclared = h.set_parameter(node, "no_such_parameter", make_parameter_value(T_DOUBLE, 1.0))
+    if undeclared is None or undeclared.successful:
+        problems.append(f"an undeclared parameter was accepted: {undeclared}")
+    if proc.alive():
+        after = h.get_parameters(node, names)
+        changed = [n for n in names if not rt.same_value(before[n], after[n])]
+        if changed:
+            problems.append(f"values changed by refused or restored sets: "
+                            f"{[(n, _short(before[n]), _short(after[n])) for n in changed]}")
+        try:
+            rt.normal_request(h, node)
+        except AssertionError as error:
+            problems.append(f"normal request after the parameter fuzz: {error}")
+        mine = [m for m in events.since("/parameter_events") if m.node == f"/{node}"]
+        bad = [b for m in mine for b in rt.non_finite_leaves(m)]
+        if bad:
+            problems.append(f"parameter events with non-finite values: {bad[:5]}")
+        if own_refusals and not h.rosout.select(node, 30, r"refused parameter"):
+            problems.append("the node's own refusals were not logged ('refused parameter ...')")
+        events.close()
+        code = proc.stop(signal.SIGINT)
+        if code != 0 or tracebacks(proc.stderr()):
+            problems.append(f"SIGINT after the parameter fuzz: exit {code}\n{proc.stderr()[-2000:]}")
+    print(f"\n{node}: {len(names)} parameters, {tried} bad sets: {refused} refused, {accepted} accepted "
+          f"(and set back)")
     assert not problems, f"{node}: {len(problems)} problem(s):\n- " + "\n- ".join(problems)
 
 

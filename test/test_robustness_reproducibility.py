@@ -20,13 +20,13 @@ import json
 import os
 import re
 import shutil
-import signal
-import subprocess
 import sys
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
+
+from ros_helpers import domain, run_command
 
 pytestmark = pytest.mark.ros  # starts ROS 2 nodes
 
@@ -49,27 +49,13 @@ IGNORED_KEYS = {"created_utc", "wall_time_s", "wall_window_ns", "environment", "
 TIMEOUT = 360.0   # [s] per run, the two sharing the machine
 
 
-def run_suite(out: Path, domain: int) -> tuple[dict, str]:
+def run_suite(out: Path, ros_domain: int) -> tuple[dict, str]:
     cmd = [sys.executable, "-m", "puma_uncertainty.cli", "run", "--out", str(out), "--seed", str(SEED), *TINY]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True,
-                            env={**os.environ, "ROS_DOMAIN_ID": str(domain)})
-    try:
-        output, _ = proc.communicate(timeout=TIMEOUT)
-    except subprocess.TimeoutExpired:
-        os.killpg(proc.pid, signal.SIGINT)
-        try:
-            output, _ = proc.communicate(timeout=30)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            output, _ = proc.communicate()
-        pytest.fail(f"puma-uncertainty run did not finish within {TIMEOUT:.0f} s:\n{output.decode()[-3000:]}")
-    finally:
-        try:
-            os.killpg(proc.pid, signal.SIGKILL)
-        except (ProcessLookupError, PermissionError):
-            pass
+    done = run_command(cmd, TIMEOUT, env={**os.environ, "ROS_DOMAIN_ID": str(ros_domain)})
+    if done.returncode is None:
+        pytest.fail(f"puma-uncertainty run did not finish within {TIMEOUT:.0f} s:\n{done.output[-3000:]}")
     final = out if out.is_dir() else out.with_name(out.name + ".incomplete")
-    assert (final / "results.json").is_file(), f"no results.json (exit {proc.returncode}):\n{output.decode()[-3000:]}"
+    assert (final / "results.json").is_file(), f"no results.json (exit {done.returncode}):\n{done.output[-3000:]}"
     return json.loads((final / "results.json").read_text()), (final / "report.md").read_text()
 
 
@@ -121,10 +107,9 @@ def report_numbers(text: str) -> list[str]:
 def test_same_seed_same_numbers(tmp_path):
     if shutil.which("puma-uncertainty") is None and not Path(sys.executable).with_name("puma-uncertainty").exists():
         pytest.skip("the CLI is not installed")
-    # two domains of their own (the test run's and the next), so that the runs do not meet
-    domain = int(os.environ.get("ROS_DOMAIN_ID") or 0)
+    # two spare domains of this test worker's, so that the runs do not meet
     with ThreadPoolExecutor(max_workers=2) as pool:
-        runs = [pool.submit(run_suite, tmp_path / name, (domain + k) % 200 + 1)
+        runs = [pool.submit(run_suite, tmp_path / name, domain(k + 1))
                 for k, name in enumerate(("first", "second"))]
         (first, report_1), (second, report_2) = (run.result() for run in runs)
     assert first["options"]["seed"] == SEED

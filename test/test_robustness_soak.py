@@ -9,13 +9,12 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import signal
-import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+
+from ros_helpers import run_command
 
 pytestmark = pytest.mark.ros  # starts ROS 2 nodes
 
@@ -27,22 +26,11 @@ SOAK = Path(__file__).resolve().parents[1] / "bench" / "soak.py"
 
 def test_soak_smoke(tmp_path):
     out = tmp_path / "soak.json"
-    cmd = [sys.executable, str(SOAK), "--minutes", "0.2", "--warmup", "3", "--logs", str(tmp_path / "logs"),
-           "--json", str(out), "--fit-period", "4", "--plan-period", "4"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)
-    try:
-        output, _ = proc.communicate(timeout=150)
-    except subprocess.TimeoutExpired:
-        os.killpg(proc.pid, signal.SIGINT)
-        output, _ = proc.communicate(timeout=60)
-        pytest.fail(f"the soak did not finish:\n{output.decode()[-3000:]}")
-    finally:
-        try:
-            os.killpg(proc.pid, signal.SIGKILL)
-        except (ProcessLookupError, PermissionError):
-            pass
-    text = output.decode()
-    assert proc.returncode in (0, 1), f"a node died or the soak failed (exit {proc.returncode}):\n{text[-3000:]}"
+    done = run_command([sys.executable, str(SOAK), "--minutes", "0.2", "--warmup", "3", "--logs", str(tmp_path / "logs"),
+                        "--json", str(out), "--fit-period", "4", "--plan-period", "4"], timeout=150)
+    text = done.output
+    assert done.returncode is not None, f"the soak did not finish:\n{text[-3000:]}"
+    assert done.returncode in (0, 1), f"a node died or the soak failed (exit {done.returncode}):\n{text[-3000:]}"
     figures = json.loads(out.read_text())
     for node in ("puma_sim", "uncertainty_estimator", "planner"):
         assert figures[f"{node}.exit_code"] == 0, f"{node} did not stop cleanly:\n{text[-3000:]}"

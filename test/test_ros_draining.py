@@ -1,19 +1,17 @@
 """ros.draining: one callback takes the burst waiting behind its message, in order, within its limit."""
 from __future__ import annotations
 
-import time
-
 import pytest
 
 rclpy = pytest.importorskip("rclpy")
-from rclpy.context import Context  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.duration import Duration  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from rclpy.serialization import deserialize_message  # noqa: E402
 from std_msgs.msg import Int64  # noqa: E402
 
 from puma_uncertainty.ros.draining import create_draining_subscription  # noqa: E402
 from puma_uncertainty.ros.matching import wait_for_subscribers  # noqa: E402
+from ros_helpers import RosSession, wait_until  # noqa: E402
 
 pytestmark = pytest.mark.ros  # starts ROS 2 nodes
 
@@ -23,15 +21,8 @@ QOS = QoSProfile(depth=BURST, reliability=ReliabilityPolicy.RELIABLE)
 
 @pytest.fixture()
 def ros():
-    context = Context()
-    rclpy.init(context=context)
-    node = rclpy.create_node("draining_test", context=context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    yield node, executor
-    executor.shutdown()
-    node.destroy_node()
-    rclpy.try_shutdown(context=context)
+    with RosSession("draining_test", threads=1, spin=False) as session:  # the test spins
+        yield session.node, session.executor
 
 
 def _burst(node, executor, raw: bool, limit: int) -> tuple[list, list[int]]:
@@ -45,14 +36,15 @@ def _burst(node, executor, raw: bool, limit: int) -> tuple[list, list[int]]:
     wait_for_subscribers(node, (pub,))
     for i in range(BURST):   # all in the reader's queue before the executor looks
         pub.publish(Int64(data=i))
-    pub.wait_for_all_acked()
-    time.sleep(0.2)
-    deadline = time.monotonic() + 30.0
-    while len(got) < BURST and time.monotonic() < deadline:
+    assert pub.wait_for_all_acked(Duration(seconds=30))
+
+    def taken() -> bool:
         before = len(got)
         executor.spin_once(timeout_sec=0.5)
         if len(got) > before:
             calls.append(len(got) - before)
+        return len(got) >= BURST
+    wait_until(taken, 30.0, f"the burst of {BURST}")
     node.destroy_subscription(sub)
     node.destroy_publisher(pub)
     return got, calls

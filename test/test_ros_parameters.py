@@ -2,8 +2,8 @@
 import math
 
 import pytest
-import rclpy
 from rclpy.parameter import Parameter
+from ros_helpers import RosSession
 
 from puma_uncertainty.ros.parameters import Param, ParameterTable
 
@@ -12,11 +12,8 @@ pytestmark = pytest.mark.ros  # starts ROS 2 nodes
 
 @pytest.fixture()
 def node():
-    rclpy.init()
-    n = rclpy.create_node("parameter_table_test")
-    yield n
-    n.destroy_node()
-    rclpy.try_shutdown()
+    with RosSession("parameter_table_test", spin=False) as session:  # parameters are set in-process
+        yield session.node
 
 
 def _table(node, changes):

@@ -2,8 +2,6 @@
 from __future__ import annotations
 
 import math
-import threading
-import time
 
 import numpy as np
 import pytest
@@ -11,7 +9,6 @@ import pytest
 rclpy = pytest.importorskip("rclpy")
 from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped, TwistStamped  # noqa: E402
 from nav_msgs.srv import GetPlan  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from std_msgs.msg import Float64  # noqa: E402
 
@@ -20,51 +17,30 @@ from puma_uncertainty.peg_in_hole import optimiser as op  # noqa: E402
 from puma_uncertainty.peg_in_hole import paper_setting as ps  # noqa: E402
 from puma_uncertainty.ros.peg_in_hole_server import PegInHoleServer  # noqa: E402
 from puma_uncertainty.ros.qos import COMMANDS, LATCHED  # noqa: E402
-from puma_uncertainty.ros.spinning import spin_in_thread  # noqa: E402
+from ros_helpers import RosSession, wait_until  # noqa: E402
 
 pytestmark = pytest.mark.ros  # starts ROS 2 nodes
 
 
 @pytest.fixture(scope="module")
 def ros():
-    rclpy.init()
-    node = rclpy.create_node("peg_server_test", parameter_overrides=[
-        Parameter("peg_in_hole.n_samples", value=2000), Parameter("peg_in_hole.n_grid", value=36),
-        Parameter("peg_in_hole.executed_samples", value=500)])
-    server = PegInHoleServer(node)
-    client_node = rclpy.create_node("peg_client_test")
-    ex = SingleThreadedExecutor()
-    ex.add_node(node)
-    ex.add_node(client_node)
-    thread = spin_in_thread(ex)
-    try:
-        yield node, server, client_node
-    finally:
-        ex.shutdown()
-        thread.join(timeout=5)
-        node.destroy_node()
-        client_node.destroy_node()
-        rclpy.try_shutdown()
+    with RosSession("peg_client_test", threads=1) as session:
+        node = session.create_node("peg_server_test", parameter_overrides=[
+            Parameter("peg_in_hole.n_samples", value=2000), Parameter("peg_in_hole.n_grid", value=36),
+            Parameter("peg_in_hole.executed_samples", value=500)])
+        yield node, PegInHoleServer(node), session
 
 
-def call(client_node, start, goal, frame="map"):
-    cli = client_node.create_client(GetPlan, "/peg_server_test/plan_peg_in_hole")
-    try:
-        assert cli.wait_for_service(timeout_sec=10)
-        req = GetPlan.Request()
-        req.start = PoseStamped()
-        req.start.header.frame_id = frame
-        req.start.pose.position.x, req.start.pose.position.y = float(start[0]), float(start[1])
-        req.goal = PoseStamped()
-        req.goal.pose.position.x, req.goal.pose.position.y = float(goal[0]), float(goal[1])
-        fut = cli.call_async(req)
-        deadline = time.monotonic() + 60
-        while not fut.done() and time.monotonic() < deadline:
-            time.sleep(0.01)
-        assert fut.done()
-        return fut.result()
-    finally:
-        client_node.destroy_client(cli)
+def call(session, start, goal, frame="map"):
+    req = GetPlan.Request()
+    req.start = PoseStamped()
+    req.start.header.frame_id = frame
+    req.start.pose.position.x, req.start.pose.position.y = float(start[0]), float(start[1])
+    req.goal = PoseStamped()
+    req.goal.pose.position.x, req.goal.pose.position.y = float(goal[0]), float(goal[1])
+    answer = session.call(GetPlan, "/peg_server_test/plan_peg_in_hole", req, timeout=60.0)
+    assert answer is not None, "plan_peg_in_hole did not answer"
+    return answer
 
 
 def set_param(node, name, value):
@@ -72,8 +48,8 @@ def set_param(node, name, value):
 
 
 def test_plan_service_waypoints_and_yaws(ros):
-    node, server, client_node = ros
-    res = call(client_node, ps.NOTCH["start"], [0.0, -1.0])
+    node, server, session = ros
+    res = call(session, ps.NOTCH["start"], [0.0, -1.0])
     poses = res.plan.poses
     assert len(poses) >= 3
     pts = np.array([[p.pose.position.x, p.pose.position.y] for p in poses])
@@ -93,7 +69,7 @@ def test_plan_service_waypoints_and_yaws(ros):
 
 
 def test_planner_choice_executed_by_default_eq8_selectable(ros):
-    node, server, client_node = ros
+    node, server, session = ros
     start = np.array(ps.NOTCH["start"])
     eq8 = op.plan_path(server.scene, server.model(), start, n_samples=2000, seed=0, n_grid=36)
     want = ex.plan_executed(server.scene, server.model(), start, n_samples=500, seed=0, n_grid=36, reference=eq8)
@@ -114,8 +90,8 @@ def test_planner_choice_executed_by_default_eq8_selectable(ros):
     ([-1.2, 1.5], [2.0, 0.0], "not on the goal edge"),
 ])
 def test_bad_requests_give_empty_plans(ros, start, goal, why):
-    node, server, client_node = ros
-    assert len(call(client_node, start, goal).plan.poses) == 0
+    node, server, session = ros
+    assert len(call(session, start, goal).plan.poses) == 0
     with pytest.raises(ValueError, match=why):
         server.plan(np.array(start), np.array(goal))
 
@@ -131,19 +107,19 @@ def test_bad_requests_give_empty_plans(ros, start, goal, why):
     ("peg_in_hole.geometry", "/nonexistent/geometry.yaml", "not found"),
 ])
 def test_bad_parameters_refused_and_old_value_kept(ros, name, value, why):
-    node, server, client_node = ros
+    node, server, session = ros
     before = node.get_parameter(name).value
     result = set_param(node, name, value)
     assert not result.successful and why in result.reason
     assert node.get_parameter(name).value == before
-    assert len(call(client_node, ps.NOTCH["start"], [0.0, -1.0]).plan.poses) > 0  # still serving
+    assert len(call(session, ps.NOTCH["start"], [0.0, -1.0]).plan.poses) > 0  # still serving
 
 
 def test_geometry_switch_and_update_sigmas(ros):
-    node, server, client_node = ros
+    node, server, session = ros
     assert set_param(node, "peg_in_hole.geometry", "pocket").successful
     try:
-        res = call(client_node, ps.POCKET["start"], [1.0, 0.4])
+        res = call(session, ps.POCKET["start"], [1.0, 0.4])
         assert len(res.plan.poses) >= 2
         server.update_sigmas(float("nan"), 0.1)   # refused, logged
         assert server.model().sigma_0 == pytest.approx(0.1)
@@ -155,15 +131,14 @@ def test_geometry_switch_and_update_sigmas(ros):
 
 
 def test_belief_to_command(ros):
-    node, server, client_node = ros
+    node, server, session = ros
+    client_node = session.node
     got: dict[str, list] = {"cmd": [], "psi": []}
     s1 = client_node.create_subscription(TwistStamped, "peg_in_hole/cmd_vel", got["cmd"].append, COMMANDS)
     s2 = client_node.create_subscription(Float64, "peg_in_hole/success_probability", got["psi"].append, LATCHED)
     pub = client_node.create_publisher(PoseWithCovarianceStamped, "peg_in_hole/belief", 10)
     try:
-        deadline = time.monotonic() + 10
-        while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
-            time.sleep(0.05)
+        RosSession.wait_matched(pub)
 
         def send(x, y, var):
             msg = PoseWithCovarianceStamped()
@@ -176,9 +151,7 @@ def test_belief_to_command(ros):
 
         send(float("nan"), 0.0, 0.01)       # ignored, no command
         send(0.0, 0.5, 0.04)                # right above the hole: straight down-ish
-        deadline = time.monotonic() + 30
-        while (not got["cmd"] or not got["psi"]) and time.monotonic() < deadline:
-            time.sleep(0.05)
+        wait_until(lambda: got["cmd"] and got["psi"], 30.0, "a command and its success probability")
         assert len(got["cmd"]) == 1 and len(got["psi"]) >= 1
         t = got["cmd"][0].twist.linear
         assert math.hypot(t.x, t.y) == pytest.approx(1.0)

@@ -5,18 +5,16 @@ import pytest
 
 rclpy = pytest.importorskip("rclpy")
 from diagnostic_msgs.msg import DiagnosticStatus  # noqa: E402
-from rclpy.context import Context  # noqa: E402
 
 from puma_uncertainty.ros.status import CountsStatus, status_counts  # noqa: E402
+from ros_helpers import RosSession  # noqa: E402
 
 pytestmark = pytest.mark.ros  # starts ROS 2 nodes
 
 
 def test_publishes_on_change_only_and_reads_back():
-    context = Context()
-    rclpy.init(context=context)
-    node = rclpy.create_node("status_test", context=context)
-    try:
+    with RosSession("status_test", spin=False) as session:
+        node = session.node
         status = CountsStatus(node, "status_test: counts")
         sent = []
         status.publisher.publish = sent.append  # what goes out, without a subscriber
@@ -29,6 +27,4 @@ def test_publishes_on_change_only_and_reads_back():
         assert sent[0].status[0].level == DiagnosticStatus.OK and sent[1].status[0].level == DiagnosticStatus.WARN
         assert status.publisher.topic_name == "/status_test/status"
         assert status_counts(None) == {}
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
+

@@ -8,28 +8,24 @@ from __future__ import annotations
 
 import math
 import threading
-import time
 from pathlib import Path
 
 import numpy as np
 import pybullet as p
 import pytest
 import xml.etree.ElementTree as ET
-from geometry_msgs.msg import PoseStamped
 from nav_msgs.srv import GetPlan
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 from visualization_msgs.msg import Marker, MarkerArray
 
-from test_sim_ros_harness import harness  # noqa: F401  (fixture)
 
 from puma_uncertainty.peg_in_hole import paper_setting as ps
 from puma_uncertainty.ros.markers import BAND_SIGMAS, FIXTURES_NS, NOMINAL_NS
 from puma_uncertainty.ros.qos import LATCHED, SENSOR_STREAM
-from puma_uncertainty.ros.spinning import spin_in_thread
+from ros_helpers import RosSession, wait_until
 
 
 class Inbox:
@@ -45,14 +41,11 @@ class Inbox:
         with self.lock:
             self.messages[topic].append(msg)
 
-    def wait(self, topic: str, count: int = 1, timeout: float = 20.0):
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
+    def wait(self, topic: str, count: int = 1, timeout: float = 30.0):
+        def arrived():
             with self.lock:
-                if len(self.messages[topic]) >= count:
-                    return self.messages[topic][-1]
-            time.sleep(0.01)
-        raise TimeoutError(f"{topic}: fewer than {count} messages in {timeout} s")
+                return len(self.messages[topic]) >= count and self.messages[topic][-1]
+        return wait_until(arrived, timeout, f"{count} message(s) on {topic}")
 
 
 def xyz(point) -> np.ndarray:
@@ -79,8 +72,8 @@ def quat(q) -> np.ndarray:
 
 
 @pytest.mark.parametrize("robot", ["puma560", "ur5"])
-def test_robot_description_is_the_urdf_and_names_every_published_joint(harness, robot):  # noqa: F811
-    h = harness(topics=(), robot=robot, start_paused=True)
+def test_robot_description_is_the_urdf_and_names_every_published_joint(sim_harness, robot):
+    h = sim_harness(topics=(), robot=robot, start_paused=True)
     inbox = Inbox(h.client, {"robot_description": (String, LATCHED), "joint_states": (JointState, SENSOR_STREAM)})
     text = inbox.wait("robot_description").data
     h.pause(False)
@@ -146,8 +139,8 @@ def _check_against_pybullet(h, array: MarkerArray) -> None:
         assert np.linalg.norm(offsets[m.text]) > 1e-4  # sigma_w0 = 1 cm: the world moved
 
 
-def test_fixture_markers_are_where_pybullet_has_the_bodies_after_each_reset(harness):  # noqa: F811
-    h = harness(topics=(), start_paused=True, sigma_w0=0.01, seed=5)
+def test_fixture_markers_are_where_pybullet_has_the_bodies_after_each_reset(sim_harness):
+    h = sim_harness(topics=(), start_paused=True, sigma_w0=0.01, seed=5)
     inbox = Inbox(h.client, {"fixture_markers": (MarkerArray, LATCHED)})
     start = inbox.wait("fixture_markers")  # latched: the world drawn at start-up
     _check_against_pybullet(h, start)
@@ -162,48 +155,28 @@ def test_fixture_markers_are_where_pybullet_has_the_bodies_after_each_reset(harn
 
 @pytest.fixture
 def planner():
-    import rclpy
-
     from puma_uncertainty.nodes.planner import Planner
 
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    node = Planner(context=context, parameter_overrides=[Parameter("peg_in_hole.n_samples", value=400),
-                                                         Parameter("peg_in_hole.n_grid", value=24)])
-    client = rclpy.create_node("visualization_test_peer", context=context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    executor.add_node(client)
-    thread = spin_in_thread(executor)
-    try:
-        yield node, client
-    finally:
-        executor.shutdown(timeout_sec=5.0)
-        thread.join(timeout=10.0)
-        client.destroy_node()
-        node.destroy_node()
-        rclpy.shutdown(context=context)
+    with RosSession("visualization_test_peer", threads=1) as session:
+        node = session.add(Planner(context=session.context, parameter_overrides=[
+            Parameter("peg_in_hole.n_samples", value=400), Parameter("peg_in_hole.n_grid", value=24)]))
+        yield node, session
 
 
-def _call(client, service: str, request):
-    cli = client.create_client(GetPlan, service)
-    assert cli.wait_for_service(timeout_sec=10.0)
-    future = cli.call_async(request)
-    end = time.monotonic() + 60.0
-    while not future.done():
-        assert time.monotonic() < end, f"{service}: no answer"
-        time.sleep(0.01)
-    return future.result()
+def plan(session, service: str, request):
+    answer = session.call(GetPlan, service, request, timeout=60.0)
+    assert answer is not None, f"{service}: no answer"
+    return answer
 
 
 def test_peg_in_hole_markers_are_the_served_plan(planner):
-    node, client = planner
-    inbox = Inbox(client, {"peg_in_hole/markers": (MarkerArray, LATCHED)})
+    node, session = planner
+    inbox = Inbox(session.node, {"peg_in_hole/markers": (MarkerArray, LATCHED)})
     scene = ps.scene("notch")
     req = GetPlan.Request()
     req.start.pose.position.x, req.start.pose.position.y = (float(c) for c in scene.start)
     req.goal.pose.position.x, req.goal.pose.position.y = (float(c) for c in scene.goal_midpoint)
-    poses = _call(client, "/planner/plan_peg_in_hole", req).plan.poses
+    poses = plan(session, "/planner/plan_peg_in_hole", req).plan.poses
     assert len(poses) >= 2
     array = inbox.wait("peg_in_hole/markers")
     served = np.array([[q.pose.position.x, q.pose.position.y, 0.0] for q in poses])
@@ -227,8 +200,8 @@ def test_peg_in_hole_markers_are_the_served_plan(planner):
 
 
 def test_velocity_profile_markers_are_the_served_profile(planner):
-    node, client = planner
-    inbox = Inbox(client, {"velocity_profile/markers": (MarkerArray, LATCHED),
+    node, session = planner
+    inbox = Inbox(session.node, {"velocity_profile/markers": (MarkerArray, LATCHED),
                            "velocity_profile": (MultiDOFJointTrajectory, LATCHED)})
     start, goal = np.array([0.6, -0.1, 0.55]), np.array([0.6, -0.1, 0.45])
     req = GetPlan.Request()
@@ -236,7 +209,7 @@ def test_velocity_profile_markers_are_the_served_profile(planner):
         pose.header.frame_id = "base_link"
         pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = (float(c) for c in x)
         pose.pose.orientation.w = 1.0
-    poses = _call(client, "/planner/plan_velocity_profile", req).plan.poses
+    poses = plan(session, "/planner/plan_velocity_profile", req).plan.poses
     assert len(poses) > 10
     array = inbox.wait("velocity_profile/markers")
     traj = inbox.wait("velocity_profile")

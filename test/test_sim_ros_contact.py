@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from test_sim_ros_harness import by_stamp, harness  # noqa: F401  (fixture)
+from ros_helpers import by_stamp
 
 pytestmark = pytest.mark.ros  # starts ROS 2 nodes
 
@@ -20,8 +20,8 @@ def force(msg):
 
 
 @pytest.mark.parametrize("compliant", [False, True])
-def test_pressing_on_the_table(harness, compliant):  # noqa: F811
-    h = harness(topics=("ground_truth/wrist_wrench", "wrist_wrench"), real_time_factor=5.0, start_paused=True,
+def test_pressing_on_the_table(sim_harness, compliant):
+    h = sim_harness(topics=("ground_truth/wrist_wrench", "wrist_wrench"), real_time_factor=5.0, start_paused=True,
                 sigma_m=0.0, compliant=compliant, block_enabled=False, hole_enabled=False, cmd_vel_timeout=5.0)
     t = 0.1
     gap = HZ - TABLE_TOP - 0.001
@@ -55,9 +55,9 @@ def test_pressing_on_the_table(harness, compliant):  # noqa: F811
 
 
 @pytest.mark.parametrize("degrees,slides", [(10.0, False), (45.0, True)])
-def test_compliant_wall_sticks_inside_and_slides_outside_the_friction_cone(harness, degrees, slides):  # noqa: F811
+def test_compliant_wall_sticks_inside_and_slides_outside_the_friction_cone(sim_harness, degrees, slides):
     # A wall (the block, made tall) with its face at x = HX + 0.03, facing the tool.
-    h = harness(topics=("ground_truth/tool_pose",), real_time_factor=5.0, start_paused=True, sigma_m=0.0,
+    h = sim_harness(topics=("ground_truth/tool_pose",), real_time_factor=5.0, start_paused=True, sigma_m=0.0,
                 compliant=True, friction_coefficient=0.3, hole_enabled=False, block_size=[0.1, 0.4, 0.15],
                 block_position=[HX + 0.08, HY])
     th = math.radians(degrees)

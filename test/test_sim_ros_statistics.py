@@ -10,13 +10,12 @@ The client must receive every sample (a reliable stream), so the lines are run p
 :func:`run_paced`.
 """
 import math
-import time
 
 import numpy as np
 import pytest
 from scipy import stats
 
-from test_sim_ros_harness import by_stamp, harness  # noqa: F401  (fixture)
+from ros_helpers import by_stamp, wait_until
 
 from puma_uncertainty.ros.conversions import to_seconds
 
@@ -65,16 +64,15 @@ def run_paced(h, end, timeout=300.0):
             latest = [m[-1].header.stamp for m in h.messages.values() if m]
         return h.sim_time - min((to_seconds(s) for s in latest), default=h.sim_time)
 
-    deadline = time.monotonic() + timeout
-    h.pause(False)
-    while h.sim_time < end:
-        if time.monotonic() > deadline:
-            raise TimeoutError(f"simulation at {h.sim_time:.3f} s, not {end} s, after {timeout} s")
-        if lag() > BACKLOG:
+    def at_end() -> bool:
+        if lag() > BACKLOG:  # the client catches up, paused
             h.pause(True)
             h.wait_sim(h.sim_time, timeout=120.0)
             h.pause(False)
-        time.sleep(0.01)
+        return h.sim_time >= end
+
+    h.pause(False)
+    wait_until(at_end, timeout, f"the simulation at {end} s")
     h.pause(True)
     h.wait_sim(end, timeout=120.0)
 
@@ -103,9 +101,9 @@ def crossings(truth, plan):
     return np.array(out)   # (runs, lengths, 2)
 
 
-def test_line_variance_is_sigma_m_squared_times_length_and_sensor_covariance(harness):  # noqa: F811
+def test_line_variance_is_sigma_m_squared_times_length_and_sensor_covariance(sim_harness):
     sigma_m, sigma_c, sigma_r = 3e-3, 2e-4, 1e-3
-    h = harness(topics=("tool_pose", "ground_truth/tool_pose"), real_time_factor=10.0, start_paused=True,
+    h = sim_harness(topics=("tool_pose", "ground_truth/tool_pose"), real_time_factor=10.0, start_paused=True,
                 sigma_m=sigma_m, sigma_c=sigma_c, sigma_c_orientation=sigma_r, seed=11)
     plan = run_lines(h, 230)
     truth = by_stamp(h.received("ground_truth/tool_pose"))
@@ -151,8 +149,8 @@ def _rotation_error(qm, qt):
     return 2.0 * s * np.array([x, y, zz])
 
 
-def test_noise_free_lines_follow_the_ideal_line(harness):  # noqa: F811
-    h = harness(topics=("ground_truth/tool_pose",), real_time_factor=10.0, start_paused=True, sigma_m=0.0)
+def test_noise_free_lines_follow_the_ideal_line(sim_harness):
+    h = sim_harness(topics=("ground_truth/tool_pose",), real_time_factor=10.0, start_paused=True, sigma_m=0.0)
     plan = run_lines(h, 6)
     truth = by_stamp(h.received("ground_truth/tool_pose"))
     worst = 0.0

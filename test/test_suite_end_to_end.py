@@ -8,11 +8,11 @@ import signal
 import subprocess
 import sys
 import textwrap
-import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
+from ros_helpers import RosSession, domain, group_gone, kill_group, run_command, wait_until
 
 from puma_uncertainty.bag.reader import read_messages, topics
 from puma_uncertainty.clients.processes import NodeProcess
@@ -40,10 +40,7 @@ class PublishingStep:
         from puma_uncertainty.ros.qos import COMMANDS
 
         pub = context.node.create_publisher(TwistStamped, "/cmd_vel", COMMANDS)
-        deadline = time.monotonic() + 30
-        while pub.get_subscription_count() == 0:  # the recorder
-            assert time.monotonic() < deadline, "recorder never subscribed"
-            time.sleep(0.05)
+        wait_until(lambda: pub.get_subscription_count(), 30.0, "the recorder's subscription")
         context.progress.total(N_COMMANDS)
         for i in range(N_COMMANDS):
             msg = TwistStamped()
@@ -129,31 +126,28 @@ def test_bad_results_directory_is_refused_before_anything_starts(tmp_path: Path)
 
 def test_node_process_escalates_to_sigkill(tmp_path: Path) -> None:
     (tmp_path / "stubborn.py").write_text(textwrap.dedent("""
-        import signal, sys, time
+        import signal
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
         print("ready", flush=True)
         while True:
-            time.sleep(0.1)
+            signal.pause()  # until SIGKILL: the ignored ones do not wake it
     """))
     env = {**os.environ, "PYTHONPATH": str(tmp_path)}
     process = NodeProcess("stubborn", "stubborn", tmp_path / "logs" / "stubborn.log", env=env)
     process.start()
     try:
-        deadline = time.monotonic() + 30
-        while "ready" not in process.log_path.read_text():
-            assert process.alive() and time.monotonic() < deadline
-            time.sleep(0.05)
+        wait_until(lambda: "ready" in process.log_path.read_text(), 30.0, "the stubborn process", [process])
         assert process.stop(grace=0.5) == -signal.SIGKILL
         assert not process.alive()
     finally:
         if process.alive():
-            os.killpg(process.proc.pid, signal.SIGKILL)
+            kill_group(process.proc.pid)
             process.proc.wait()
 
 
 SUITE_SCRIPT = """
-import sys, time
+import signal, sys
 from pathlib import Path
 from puma_uncertainty.suite.runner import DEFAULT_OPTIONS, Suite, SuiteConfig
 from puma_uncertainty.suite.step_api import StepResult
@@ -165,7 +159,7 @@ class Sleeper:
         return {}
     def run(self, context):
         print("step running", flush=True)
-        time.sleep(120)
+        signal.pause()  # until the test's signal, which the suite raises here
         return StepResult(results={})
 
 final, data = Suite(SuiteConfig(out=Path(sys.argv[1]), steps=[Sleeper()], options=dict(DEFAULT_OPTIONS),
@@ -187,7 +181,7 @@ def test_interrupted_suite_stops_its_processes_and_keeps_the_bag(tmp_path: Path,
         stdout, stderr = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
+            kill_group(proc.pid)
             proc.wait()
     assert proc.returncode == 130, stderr
     final = tmp_path / "results.incomplete"
@@ -196,9 +190,7 @@ def test_interrupted_suite_stops_its_processes_and_keeps_the_bag(tmp_path: Path,
     assert data["experiments"]["control"]["status"] == "interrupted"
     assert data["nodes"]["recorder"]["exit_code"] == 0
     assert (final / "bag" / "metadata.yaml").is_file()
-    # nothing of the run's process group is left
-    with pytest.raises(ProcessLookupError):
-        os.killpg(proc.pid, 0)
+    assert group_gone(proc.pid)  # nothing of the run's process group is left
 
 
 CLIENTS = ["puma_uncertainty.clients.control",
@@ -214,17 +206,10 @@ MISSING = [m for m in CLIENTS if importlib.util.find_spec(m) is None]
 def test_puma_uncertainty_run_small(tmp_path: Path) -> None:
     out = tmp_path / "results"
     # the smallest sizes that still fit (>= 10 crossings per circle), the default estimator parameters
-    proc = subprocess.Popen([sys.executable, "-m", "puma_uncertainty.cli", "run", "--small", "--no-progress",
-                             "--out", str(out), "--seed", "3", "--directions", "12", "--runs", "1",
-                             "--velocity-profile-trials", "2", "--peg-in-hole-sim-trials", "1"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
-    try:
-        stdout, stderr = proc.communicate(timeout=600)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
-    assert proc.returncode == 0, stderr[-3000:]
+    done = run_command([sys.executable, "-m", "puma_uncertainty.cli", "run", "--small", "--no-progress",
+                        "--out", str(out), "--seed", "3", "--directions", "12", "--runs", "1",
+                        "--velocity-profile-trials", "2", "--peg-in-hole-sim-trials", "1"], timeout=600)
+    assert done.returncode == 0, done.output[-3000:]
     data = json.loads((out / "results.json").read_text())
     assert data["complete"]
     assert set(data["experiments"]) == {"control", "velocity-profile", "peg-in-hole"}
@@ -238,25 +223,24 @@ def test_puma_uncertainty_run_small(tmp_path: Path) -> None:
     assert bag_topics["/sim_0/cmd_vel"][1] > 0 and bag_topics["/sim_0/tool_pose"][1] > 0
     control = data["experiments"]["control"]["results"]
     assert control["offline_from_bag"]["sigma_m"] == control["sigma_m"]["estimate"]  # the bag saw it all
-    assert "control" in stdout
+    assert "control" in done.output
 
 
-def _control(tmp_path: Path, sims: int, domain: int) -> tuple[int, dict, str]:
+def _control(tmp_path: Path, sims: int, ros_domain: int) -> tuple[int, dict, str]:
     out = tmp_path / f"sims_{sims}"
     proc = subprocess.Popen([sys.executable, "-m", "puma_uncertainty.cli", "experiment", "control", "--no-progress",
                              "--out", str(out), "--seed", "11", "--directions", "8", "--places", "1", "--runs", "3",
                              "--sims", str(sims), "--no-record"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
-                            env={**os.environ, "ROS_DOMAIN_ID": str(domain)})
+                            env={**os.environ, "ROS_DOMAIN_ID": str(ros_domain)})
     try:
         _, stderr = proc.communicate(timeout=600)
     finally:
         if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
+            kill_group(proc.pid)
             proc.wait()
     # nothing of the run's process group is left (the simulators and estimators were its children)
-    with pytest.raises(ProcessLookupError):
-        os.killpg(proc.pid, 0)
+    assert group_gone(proc.pid)
     final = out if out.exists() else out.with_name(out.name + ".incomplete")
     return proc.returncode, json.loads((final / "results.json").read_text()), stderr
 
@@ -265,9 +249,8 @@ def _control(tmp_path: Path, sims: int, domain: int) -> tuple[int, dict, str]:
 def test_one_and_three_simulators_give_identical_estimates(tmp_path: Path) -> None:
     """Issue 10: the stars spread over 3 simulator processes (sim_0..sim_2), per-star seeds, one merged estimate."""
     results = {}
-    domain = int(os.environ.get("ROS_DOMAIN_ID") or 0)
-    with ThreadPoolExecutor(max_workers=2) as pool:   # at once, each in a ROS domain of its own
-        runs = {sims: pool.submit(_control, tmp_path, sims, (domain + sims) % 200 + 1) for sims in (1, 3)}
+    with ThreadPoolExecutor(max_workers=2) as pool:   # at once, each in a spare ROS domain of this worker's
+        runs = {sims: pool.submit(_control, tmp_path, sims, domain(k + 1)) for k, sims in enumerate((1, 3))}
     for sims, run in runs.items():
         code, data, stderr = run.result()
         assert code == 0, stderr[-3000:]
@@ -346,7 +329,7 @@ def test_the_peg_in_hole_step_plans_as_the_planner_node() -> None:
     """The suite plans with the planner node's settings (its declared defaults and the run's
     overrides), and its plans are the node's, direction for direction: the executed-optimal plan
     it serves by default and the eq. 8 plan it serves with ``peg_in_hole.planner`` = eq8."""
-    rclpy = pytest.importorskip("rclpy")
+    pytest.importorskip("rclpy")
     import numpy as np
     from rclpy.parameter import Parameter
 
@@ -365,20 +348,13 @@ def test_the_peg_in_hole_step_plans_as_the_planner_node() -> None:
     settings = peg_planning_settings(overrides)
     scene, model = ps.scene("notch"), ps.PAPER_MODEL
     eq8, executed = protocol.plans(scene, model, scene.start, **{k: v for k, v in settings.items() if k != "planner"})
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    try:
-        node = rclpy.create_node("peg_plans_as_the_suite", context=context,
-                                 parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
-        try:
-            server = PegInHoleServer(node)
-            served = server.plan(scene.start)
-            node.set_parameters([Parameter("peg_in_hole.planner", value="eq8")])
-            served_eq8 = server.plan(scene.start)
-        finally:
-            node.destroy_node()
-    finally:
-        rclpy.try_shutdown(context=context)
+    with RosSession(spin=False) as session:  # the server plans in this thread
+        node = session.create_node("peg_plans_as_the_suite",
+                                   parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
+        server = PegInHoleServer(node)
+        served = server.plan(scene.start)
+        node.set_parameters([Parameter("peg_in_hole.planner", value="eq8")])
+        served_eq8 = server.plan(scene.start)
     assert len(executed.directions) > 0 and not np.array_equal(executed.directions[:len(eq8.directions)],
                                                                 eq8.directions)
     np.testing.assert_array_equal(served.directions, executed.directions)
