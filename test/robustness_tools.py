@@ -703,6 +703,8 @@ def normal_request(h: RosSession, node: str) -> None:
         assert res is not None, "~/fit did not answer"
         res = h.call(Trigger, "/uncertainty_estimator/reset", timeout=30.0)
         assert res is not None and res.success, f"~/reset: {res}"
+        # emptied (its ~/status follows within a status period): then the counts are the feed's
+        wait_until(lambda: not any(estimator_counts(h, timeout=1.0).values()), 30.0, "the estimator's reset counts")
         feed_estimator(h, estimator_streams())
         res = h.call(Trigger, "/uncertainty_estimator/fit", timeout=60.0)
         assert res is not None and res.success, f"~/fit on valid data: {res}"
