@@ -35,3 +35,16 @@ def sim_harness():
     yield make
     for h in made:
         h.close()
+
+
+@pytest.hookimpl(tryfirst=True)  # before xdist's own hook, which reads the groups
+def pytest_collection_modifyitems(config, items):
+    """The tests that start ROS nodes first (the long ones: xdist hands the work out in this order,
+    so the short ones fill the end); the tests of a module that share a module-scoped fixture on one
+    worker, in the module's order (one fixture for them, and the state it carries from test to test
+    the same as in one process)."""
+    items.sort(key=lambda item: item.get_closest_marker("ros") is None)
+    for item in items:
+        info = getattr(item, "_fixtureinfo", None)
+        if info is not None and any(defs[-1].scope == "module" for defs in info.name2fixturedefs.values()):
+            item.add_marker(pytest.mark.xdist_group(item.nodeid.split("::")[0]))

@@ -1,5 +1,5 @@
 """puma_sim on other arms (issue 10): it starts with robot:=ur5 and robot:=panda and publishes their
-joints; bad robot, link or joint names stop it at start-up with the reason; and a short
+joints; bad robot, link or joint names stop it at start-up with the reason; and (-m slow) a short
 control-uncertainty experiment through its topics recovers the injected sigmas on each arm.
 
 The experiment: 16 directions x 1 place (the arm's middle start position) x 4 runs = 64 lines at
@@ -12,6 +12,7 @@ maximum-likelihood 99.7 % intervals (3 sigma), the project's band for a test tha
 """
 from __future__ import annotations
 
+import re
 import threading
 
 import numpy as np
@@ -53,25 +54,33 @@ def test_puma_sim_runs_the_arm_and_publishes_its_joints(sim_harness, robot):
         "table", "block", "hole"]
 
 
+BAD_ARMS = {  # puma_sim parameters: the reason it must give
+    (("robot", "/no/such/arm.urdf"),): "no/such/arm.urdf",
+    (("robot", str(resolve_arm("puma560").urdf)), ("flange_link", "wrist_plate")): "flange_link 'wrist_plate' not found",
+    (("robot", "ur5"), ("tool_link", "gripper_tip")): "tool_link 'gripper_tip' not found",
+    (("robot", "panda"), ("sensor_joint", "wrist_ft")): "sensor_joint 'wrist_ft' not found",
+    (("robot", "panda"), ("table_position", (0.0, 0.0))): "fixture 'table' intersects link",
+}
+
+
 def test_bad_arms_stop_puma_sim_at_start_up_with_the_reason(node_processes):
-    puma_urdf = str(resolve_arm("puma560").urdf)
-    cases = {  # parameters: what the log must say
-        (("robot", "kuka"),): "unknown robot 'kuka'",
-        (("robot", "/no/such/arm.urdf"),): "no/such/arm.urdf",
-        (("robot", puma_urdf), ("flange_link", "wrist_plate")): "flange_link 'wrist_plate' not found",
-        (("robot", "ur5"), ("tool_link", "gripper_tip")): "tool_link 'gripper_tip' not found",
-        (("robot", "panda"), ("sensor_joint", "wrist_ft")): "sensor_joint 'wrist_ft' not found",
-        (("robot", "panda"), ("table_position", (0.0, 0.0))): "fixture 'table' intersects link",
-    }
-    procs = {params: node_processes.start("puma_sim", dict(params)) for params in cases}  # at once: seconds each
-    for params, expected in cases.items():
-        proc = procs[params]
-        code = proc.wait(timeout=90)
-        assert code is not None, f"puma_sim {params} still running: it must refuse to start"
-        log = proc.log_text()
-        assert code == 1, (params, code, log)
-        assert expected in log, (params, log)
-        assert "Traceback" not in log, log
+    """The process: exit code 1 with the reason and no traceback (ros.node_main.run_node turns the
+    node's refusal into that); the other refusals' reasons from the node itself, in process (a
+    process start costs seconds each)."""
+    from rclpy.parameter import Parameter
+
+    from puma_uncertainty.nodes.puma_sim import PumaSim
+
+    proc = node_processes.start("puma_sim", {"robot": "kuka"})
+    code = proc.wait(timeout=90)
+    assert code is not None, "puma_sim robot:=kuka still running: it must refuse to start"
+    log = proc.log_text()
+    assert code == 1 and "unknown robot 'kuka'" in log and "Traceback" not in log, (code, log)
+    for params, expected in BAD_ARMS.items():
+        with RosSession(spin=False) as session:
+            with pytest.raises((ValueError, FileNotFoundError, KeyError), match=re.escape(expected)):
+                PumaSim(context=session.context, parameter_overrides=[Parameter(k, value=list(v) if isinstance(
+                    v, tuple) else v) for k, v in params])
 
 
 class Streams:
@@ -100,7 +109,12 @@ class Streams:
             return max((t for t, _ in self.poses), default=-np.inf)
 
 
-@pytest.mark.parametrize("robot", ["ur5", pytest.param("panda", marks=pytest.mark.slow)])  # one arm in CI
+# -m slow: in CI the PUMA's experiment through puma_sim recovers the sigmas
+# (test_nodes_uncertainty_estimator.py), the other arms track the lines in pybullet
+# (test_sim_simulation.py::test_other_arms_track_lines_and_weigh_the_tool) and run in puma_sim (above),
+# and eq. 1's noise is the set-point generator's whatever the arm.
+@pytest.mark.slow
+@pytest.mark.parametrize("robot", ["ur5", "panda"])
 def test_short_control_uncertainty_experiment_recovers_the_sigmas(robot, node_processes):
     from puma_uncertainty.clients.control import ControlUncertaintyClient
 

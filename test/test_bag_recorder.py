@@ -142,8 +142,9 @@ def test_recorder_process_stopped_by_signal_keeps_everything(tmp_path: Path, ros
     assert counts["/counter"] >= reported > 0
     assert {t: c for t, (_, c) in topics(bag).items()} == counts
     values = [int(m.data) for _, _, _, m in read_messages(bag)]
-    # reliable and in order: a gap-free run of what was published, up to the stop
-    assert values == list(range(values[0], values[0] + len(values)))
+    # reliable and in order: a gap-free run of what was published from the first (matched before
+    # the stream began), up to the stop
+    assert values == list(range(len(values)))
     assert len(values) == counts["/counter"] and values[-1] < len(published)
     if storage == "mcap":
         assert _mcap_counts(bag / "bag.mcap") == counts

@@ -23,7 +23,8 @@ pytest.importorskip("rclpy")
 pytest.importorskip("pybullet")
 from puma_uncertainty.paths import node_params_file, read_params_file  # noqa: E402
 from puma_uncertainty.ros.parameter_client import set_remote_parameters  # noqa: E402
-from puma_uncertainty.protocols.velocity_profile import TrialProtocol, impact_profile, measure_impacts  # noqa: E402
+from puma_uncertainty.protocols.velocity_profile import (STAMP_EPS, TrialProtocol, impact_profile,  # noqa: E402
+                                                         measure_impacts)
 from puma_uncertainty.clients.velocity_profile import VelocityProfileClient, run_trials  # noqa: E402
 from puma_uncertainty.clients.session import ros_session  # noqa: E402
 from puma_uncertainty.suite.calibrate_impact import (CALIBRATION, CALIBRATION_SPEEDS, DISTANCE,  # noqa: E402
@@ -101,7 +102,8 @@ def test_trials_through_ros_agree_with_predicted_success(session):
     assert s.trials == TRIALS and s.agrees, s
     for r in series.records:
         if r.contact:
-            assert r.success == (r.contact_time <= PROTOCOL.tau_max and r.peak_force <= PROTOCOL.f_max)
+            # the trial's rule: contacts fall on the reading grid, tau_max often on it too
+            assert r.success == (r.contact_time <= PROTOCOL.tau_max + STAMP_EPS and r.peak_force <= PROTOCOL.f_max)
             assert 0.0 < r.impact_velocity <= 0.25 + 1e-9
     ex = series.example_record
     assert ex.contact and ex.trace_force.size > 10 and ex.trace_position.size > 10

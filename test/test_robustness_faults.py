@@ -2,7 +2,8 @@
 
 * SIGINT and SIGTERM to each node while it works (puma_sim moving, the estimator taking samples,
   the planner planning, the recorder recording a numbered stream): exit code 0, no traceback, and
-  the recorder's bag readable and complete up to the stop (no hole in the numbered stream).
+  the recorder's bag readable and complete up to the stop (no hole in the numbered stream); four
+  of the eight in CI (CI_SIGNALS), all with -m slow.
 * Restarts: the estimator restores its samples from ``state_file`` and republishes the same
   estimate; the planner re-reads the latest (latched) estimate; a restarted puma_sim is recorded
   again by a running recorder and fed to a running estimator.
@@ -78,15 +79,28 @@ def cpu_seconds(proc) -> float:
     return times.user + times.system
 
 
-@pytest.mark.parametrize("signum", SIGNALS, ids=["SIGINT", "SIGTERM"])
-@pytest.mark.parametrize("node", ["puma_sim", "uncertainty_estimator", "planner", "recorder"])
+# Both signals take one path in every node (rclpy's handlers, ros.node_main.run_node). In CI: the
+# estimator with both (a signal landing while rclpy converts a message; its state saved), puma_sim
+# moving and the planner planning with one each; the rest with -m slow.  Elsewhere: SIGINT stops
+# every node after the fuzz and the parameter fuzz, SIGTERM each of puma_sim, the estimator and the
+# planner in the restart tests below, and test_bag_recorder.py stops the recording recorder with
+# SIGINT and SIGTERM and checks its bag.
+CI_SIGNALS = {("puma_sim", signal.SIGINT), ("uncertainty_estimator", signal.SIGINT),
+              ("uncertainty_estimator", signal.SIGTERM), ("planner", signal.SIGTERM)}
+
+
+@pytest.mark.parametrize("node, signum", [
+    pytest.param(node, signum, id=f"{node}-{signum.name}",
+                 marks=() if (node, signum) in CI_SIGNALS else pytest.mark.slow)
+    for node in ("puma_sim", "uncertainty_estimator", "planner", "recorder") for signum in SIGNALS])
 def test_signal_mid_experiment(node, signum, harness, node_processes, tmp_path):
     from puma_uncertainty.ros.status import status_counts
 
     h = harness
     problems: list[str] = []
-    params = {"planner": {}, "recorder": {"output": str(tmp_path / "bag"), "topics": ["/robustness/seq"],
-                                          "discovery_period": 0.1},
+    # the planner's plans at a size that takes it 1-2 s of CPU (the default's: 5 s)
+    params = {"planner": {"peg_in_hole.n_samples": 4000, "peg_in_hole.executed_samples": 1000},
+              "recorder": {"output": str(tmp_path / "bag"), "topics": ["/robustness/seq"], "discovery_period": 0.1},
               "uncertainty_estimator": {"state_file": str(tmp_path / "state.npz")}}.get(node, {})
     point = message_class("geometry_msgs/msg/PointStamped")
     seq_pub = h.node.create_publisher(point, "/robustness/seq", 1000) if node == "recorder" else None
@@ -116,7 +130,7 @@ def test_signal_mid_experiment(node, signum, harness, node_processes, tmp_path):
         cli = h.client(GetPlan, "/planner/plan_peg_in_hole")
         assert cli.wait_for_service(timeout_sec=30)
         before = cpu_seconds(proc)
-        pending = cli.call_async(rt.peg_request())  # default sizes: takes a while
+        pending = cli.call_async(rt.peg_request())
         wait_until(lambda: cpu_seconds(proc) > before + 0.3, 30.0, "the planner planning")
     elif node == "recorder":
         wait_until(lambda: "/robustness/seq" in h.subscriptions_of("recorder") and seq_pub.get_subscription_count(),

@@ -96,7 +96,7 @@ def test_bad_requests_give_empty_plans(ros, start, goal, why):
         server.plan(np.array(start), np.array(goal))
 
 
-@pytest.mark.parametrize("name, value, why", [
+BAD_PARAMETERS = [  # name, value, the reason's words
     ("peg_in_hole.mu", -0.5, "out of range"),
     ("peg_in_hole.v", 0.0, "out of range"),
     ("peg_in_hole.dt", -1.0, "out of range"),
@@ -105,14 +105,17 @@ def test_bad_requests_give_empty_plans(ros, start, goal, why):
     ("peg_in_hole.geometry", "{obstacles: [[[0, 0], [1, 0], [1, 1], [0, 1]]], goal: [[0, -1], [1, -1]]}",
      "does not lie on an edge"),
     ("peg_in_hole.geometry", "/nonexistent/geometry.yaml", "not found"),
-])
-def test_bad_parameters_refused_and_old_value_kept(ros, name, value, why):
+]
+
+
+def test_bad_parameters_refused_and_old_value_kept(ros):
     node, server, session = ros
-    before = node.get_parameter(name).value
-    result = set_param(node, name, value)
-    assert not result.successful and why in result.reason
-    assert node.get_parameter(name).value == before
-    assert len(call(session, ps.NOTCH["start"], [0.0, -1.0]).plan.poses) > 0  # still serving
+    for name, value, why in BAD_PARAMETERS:
+        before = node.get_parameter(name).value
+        result = set_param(node, name, value)
+        assert not result.successful and why in result.reason, (name, value, result.reason)
+        assert node.get_parameter(name).value == before, (name, value)
+    assert len(call(session, ps.NOTCH["start"], [0.0, -1.0]).plan.poses) > 0  # still serving, as before
 
 
 def test_geometry_switch_and_update_sigmas(ros):
