@@ -37,14 +37,32 @@ def sim_harness():
         h.close()
 
 
-@pytest.hookimpl(tryfirst=True)  # before xdist's own hook, which reads the groups
+# each test file's seconds in the last run (pytest's cache): the order the next run hands them out in
+FILE_SECONDS = "puma_uncertainty/file_seconds"
+_seconds: dict[str, float] = {}
+
+
 def pytest_collection_modifyitems(config, items):
-    """The tests that start ROS nodes first (the long ones: xdist hands the work out in this order,
-    so the short ones fill the end); the tests of a module that share a module-scoped fixture on one
-    worker, in the module's order (one fixture for them, and the state it carries from test to test
-    the same as in one process)."""
-    items.sort(key=lambda item: item.get_closest_marker("ros") is None)
-    for item in items:
-        info = getattr(item, "_fixtureinfo", None)
-        if info is not None and any(defs[-1].scope == "module" for defs in info.name2fixturedefs.values()):
-            item.add_marker(pytest.mark.xdist_group(item.nodeid.split("::")[0]))
+    """The test files in the order xdist hands them out (``--dist loadfile``: a file to one worker,
+    its module fixtures once and its tests in order, as in one process): the longest first by the
+    last run's times, else (a fresh clone) the files with ROS tests first, the long ones; the
+    short ones fill the end."""
+    cache = getattr(config, "cache", None)
+    seconds = cache.get(FILE_SECONDS, {}) if cache is not None else {}
+    ros = {item.nodeid.split("::")[0] for item in items if item.get_closest_marker("ros")}
+
+    def key(item):
+        path = item.nodeid.split("::")[0]
+        return -seconds.get(path, 0.0), path not in ros
+    items.sort(key=key)  # stable: each file's tests keep their order
+
+
+def pytest_runtest_logreport(report):
+    path = report.nodeid.split("::")[0]
+    _seconds[path] = _seconds.get(path, 0.0) + report.duration
+
+
+def pytest_sessionfinish(session):
+    cache = getattr(session.config, "cache", None)
+    if cache is not None and _seconds and not os.environ.get("PYTEST_XDIST_WORKER"):  # the controller: every report
+        cache.set(FILE_SECONDS, {**cache.get(FILE_SECONDS, {}), **_seconds})

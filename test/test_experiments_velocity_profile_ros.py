@@ -4,9 +4,10 @@ client of :mod:`puma_uncertainty.clients.velocity_profile`.
 1. the impact model of config/planner.yaml (calibrated through the node, see its comment)
    predicts the peak wrist force at held-out speeds: the standardized peaks have mean 0 within
    their standard error (plus the fit's) and a chi-square scatter;
-2. 30 trials of the planner's profile, the table re-drawn at every ~/reset (sigma_w0 = 1 cm
-   about its nominal height), agree with the planner's predicted Psi{S} (exact binomial test at
-   the 3-sigma level), with the predicted Psi away from 0 and 1 so that the test can fail.
+2. 30 trials of the planner's profile, each from its own seed, the table re-drawn at every ~/reset
+   (sigma_w0 = 1 cm about its nominal height), agree with the planner's predicted Psi{S} (exact
+   binomial test at the 3-sigma level), with the predicted Psi away from 0 and 1 so that the test
+   can fail.
 
 puma_sim runs as fast as it can (real_time_factor 0): the client queues each profile
 future-stamped while the sim is paused (it stays paused between trials), and puma_sim's guarded
@@ -23,9 +24,10 @@ pytest.importorskip("rclpy")
 pytest.importorskip("pybullet")
 from puma_uncertainty.paths import node_params_file, read_params_file  # noqa: E402
 from puma_uncertainty.ros.parameter_client import set_remote_parameters  # noqa: E402
+from puma_uncertainty.protocols.simulator import trial_seed  # noqa: E402
 from puma_uncertainty.protocols.velocity_profile import (STAMP_EPS, TrialProtocol, impact_profile,  # noqa: E402
-                                                         measure_impacts)
-from puma_uncertainty.clients.velocity_profile import VelocityProfileClient, run_trials  # noqa: E402
+                                                         measure_impacts, summarize)
+from puma_uncertainty.clients.velocity_profile import TrialSeries, VelocityProfileClient  # noqa: E402
 from puma_uncertainty.clients.session import ros_session  # noqa: E402
 from puma_uncertainty.suite.calibrate_impact import (CALIBRATION, CALIBRATION_SPEEDS, DISTANCE,  # noqa: E402
                                                      HELD_OUT_SPEEDS as HELD_OUT)
@@ -36,6 +38,7 @@ pytestmark = pytest.mark.ros  # starts ROS 2 nodes
 VP = "velocity_profile."
 SIGMA_W0 = 0.01          # [m] the table height's scatter about its nominal value (sim and planner)
 TRIALS = 30
+TRIAL_SEED = 11          # the trials' seeds: protocols.simulator.trial_seed(TRIAL_SEED, i)
 PROTOCOL = TrialProtocol(trials=TRIALS, tau_max=0.9, f_max=40.0, target_force=5.0, contact_threshold=2.0,
                          hold_time=0.1)
 HELD_OUT_REPS = 5
@@ -66,7 +69,7 @@ def test_calibrated_impact_model_predicts_held_out_speeds(session):
     set_remote_parameters(session.node, "/puma_sim", {"sigma_w0": 0.001})
     client = VelocityProfileClient(session.node, CALIBRATION, ADMITTANCE)
     try:
-        data = measure_impacts(client.trial, HELD_OUT, HELD_OUT_REPS, DISTANCE)
+        data = measure_impacts(client.trial, HELD_OUT, HELD_OUT_REPS, DISTANCE, seed=TRIAL_SEED)  # seeded: any pace
     finally:
         client.close()
     assert len(data) == len(HELD_OUT) * HELD_OUT_REPS
@@ -90,7 +93,14 @@ def test_trials_through_ros_agree_with_predicted_success(session):
         start = client.home_pose()
         p = start.pose.position
         goal = np.array([p.x, p.y, p.z - DISTANCE])     # straight down onto the nominal table top
-        series = run_trials(session.node, goal, PROTOCOL, ADMITTANCE, start=start, client=client, keep_traces=1)
+        # each trial from a seed of its own (what the campaigns do): its outcome is the same
+        # whatever puma_sim ran before and however fast (unseeded, the streams go on from where
+        # the last trial's pause left them, which depends on the machine's load)
+        profile, direction = client.plan(goal, start)
+        records = [client.trial(profile, direction, seed=trial_seed(TRIAL_SEED, i)) for i in range(TRIALS)]
+        example = next((i for i, r in enumerate(records) if r.contact), 0)
+        series = TrialSeries(profile, direction, float(client.predicted), records,
+                             summarize(records, float(client.predicted)), example)
     finally:
         client.close()
     s = series.summary
