@@ -141,7 +141,9 @@ def test_short_control_uncertainty_experiment_recovers_the_sigmas(robot, node_pr
         commanded = client.run(protocol, lines=lines)
         # the poses in flight: up to the last one puma_sim published (50 Hz grid) before it paused
         last = last_stamp(set_sim_paused(session, True), 50.0)
-        wait_until(lambda: streams.last_pose_time() >= last, 60.0, f"the poses up to t = {last:.3f} s")
+        # a bound, not a timing claim: on a loaded machine this client lags puma_sim by tens of
+        # seconds of sim time (2000 poses, seen) and takes a minute and more to catch up
+        wait_until(lambda: streams.last_pose_time() >= last, 300.0, f"the poses up to t = {last:.3f} s")
         assert len(commanded) == len(lines)
     est = UncertaintyEstimator(EstimatorConfig(command_timeout=CMD_VEL_TIMEOUT, interval_level=LEVEL))
     with streams.lock:

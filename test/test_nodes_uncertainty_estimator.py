@@ -190,7 +190,7 @@ def caught_up(estimator_node, paused_at: float, rate: float) -> None:
     ``paused_at`` [s] (reliable and in order: all before it too).  On a loaded machine the estimator
     (sharing this process's GIL with the client) can be seconds behind puma_sim's pose stream."""
     last = last_stamp(paused_at, rate)
-    wait_until(lambda: (t := estimator_node.estimator.arrays()[2]).size and float(t.max()) >= last, 120.0,
+    wait_until(lambda: (t := estimator_node.estimator.arrays()[2]).size and float(t.max()) >= last, 300.0,
                f"the estimator's poses up to t = {last:.3f} s")
 
 
@@ -248,7 +248,7 @@ def run_sim_experiment(ros, procs, tmp_path, protocol, sigma_c, sigma_m, quantiz
     # then the recorder's as many more (it had taken the warm-up's when counted, or a few less).
     caught_up(est_node, set_sim_paused(ros, True), rate)
     during = est_node.estimator.n_poses - before[0]
-    wait_until(lambda: counts()["/tool_pose"] >= before[1] + during, 60.0, "the recorder's poses of the run",
+    wait_until(lambda: counts()["/tool_pose"] >= before[1] + during, 300.0, "the recorder's poses of the run",
                [recorder])
     assert recorder.stop() == 0, recorder.log_tail(20)   # SIGINT finishes the bag
     answer = trigger(ros, "/uncertainty_estimator/fit")
