@@ -5,7 +5,7 @@ import os
 
 import psutil
 import pytest
-from ros_helpers import RosSession
+from ros_helpers import RosSession, wait_until
 
 pytestmark = pytest.mark.ros  # starts ROS 2 nodes
 
@@ -30,10 +30,12 @@ def test_node_binds_loopback_only(node: str, node_processes, tmp_path) -> None:
                  "ROS_AUTOMATIC_DISCOVERY_RANGE"):
         env.pop(name, None)
     proc = node_processes.start(node, {"output": str(tmp_path / "bag")} if node == "recorder" else {}, env=env)
-    # in the graph: its participant is up with every transport it opens (its locators are announced)
+    ps = psutil.Process(proc.pid)
+    # its participant opens its transports at once, then is announced: sockets, then in the graph
+    # (a node of that name in the graph alone could be a previous test's, still shutting down)
+    wait_until(lambda: _udp_sockets(ps), 60.0, f"{node}'s sockets (is DDS running?)", [proc])
     with RosSession("hygiene_probe") as session:
         session.wait_for_node(node, 60.0, proc)
-    sockets = _udp_sockets(psutil.Process(proc.pid))
-    assert sockets, f"{node} opened no socket: is DDS running?"
+    sockets = _udp_sockets(ps)
     outside = [s for s in sockets if s.laddr.ip not in ("127.0.0.1", "::1")]
     assert not outside, f"{node} bound outside loopback: {outside}"
