@@ -16,12 +16,12 @@ import shutil
 import signal
 import subprocess
 import sys
-import time
 import types
 from pathlib import Path
 
 import pytest
 import yaml
+from ros_helpers import process_group, signal_group, wait_until
 
 from puma_uncertainty.paths import share_dir
 
@@ -154,21 +154,18 @@ def _launch_rviz(tmp_path: Path, env: dict[str, str], wanted, timeout: float = 6
     """Run ``ros2 launch puma_uncertainty puma_uncertainty.launch.py rviz:=true`` until ``wanted(output)``
     (bounded), then SIGINT it; its output."""
     log = tmp_path / "launch.log"
-    with log.open("w") as out:
-        proc = subprocess.Popen(["ros2", "launch", "puma_uncertainty", "puma_uncertainty.launch.py", "rviz:=true"],
-                                stdout=out, stderr=subprocess.STDOUT, start_new_session=True, env=env)
-    try:
-        deadline = time.monotonic() + timeout
-        while not wanted(log.read_text()) and proc.poll() is None and time.monotonic() < deadline:
-            time.sleep(0.2)
-    finally:
+    with log.open("w") as out, process_group(["ros2", "launch", "puma_uncertainty", "puma_uncertainty.launch.py",
+                                              "rviz:=true"], env=env, stdout=out, stderr=subprocess.STDOUT) as proc:
+        try:
+            wait_until(lambda: wanted(log.read_text()) or proc.poll() is not None, timeout, "the launch's output")
+        except AssertionError:
+            pass   # judged on what it printed
         if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGINT)
+            signal_group(proc, signal.SIGINT)
             try:
                 proc.wait(timeout=30)
             except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait()
+                pass   # the block's end kills the group
     return log.read_text()
 
 
