@@ -1,10 +1,10 @@
 """Early stopping changes no outcome: seeded trials per experiment on pybullet in process (200
-under ``-m slow``, 40 in the default run).
+under ``-m slow``, 40 and 20 in the default run).
 
 A trial with ``early_stop`` that no stop rule ends runs the very code of the whole trial, so only
 the trials a rule ended are run again without it; each must give the same outcome.  The settings
-are the main job's (velocity profile: tau_max 2 s, f_max 14 N, the optimised profile; peg-in-hole:
-the eq. 8 plan on the notch at 0.08 m per plan unit), where both rules fire often.
+are the main job's (velocity profile: tau_max 2 s, f_max 14 N, the optimised profile, where both
+rules fire often; peg-in-hole: the notch at 0.08 m per plan unit, a plan that leaves the scene).
 """
 from __future__ import annotations
 
@@ -21,14 +21,15 @@ from puma_uncertainty.peg_in_hole import paper_setting
 from puma_uncertainty.protocols.velocity_profile import run_trial
 from puma_uncertainty.transport.in_process import InProcessSim
 
-SIZES = [pytest.param(40, id="40"), pytest.param(200, id="200", marks=pytest.mark.slow)]
+def sizes(default: int) -> list:
+    return [pytest.param(default, id=str(default)), pytest.param(200, id="200", marks=pytest.mark.slow)]
 
 
 def _seeds(seed: int, n: int) -> list[np.random.SeedSequence]:
     return [np.random.SeedSequence(seed, spawn_key=(i,)) for i in range(n)]
 
 
-@pytest.mark.parametrize("trials", SIZES)
+@pytest.mark.parametrize("trials", sizes(40))
 def test_velocity_profile_trials_decided_early_end_as_the_whole_trials(trials):
     cell = {**vp._defaults(), "simulator": "pybullet", "tau_max": 2.0, "f_max": 14.0, "sigma_m": 3.05e-3,
             "sigma_w0": 0.01, "planner": "optimised"}
@@ -53,11 +54,14 @@ def test_velocity_profile_trials_decided_early_end_as_the_whole_trials(trials):
     assert decided >= trials // 10, f"only {decided} of {trials} trials were decided early: the rules went unexercised"
 
 
-@pytest.mark.parametrize("trials", SIZES)
+@pytest.mark.parametrize("trials", sizes(20))   # a whole trial that left the scene: 11 s of sim time
 def test_peg_in_hole_trials_decided_early_end_as_the_whole_trials(trials):
+    """The eq. 8 plan's first move, then held up and to the left, away from the notch: the trials that
+    do not stick on the way leave the scene, where the rule ends them (with the plans themselves a
+    trial ends at its first stick all but a few times in a hundred)."""
     cell = {**peg.DEFAULTS, "simulator": "pybullet", "plane_scale": 0.08, "plan": "optimised", "n_samples": 2000,
             "n_predict": 2000}
-    directions = peg.prepare(cell).payload
+    directions = np.array([peg.prepare(cell).payload[0], 2.6])
     scene, model = paper_setting.scene(cell["geometry"]), peg.model(cell)
     early = peg._trial(cell)
     whole = dataclasses.replace(early, early_stop=False)
@@ -77,4 +81,4 @@ def test_peg_in_hole_trials_decided_early_end_as_the_whole_trials(trials):
             full = whole.run(sim, i, scene, model, q0, directions, seed=s)
             assert (short.success, full.success) == (False, False)
             assert short.end_time < full.end_time
-    assert decided >= trials // 20, f"only {decided} of {trials} trials were decided early: the rule went unexercised"
+    assert decided >= trials // 4, f"only {decided} of {trials} trials were decided early: the rule went unexercised"

@@ -7,7 +7,8 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-import robustness_tools as rt  # noqa: E402
+from ros_helpers import RosSession  # noqa: E402
+
 from puma_uncertainty.paths import node_params_file, read_params_file  # noqa: E402
 
 pytestmark = pytest.mark.ros  # starts ROS 2 nodes
@@ -18,9 +19,9 @@ ROS_OWN = {"use_sim_time", "start_type_description_service"}
 
 
 @pytest.fixture(scope="module")
-def harness():
-    with rt.Harness("nodes_defaults") as h:
-        yield h
+def session():
+    with RosSession("nodes_defaults") as ros:
+        yield ros
 
 
 def _rows(node: str) -> dict:
@@ -37,15 +38,14 @@ def _rows(node: str) -> dict:
 
 
 @pytest.mark.parametrize("node", NODES)
-def test_a_node_without_a_parameter_file_has_the_shipped_values(node, harness, tmp_path):
+def test_a_node_without_a_parameter_file_has_the_shipped_values(node, session, node_processes, tmp_path):
     # The recorder needs somewhere to write: its output, not compared, is the only value given.
     given = {"output": str(tmp_path / "bag")} if node == "recorder" else {}
-    with rt.Processes(tmp_path) as procs:
-        proc = procs.start(node, given)
-        assert "--params-file" not in proc.command
-        harness.wait_for_node(node, 90.0, proc, {f"/{node}/list_parameters", f"/{node}/get_parameters"})
-        names = set(harness.list_parameters(node)) - ROS_OWN
-        values = harness.get_parameters(node, sorted(names))
+    proc = node_processes.start(node, given)
+    assert "--params-file" not in proc.command
+    session.wait_for_node(node, 90.0, proc, {f"/{node}/list_parameters", f"/{node}/get_parameters"})
+    names = set(session.list_parameters(node)) - ROS_OWN
+    values = session.get_parameters(node, sorted(names))
     path = node_params_file(node)
     shipped = read_params_file(path, node) if path is not None else _rows(node)
     assert (path is None) == (node == "recorder"), path

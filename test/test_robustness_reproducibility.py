@@ -94,6 +94,8 @@ def report_numbers(text: str) -> list[str]:
             continue
         if line.startswith("Created ") or re.match(r"^\| `[^`]*wall[^`]*` \|", line):  # wall-clock figures
             continue
+        if line.startswith("| `workers` |"):   # 1 and 2 by design (the numbers must not differ)
+            continue
         line = re.sub(r"wall time [0-9.]+ s", "wall time <t> s", line)
         line = re.sub(r"/[^\s`|]*\.partial-\d+", "<results>", line)  # the run's working directory
         if section == "## Summary" and line.startswith("|") and not line.startswith("|---"):

@@ -5,9 +5,12 @@ the planner and the suite read and write the same message, so the conversion liv
 """
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from diagnostic_msgs.msg import DiagnosticArray
 
-from puma_uncertainty.estimation.estimator import Estimate
+if TYPE_CHECKING:   # the planner reads estimates: it need not import the fits (scipy.stats, optimize)
+    from puma_uncertainty.estimation.estimator import Estimate
 
 STATUS_NAME = "uncertainty_estimator: control uncertainty"
 

@@ -36,9 +36,9 @@ short, no safe speed) the plan is returned, Psi is published and the reason is l
 """
 from __future__ import annotations
 
+import queue
 import threading
 from collections.abc import Mapping
-from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import numpy as np
@@ -153,7 +153,8 @@ class VelocityProfileServer:
         self.last_plan: Plan | None = None
         self.last_map: SuccessMap | None = None
         self.last_reason = ""
-        self._publishing = ThreadPoolExecutor(max_workers=1, thread_name_prefix="velocity-profile-publish")
+        self._publishing: queue.Queue = queue.Queue()
+        threading.Thread(target=self._publish_queued, name="velocity-profile-publish", daemon=True).start()
 
     # ---------------------------------------------------------------- configuration
     def update_sigmas(self, sigma_c: float, sigma_m: float) -> None:
@@ -214,13 +215,25 @@ class VelocityProfileServer:
             return response
         direction = (p1 - p0) / np.linalg.norm(p1 - p0)
         response.plan.poses = _poses(plan.profile, p0, q0, direction, frame)
+        with self._lock:
+            self.last_plan = plan
         self.last_reason = plan.reason
         if plan.success < NEGLIGIBLE:
             self._warn(f"velocity profile: Psi{{S}} = {plan.success:.2e} ~ 0: {plan.reason}")
         # the latched trajectory, markers, Psi{S} and map after the answer (its caller waits for nothing
         # else), in the order of the requests
-        self._publishing.submit(self._publish, plan, p0, q0, direction)
+        self._publishing.put((plan, p0, q0, direction))
         return response
+
+    def _publish_queued(self) -> None:
+        """The publications of the answered plans, one after the other (a daemon thread: a node that
+        shuts down does not wait for them)."""
+        while True:
+            args = self._publishing.get()
+            try:
+                self._publish(*args)
+            except Exception as error:  # noqa: BLE001 - the context may be gone; the next plan is published
+                self._warn(f"velocity profile: not published: {error}")
 
     def _publish(self, plan: Plan, p0: np.ndarray, q0: np.ndarray, direction: np.ndarray) -> None:
         problem_frame = self._table[PREFIX + "frame_id"]
@@ -243,6 +256,8 @@ class VelocityProfileServer:
         self.psi_pub.publish(Float64(data=float(plan.success)))
         smap = success_map(plan.extras["problem"], plan, columns=int(self._table[PREFIX + "map_columns"]),
                            rows=int(self._table[PREFIX + "map_rows"]))
+        with self._lock:   # before its message: whoever received that finds it
+            self.last_map = smap
         img = Image()
         img.header.stamp = traj.header.stamp
         img.header.frame_id = smap.frame_id_text
@@ -252,5 +267,3 @@ class VelocityProfileServer:
         img.step = 4 * img.width
         img.data = np.ascontiguousarray(smap.values, dtype="<f4").tobytes()
         self.map_pub.publish(img)
-        with self._lock:
-            self.last_plan, self.last_map = plan, smap
