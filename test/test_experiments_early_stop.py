@@ -54,7 +54,7 @@ def test_velocity_profile_trials_decided_early_end_as_the_whole_trials(trials):
     assert decided >= trials // 10, f"only {decided} of {trials} trials were decided early: the rules went unexercised"
 
 
-@pytest.mark.parametrize("trials", sizes(20))   # a whole trial that left the scene: 11 s of sim time
+@pytest.mark.parametrize("trials", sizes(20))   # a whole trial that left the scene: 5 s of sim time
 def test_peg_in_hole_trials_decided_early_end_as_the_whole_trials(trials):
     """The eq. 8 plan's first move, then held up and to the left, away from the notch: the trials that
     do not stick on the way leave the scene, where the rule ends them (with the plans themselves a
@@ -63,7 +63,7 @@ def test_peg_in_hole_trials_decided_early_end_as_the_whole_trials(trials):
             "n_predict": 2000}
     directions = np.array([peg.prepare(cell).payload[0], 2.6])
     scene, model = paper_setting.scene(cell["geometry"]), peg.model(cell)
-    early = peg._trial(cell)
+    early = dataclasses.replace(peg._trial(cell), hold_moves=4)   # the rule's time is the held moves'
     whole = dataclasses.replace(early, early_stop=False)
     assert early.early_stop
     decided = 0
