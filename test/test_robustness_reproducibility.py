@@ -35,6 +35,7 @@ SEED = 11
 TINY = ["--directions", "3", "--places", "1", "--runs", "1", "--velocity-profile-trials", "1",
         "--peg-in-hole-trials", "2", "--peg-in-hole-sim-trials", "0", "--peg-in-hole-samples", "20",
         "--velocity-profile-in-process-trials", "3", "--peg-in-hole-in-process-trials", "1", "--no-progress",
+        "--sims", "1",   # one control simulator: test_suite_end_to_end shows 1 and 2 give the same
         # 3 lines give 3 displacements per circle: let the estimator fit with them
         "-p", "uncertainty_estimator:min_samples=2",
         # small peg-in-hole plans (the suite plans as the planner node does): seconds, not tens

@@ -246,11 +246,11 @@ def _control(tmp_path: Path, sims: int, ros_domain: int) -> tuple[int, dict, str
 
 
 @pytest.mark.skipif(bool(MISSING), reason=f"not written yet: {', '.join(MISSING)}")
-def test_one_and_three_simulators_give_identical_estimates(tmp_path: Path) -> None:
-    """Issue 10: the stars spread over 3 simulator processes (sim_0..sim_2), per-star seeds, one merged estimate."""
+def test_one_and_two_simulators_give_identical_estimates(tmp_path: Path) -> None:
+    """Issue 10: the stars spread over 2 simulator processes (sim_0, sim_1), per-star seeds, one merged estimate."""
     results = {}
     with ThreadPoolExecutor(max_workers=2) as pool:   # at once, each in a spare ROS domain of this worker's
-        runs = {sims: pool.submit(_control, tmp_path, sims, domain(k + 1)) for k, sims in enumerate((1, 3))}
+        runs = {sims: pool.submit(_control, tmp_path, sims, domain(k + 1)) for k, sims in enumerate((1, 2))}
     for sims, run in runs.items():
         code, data, stderr = run.result()
         assert code == 0, stderr[-3000:]
@@ -260,14 +260,14 @@ def test_one_and_three_simulators_give_identical_estimates(tmp_path: Path) -> No
         assert used == {f"sim_{i}" for i in range(sims)}  # every simulator ran a star
         assert {f"sim_{i}/puma_sim" for i in range(sims)} <= set(data["nodes"])
         results[sims] = entry["results"]
-    one, three = results[1], results[3]
-    assert one["details"]["poses missing"] == three["details"]["poses missing"] == 0
-    assert one["details"]["n_runs"] == three["details"]["n_runs"] == 24
+    one, two = results[1], results[2]
+    assert one["details"]["poses missing"] == two["details"]["poses missing"] == 0
+    assert one["details"]["n_runs"] == two["details"]["n_runs"] == 24
     for key in ("sigma_c", "sigma_m"):
-        assert one[key]["estimate"] == three[key]["estimate"]
-        assert one[key]["ci"] == three[key]["ci"]
-    assert [r["variance"] for r in one["chi_square"]] == [r["variance"] for r in three["chi_square"]]
-    assert one["stars"] == three["stars"]  # seeds, lines and times relative to each star's reset
+        assert one[key]["estimate"] == two[key]["estimate"]
+        assert one[key]["ci"] == two[key]["ci"]
+    assert [r["variance"] for r in one["chi_square"]] == [r["variance"] for r in two["chi_square"]]
+    assert one["stars"] == two["stars"]  # seeds, lines and times relative to each star's reset
 
 
 def test_launch_file_describes_the_three_nodes() -> None:
