@@ -153,22 +153,3 @@ def test_in_process_a_table_above_the_start_is_a_start_in_contact():
     assert pressed.start_in_contact and not pressed.success and math.isnan(pressed.impact_velocity)
     assert pressed.peak_force > 10 * PROTOCOL.contact_threshold      # k x: ~5e4 N/m x 2 mm
     assert not free.start_in_contact and free.contact and free.impact_velocity > 0.0
-
-
-def test_pybullet_trial_without_middleware_starts_in_contact_the_same_way():
-    pytest.importorskip("pybullet")
-    from puma_uncertainty.protocols.velocity_profile import run_sim_trial
-    from puma_uncertainty.sim.fixtures import default_fixtures
-    from puma_uncertainty.sim.simulation import PumaSimulation, SimConfig
-
-    profile = impact_profile(0.05, 0.1, 1.0, fast=0.25, slow_from=0.09)
-    out = []
-    for top in (0.3679 + 0.102, 0.3679):   # the table top 2 mm above the tool tip, then where it belongs
-        sim = PumaSimulation(SimConfig(compliant=True, sigma_m=0.0, seed=1, fixtures=default_fixtures(top)))
-        try:
-            out.append(run_sim_trial(sim, profile, DOWN, PROTOCOL, sim.config.admittance))
-        finally:
-            sim.close()
-    pressed, free = out
-    assert pressed.start_in_contact and not pressed.success and pressed.peak_force > 10 * PROTOCOL.contact_threshold
-    assert not free.start_in_contact and free.contact and free.impact_velocity > 0.0

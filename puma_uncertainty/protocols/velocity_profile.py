@@ -311,65 +311,6 @@ def run_trial(sim: Simulator, profile: VelocityProfile, direction: np.ndarray, p
                        decided_early=early)
 
 
-# --------------------------------------------------------------------------- pybullet (ROS-free)
-
-
-def run_sim_trial(sim, profile: VelocityProfile, direction: np.ndarray, protocol: TrialProtocol,
-                  admittance: float, contact_threshold: float | None = None) -> TrialRecord:
-    """One trial on a :class:`~puma_uncertainty.sim.simulation.PumaSimulation` already reset
-    (``compliant`` mode): the profile is commanded as velocity set-points at the control rate,
-    contact is detected when the measured wrist force along the approach rises by more than
-    ``contact_threshold`` over its value at rest, and from then the compliant command
-    ``admittance * target_force`` along the approach holds the target force (the generalized
-    damper's equilibrium f = v / admittance).  The peak measured force is taken over
-    ``hold_time`` after contact; a value at rest above the free tool's weight by more than the
-    threshold is a start in contact.  Same protocol as the ROS client, without the middleware.
-    """
-    threshold = protocol.contact_threshold if contact_threshold is None else contact_threshold
-    d = np.asarray(direction, dtype=float) / np.linalg.norm(direction)
-    sim.step(20)
-    baseline = float(np.mean([_axial_force(sim.measure().wrench, d) for _ in range(10)]))
-    pressed = baseline - free_force(sim.tool_mass_beyond_sensor)
-    if pressed > threshold:
-        return TrialRecord(True, 0.0, 0.0, math.nan, pressed, False, start_in_contact=True)
-    period = sim.control_period
-    t0 = sim.time
-    contact_t = math.nan
-    peak = 0.0
-    times, forces = [], []
-    horizon = profile.duration if math.isfinite(profile.duration) else protocol.tau_max * 2
-    while True:
-        t = sim.time - t0
-        if math.isnan(contact_t):
-            if t > horizon + 0.5:
-                break
-            speed = float(profile.velocity_at_time(t + 0.5 * period))
-            sim.set_tool_velocity(speed * d, timeout=10 * period)
-        sim.step(int(round(period / sim.dt)))
-        f = _axial_force(sim.measure().wrench, d) - baseline
-        times.append(sim.time - t0)
-        forces.append(f)
-        if math.isnan(contact_t) and f > threshold:
-            contact_t = sim.time - t0
-            sim.set_tool_velocity(admittance * protocol.target_force * d, timeout=10.0)
-        if not math.isnan(contact_t):
-            peak = max(peak, f)
-            if sim.time - t0 - contact_t >= protocol.hold_time:
-                break
-    if math.isnan(contact_t):
-        return TrialRecord(False, math.nan, math.nan, 0.0, 0.0, False, np.array(times), np.array(forces))
-    s_c = float(np.interp(contact_t, profile.t[np.isfinite(profile.t)], profile.s[np.isfinite(profile.t)]))
-    v_c = float(profile.velocity_at(s_c))
-    ok = bool(contact_t <= protocol.tau_max and peak <= protocol.f_max)
-    return TrialRecord(True, contact_t, s_c, v_c, peak, ok, np.array(times), np.array(forces))
-
-
-def _axial_force(wrench: np.ndarray, direction: np.ndarray) -> float:
-    """The measured force along the approach in the ft_sensor frame: the tool points down the
-    approach, so its z axis is the approach direction and F_z grows with the contact force."""
-    return float(wrench[2])
-
-
 def impact_profile(speed: float, distance: float, a_max: float, fast: float | None = None,
                    slow_from: float = 0.0, resolution: float = 1e-3) -> VelocityProfile:
     """A calibration approach: up to ``fast`` [m/s] (default ``speed``) at ``a_max`` [m/s^2], down to
@@ -386,17 +327,6 @@ def impact_profile(speed: float, distance: float, a_max: float, fast: float | No
     v = np.minimum(v, np.sqrt(speed**2 + 2.0 * a_max * np.clip(slow_from - s, 0.0, None)))
     v = np.minimum(v, np.sqrt(2.0 * a_max * (s[-1] - s)))
     return VelocityProfile(h, v)
-
-
-def measure_impact(sim, speed: float, a_max: float, distance: float, protocol: TrialProtocol,
-                   admittance: float, direction: np.ndarray = np.array([0.0, 0.0, -1.0])) -> TrialRecord:
-    """A calibration impact: ramp at ``a_max`` to the constant ``speed`` and run into the surface
-    ``distance`` [m] ahead (the path runs 50 % further), protocol as :func:`run_sim_trial`."""
-    h = 1e-3
-    s = h * np.arange(int(math.ceil(1.5 * distance / h)) + 1)
-    v = np.minimum(np.sqrt(2.0 * a_max * s), speed)
-    v = np.minimum(v, np.sqrt(2.0 * a_max * (s[-1] - s)))
-    return run_sim_trial(sim, VelocityProfile(h, v), direction, protocol, admittance)
 
 
 def measure_impacts(trial: Callable[[VelocityProfile, np.ndarray, int | None], TrialRecord], speeds: Sequence[float],

@@ -131,6 +131,9 @@ class PegInHoleStep(ClientStep):
         details = _details(self.geometry, comparison, planning, samples, model, sim)
         details["in-process trials"] = no_in_process or (
             "the 2-D plans' directions open loop on pybullet (the puma_sim trial protocol) on the run's Dask workers")
+        details["pybullet rows predicted on"] = (
+            "the scene the round tool's axis meets on the fixture (its C-space: the obstacle's convex corners "
+            "rounded by the tool's radius), not the 2-D rows' sharp polygon: a pybullet trial meets that scene")
         return StepResult(results={"side_by_side": rows, "details": details}, figures=figures,
                           headline=_headline(comparison, sim))
 
