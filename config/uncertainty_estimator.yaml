@@ -9,6 +9,20 @@ uncertainty_estimator:
     pose_topic: "tool_pose"
     # frame of the commands and poses; others are ignored (empty: this one)
     frame_id: "base_link"
+    # fit and publish every this many wall-clock seconds; 0 = only on ~/fit [0.0 .. 3600.0]
+    auto_fit_period: 0.0
+    # file keeping the samples across restarts (.npz); empty = none
+    state_file: ""
+    # save the samples this often (wall clock) when new ones came [s] [0.1 .. 3600.0]
+    state_save_period: 10.0
+    # type of the command topic (one of: geometry_msgs/msg/TwistStamped, geometry_msgs/msg/Twist)
+    command_type: "geometry_msgs/msg/TwistStamped"
+    # type of the pose topic (TFMessage: the frame_id -> tool_frame chain of /tf) (one of: geometry_msgs/msg/PoseWithCovarianceStamped, geometry_msgs/msg/PoseStamped, nav_msgs/msg/Odometry, tf2_msgs/msg/TFMessage, sensor_msgs/msg/JointState)
+    pose_type: "geometry_msgs/msg/PoseWithCovarianceStamped"
+    # tool frame in /tf, or tool link of urdf for JointState
+    tool_frame: "tool0"
+    # URDF path or known arm name, for JointState poses
+    urdf: ""
     # radius step of the circles around each run's start [m] (paper: 1 in) [0.001 .. 1.0]
     circle_spacing: 0.0254
     # largest circle [m]; 0 = up to the longest run [0.0 .. 10.0]
@@ -23,8 +37,6 @@ uncertainty_estimator:
     ml_interval: "profile"
     # chi-square bins; 0 = 2 n^(2/5) [0 .. 1000]
     chi2_bins: 0
-    # fit and publish every this many wall-clock seconds; 0 = only on ~/fit [0.0 .. 3600.0]
-    auto_fit_period: 0.0
     # a command stops acting this long after its stamp [s] (puma_sim's cmd_vel_timeout); 0 = never [0.0 .. 3600.0]
     command_timeout: 0.0
     # window before a run whose measurements give its start point [s] [0.001 .. 60.0]
@@ -33,19 +45,7 @@ uncertainty_estimator:
     settle_time: 0.0
     # contiguous commands within this angle form one run [rad] [1e-06 .. 1.0]
     direction_tolerance: 0.01
-    # file keeping the samples across restarts (.npz); empty = none
-    state_file: ""
-    # save the samples this often (wall clock) when new ones came [s] [0.1 .. 3600.0]
-    state_save_period: 10.0
-    # type of the command topic (one of: geometry_msgs/msg/TwistStamped, geometry_msgs/msg/Twist)
-    command_type: "geometry_msgs/msg/TwistStamped"
-    # type of the pose topic (TFMessage: the frame_id -> tool_frame chain of /tf) (one of: geometry_msgs/msg/PoseWithCovarianceStamped, geometry_msgs/msg/PoseStamped, nav_msgs/msg/Odometry, tf2_msgs/msg/TFMessage, sensor_msgs/msg/JointState)
-    pose_type: "geometry_msgs/msg/PoseWithCovarianceStamped"
-    # tool frame in /tf, or tool link of urdf for JointState
-    tool_frame: "tool0"
-    # URDF path or known arm name, for JointState poses
-    urdf: ""
-    # rest and motion from the stamps, or from the data too (one of: stamps, data)
+    # rest and motion from the stamps, or from the data too (robust to stamp jitter, drops and late commands) (one of: stamps, data)
     rest_detection: "stamps"
     # largest stamp error rest_detection data allows for [s] [0.0 .. 1.0]
     stamp_jitter: 0.02

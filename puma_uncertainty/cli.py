@@ -229,38 +229,30 @@ def _run_suite(args: argparse.Namespace, names: Sequence[str], argv: Sequence[st
     return EXIT_INTERRUPTED if data["error"] and data["error"].startswith("interrupted") else EXIT_FAILED
 
 
-# (flag, EstimatorConfig field, argparse type, help): every estimator setting on the command line
-_ESTIMATOR_OPTIONS = (
-    ("--settle-time", "settle_time", _non_negative_float, "poses this soon after a motion are not at rest [s]"),
-    ("--stationary-window", "stationary_window", _positive_float, "window before a run whose poses give its "
-     "start point [s]"),
-    ("--circle-spacing", "circle_spacing", _positive_float, "radius step of the circles [m] (paper: 1 in)"),
-    ("--max-radius", "max_radius", _non_negative_float, "largest circle [m]; 0 = up to the longest run"),
-    ("--min-samples", "min_samples", _positive_int, "circles with fewer displacements are left out"),
-    ("--interval-level", "interval_level", _number(float, "a number", lambda v: 0 < v < 1, "must lie in (0, 1)"),
-     "level of the reported intervals"),
-    ("--confidence", "confidence", _number(float, "a number", lambda v: 0 < v < 1, "must lie in (0, 1)"),
-     "chi-square test: reject at a distance above this confidence level"),
-    ("--ml-interval", "ml_interval", str, "maximum-likelihood intervals: profile or fisher"),
-    ("--chi2-bins", "chi2_bins", _number(int, "an integer", lambda v: v == 0 or v >= 3, "must be 0 or >= 3"),
-     "chi-square bins; 0 = 2 n^(2/5)"),
-    ("--command-timeout", "command_timeout", _positive_float, "a command stops acting this long after its "
-     "stamp [s] (default: never)"),
-    ("--direction-tolerance", "direction_tolerance", _positive_float, "contiguous commands within this angle "
-     "form one run [rad]"),
-    ("--rest-detection", "rest_detection", str, "stamps: rest and motion from the stamps alone; data: from the "
-     "measured positions too (robust to stamp jitter, drops and late commands)"),
-    ("--stamp-jitter", "stamp_jitter", _non_negative_float, "largest stamp error --rest-detection data allows "
-     "for [s]"),
-)
 ESTIMATE_REST_DETECTION = "data"
 """A robot's bag: rest and motion found from the data (the suite's own streams keep the config's default)."""
 
 
-def _add_estimate_options(est: argparse.ArgumentParser) -> None:
-    from puma_uncertainty.estimation.estimator import EstimatorConfig
+def _setting(row: Any) -> Callable[[str], Any]:
+    """An argparse ``type`` for an estimator setting's row: its default's type, refused with the
+    row's reason (range, choices, rule)."""
+    convert = type(row.default)
 
-    defaults = EstimatorConfig(rest_detection=ESTIMATE_REST_DETECTION)
+    def parse(text: str) -> Any:
+        try:
+            value = convert(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not {'an integer' if convert is int else 'a number'}"
+                                             ) from None
+        reason = row.validate(value)
+        if reason is not None:
+            raise argparse.ArgumentTypeError(reason)
+        return value
+    return parse
+
+
+def _add_estimate_options(est: argparse.ArgumentParser) -> None:
+    from puma_uncertainty.estimation.settings import SETTINGS
     est.add_argument("--bag", type=Path, required=True, help="bag directory, .mcap / .db3 file or ROS 1 .bag")
     est.add_argument("--command-topic", default=None, help="commands, TwistStamped or Twist (default: the one "
                      "topic of such a type)")
@@ -270,9 +262,10 @@ def _add_estimate_options(est: argparse.ArgumentParser) -> None:
                      "root of the /tf chain (default: any; base_link for /tf)")
     est.add_argument("--tool-frame", default="tool0", help="tool frame in /tf, tool link for --urdf (default tool0)")
     est.add_argument("--urdf", default="", help="URDF (or known arm name) for JointState poses")
-    for flag, name, kind, text in _ESTIMATOR_OPTIONS:
-        value = getattr(defaults, name)
-        est.add_argument(flag, dest=name, type=kind, default=value, help=f"{text} (default {value})")
+    for row in SETTINGS:   # every estimator setting, from the node's parameter rows
+        value = ESTIMATE_REST_DETECTION if row.name == "rest_detection" else row.default
+        est.add_argument("--" + row.name.replace("_", "-"), dest=row.name, type=_setting(row), default=value,
+                         help=f"{row.description} (default {value})")
     est.add_argument("--skip-invalid", action="store_true", help="leave NaN/inf samples out instead of failing")
     est.add_argument("--figures", type=Path, default=None, metavar="DIR",
                      help="write the paper's Figs 2-5 for these data into DIR")
@@ -283,12 +276,13 @@ def _add_estimate_options(est: argparse.ArgumentParser) -> None:
 def _estimate(args: argparse.Namespace) -> int:
     try:
         from puma_uncertainty.estimation import offline
-        from puma_uncertainty.estimation.estimator import EstimationError, EstimatorConfig
+        from puma_uncertainty.estimation.estimator import EstimationError
+        from puma_uncertainty.estimation.settings import SETTINGS, estimator_config
     except ModuleNotFoundError as error:
         print(f"{PROG}: error: offline estimation is not available ({error})", file=sys.stderr)
         return EXIT_FAILED
     try:
-        config = EstimatorConfig(**{name: getattr(args, name) for _, name, _, _ in _ESTIMATOR_OPTIONS})
+        config = estimator_config({row.name: getattr(args, row.name) for row in SETTINGS})
         inputs = offline.InputOptions(frame=args.frame, tool_frame=args.tool_frame, urdf=args.urdf)
         result = offline.run_bag(args.bag, command_topic=args.command_topic, pose_topic=args.pose_topic,
                                  config=config, skip_invalid=args.skip_invalid, inputs=inputs)

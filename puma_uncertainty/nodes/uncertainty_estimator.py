@@ -50,7 +50,6 @@ fitted) on start.  ``~/reset`` empties the file too.
 """
 from __future__ import annotations
 
-import math
 import sys
 from pathlib import Path
 
@@ -62,6 +61,7 @@ from std_srvs.srv import Trigger
 
 from puma_uncertainty.bag.reader import message_class
 from puma_uncertainty.estimation.estimator import EstimationError, Estimate, EstimatorConfig, UncertaintyEstimator
+from puma_uncertainty.estimation.settings import SETTINGS, estimator_config
 from puma_uncertainty.estimation.inputs import (COMMAND_TYPES, DERIVED_POSE_TYPES, POSE_COV, POSE_TYPES, TF,
                                                 TF_STATIC_TOPIC, TWIST_STAMPED, PoseReader, command_numbers,
                                                 frame_of)
@@ -85,26 +85,8 @@ PARAMS = [
     Param("pose_topic", "tool_pose", "measured tool pose topic (of pose_type)", read_only=True),
     Param("frame_id", "base_link", "frame of the commands and poses; others are ignored (empty: this one)",
           read_only=True),
-    Param("circle_spacing", 0.0254, "radius step of the circles around each run's start [m] (paper: 1 in)",
-          low=0.001, high=1.0),
-    Param("max_radius", 0.0, "largest circle [m]; 0 = up to the longest run", low=0.0, high=10.0),
-    Param("min_samples", 10, "circles with fewer displacements are left out of the fits and tests",
-          low=2, high=1_000_000),
-    Param("confidence", 0.9, "chi-square test: reject at a distance above this confidence level",
-          low=0.5, high=0.999),
-    Param("interval_level", 0.95, "level of the reported intervals", low=0.5, high=0.999),
-    Param("ml_interval", "profile", "maximum-likelihood intervals", choices=("profile", "fisher")),
-    Param("chi2_bins", 0, "chi-square bins; 0 = 2 n^(2/5)", low=0, high=1000,
-          check=lambda v: None if v == 0 or v >= 3 else f"chi2_bins={v!r}: must be 0 or >= 3"),
     Param("auto_fit_period", 0.0, "fit and publish every this many wall-clock seconds; 0 = only on ~/fit",
           low=0.0, high=3600.0),
-    Param("command_timeout", 0.0, "a command stops acting this long after its stamp [s] (puma_sim's "
-          "cmd_vel_timeout); 0 = never", low=0.0, high=3600.0),
-    Param("stationary_window", 0.5, "window before a run whose measurements give its start point [s]",
-          low=0.001, high=60.0),
-    Param("settle_time", 0.0, "measurements this soon after a motion are not stationary [s]", low=0.0, high=60.0),
-    Param("direction_tolerance", 0.01, "contiguous commands within this angle form one run [rad]",
-          low=1e-6, high=1.0),
     Param("state_file", "", "file keeping the samples across restarts (.npz); empty = none", read_only=True),
     Param("state_save_period", 10.0, "save the samples this often (wall clock) when new ones came [s]",
           low=0.1, high=3600.0),
@@ -113,9 +95,7 @@ PARAMS = [
           choices=POSE_TYPES + DERIVED_POSE_TYPES, read_only=True),
     Param("tool_frame", "tool0", "tool frame in /tf, or tool link of urdf for JointState", read_only=True),
     Param("urdf", "", "URDF path or known arm name, for JointState poses", read_only=True),
-    Param("rest_detection", "stamps", "rest and motion from the stamps, or from the data too",
-          choices=("stamps", "data")),
-    Param("stamp_jitter", 0.02, "largest stamp error rest_detection data allows for [s]", low=0.0, high=1.0),
+    *SETTINGS,
 ]
 
 
@@ -154,14 +134,7 @@ class UncertaintyEstimatorNode(Node):
 
     # ------------------------------------------------------------------ parameters
     def _config(self) -> EstimatorConfig:
-        p = self.params
-        return EstimatorConfig(circle_spacing=p["circle_spacing"], max_radius=p["max_radius"],
-                               min_samples=p["min_samples"], confidence=p["confidence"],
-                               interval_level=p["interval_level"], ml_interval=p["ml_interval"],
-                               chi2_bins=p["chi2_bins"], command_timeout=p["command_timeout"] or math.inf,
-                               stationary_window=p["stationary_window"], settle_time=p["settle_time"],
-                               direction_tolerance=p["direction_tolerance"], rest_detection=p["rest_detection"],
-                               stamp_jitter=p["stamp_jitter"])
+        return estimator_config(self.params.values)
 
     def _on_change(self, name: str, value) -> None:
         if name == "auto_fit_period":

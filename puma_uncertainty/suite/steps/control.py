@@ -41,6 +41,7 @@ from typing import Any
 import numpy as np
 
 from puma_uncertainty.estimation.runs import STAMP_TOLERANCE
+from puma_uncertainty.estimation.settings import estimator_config
 from puma_uncertainty.suite.step_api import (ClientStep, Context, LatestMessage, OwnNode, StepResult, SuiteError,
                                              sim_parameters)
 
@@ -51,20 +52,6 @@ writer's SENSOR_STREAM history."""
 POSE_RATE = 50.0  # [Hz] tool_pose of the control simulators: every 20 physics steps
 CLOCK_RATE = 10.0  # [Hz] /clock: the client paces batches half a second ahead, each wake-up costs
 JOINT_STATE_RATE = 10.0  # [Hz] nobody reads joint_states here: fewer messages, a faster sim
-
-
-def _estimator_config(parameters: Mapping[str, Any]) -> Any:
-    """The EstimatorConfig the uncertainty_estimator node builds from these parameters."""
-    import dataclasses
-    import math
-
-    from puma_uncertainty.estimation.estimator import EstimatorConfig
-
-    names = {f.name for f in dataclasses.fields(EstimatorConfig)}
-    kwargs = {k: v for k, v in parameters.items() if k in names}
-    if "command_timeout" in kwargs:
-        kwargs["command_timeout"] = float(kwargs["command_timeout"]) or math.inf  # the node's "0 = never"
-    return EstimatorConfig(**kwargs)
 
 
 def _float(values: Mapping[str, str], key: str) -> float | None:
@@ -209,7 +196,7 @@ class ControlStep(ClientStep):
         segments.sort(key=lambda s: s["keys"][0])
         save_commanded(commanded, context.data_dir(self.name) / "commanded_lines.json")
         missing = self.missing_poses(samples, segments, _stationary_window(protocol))
-        config = _estimator_config(context.node_parameters.get(f"{spaces[0]}/uncertainty_estimator", {}))
+        config = estimator_config(context.node_parameters.get(f"{spaces[0]}/uncertainty_estimator", {}))
         estimate, runs, data = self.merged_estimate(samples, segments, config)
         from puma_uncertainty.ros.estimate_message import estimate_key_values
 
@@ -506,7 +493,7 @@ class ControlStep(ClientStep):
                 streams[ns][3].append(p)
         samples = {ns: (np.array(a), np.array(b).reshape(-1, 3), np.array(c), np.array(d).reshape(-1, 3))
                    for ns, (a, b, c, d) in streams.items()}
-        config = _estimator_config((nodes.get(f"{spaces[0]}/uncertainty_estimator") or {}).get("parameters") or {})
+        config = estimator_config((nodes.get(f"{spaces[0]}/uncertainty_estimator") or {}).get("parameters") or {})
         estimate, _, _ = self.merged_estimate(samples, segments, config)
         entry["results"]["offline_from_bag"] = {
             "sigma_c": estimate.sigma_c, "sigma_m": estimate.sigma_m,
