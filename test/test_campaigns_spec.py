@@ -42,6 +42,38 @@ def test_cells_are_the_grid_product_with_defaults_filled_in():
     assert spec.chunks() == [(0, 7), (7, 14), (14, 20)]
 
 
+def test_points_are_crossed_with_the_grid_in_order():
+    spec = parse_spec({**GOOD, "settings": {"sigma_m": 1e-3},
+                       "points": [{"tau_max": 5.0, "f_max": 8.0}, {"tau_max": 4.0, "sigma_w0": 0.02}],
+                       "grid": {"planner": ["optimised", "constant"]}})
+    defaults = EXPERIMENTS["velocity_profile"].defaults
+    assert [(c["tau_max"], c["f_max"], c["sigma_w0"], c["planner"]) for c in spec.cells] == [
+        (5.0, 8.0, defaults["sigma_w0"], "optimised"), (5.0, 8.0, defaults["sigma_w0"], "constant"),
+        (4.0, defaults["f_max"], 0.02, "optimised"), (4.0, defaults["f_max"], 0.02, "constant")]
+    assert spec.axes == ["tau_max", "f_max", "sigma_w0", "planner"]
+    assert spec.as_dict()["points"] == [{"tau_max": 5.0, "f_max": 8.0}, {"tau_max": 4.0, "sigma_w0": 0.02}]
+    alone = parse_spec({**GOOD, "settings": {}, "points": [{"tau_max": 5.0}], "grid": {}})
+    assert len(alone.cells) == 1 and alone.axes == ["tau_max"]
+
+
+@pytest.mark.parametrize("change, words", [
+    ({"points": [{"tau_max": 5.0}]}, ["'tau_max'", "both settings and points"]),
+    ({"points": [{"f_max": 5.0}]}, ["'f_max'", "both grid and points"]),
+    ({"points": [{"warp": 1}]}, ["'warp'", "unknown"]),
+    ({"points": []}, ["points", "non-empty list"]),
+    ({"points": [{}]}, ["points", "non-empty mappings"]),
+    ({"points": {"tau_max": 5.0}}, ["points"]),
+    ({"points": [{"sigma_w0": -1.0}], "settings": {}}, ["sigma_w0", "-1.0"]),
+])
+def test_bad_points_are_refused_with_the_reason(change, words):
+    with pytest.raises(SpecError) as error:
+        parse_spec({**GOOD, **change})
+    message = str(error.value)
+    assert "\n" not in message
+    for word in words:
+        assert word in message, (word, message)
+
+
 @pytest.mark.parametrize("change, words", [
     ({"experiment": "juggling"}, ["experiment='juggling'", "unknown"]),
     ({"settings": {"warp_speed": 3}}, ["'warp_speed'", "unknown"]),

@@ -2,7 +2,9 @@
 
 A spec names an experiment of :mod:`.registry`, fixed ``settings`` and a ``grid`` of settings
 (the cells are the grid's cartesian product, in the order of its axes), ``trials`` per cell, the
-campaign ``seed`` and ``chunk`` (trials per task).  An optional ``small`` mapping overrides any of
+campaign ``seed`` and ``chunk`` (trials per task).  ``points``, a list of settings, picks cells that
+are no product (a fractional design, say): each point is crossed with the grid, in order, so the
+cells are every point with every grid point.  An optional ``small`` mapping overrides any of
 these for a variant fast enough for tests (``load_spec(path, small=True)``).
 
 Trial ``i`` of every cell is seeded by ``SeedSequence(seed, spawn_key=(i,))``: the cells share
@@ -22,7 +24,7 @@ from puma_uncertainty.campaigns.registry import EXPERIMENTS, Experiment
 
 __all__ = ["CampaignSpec", "SpecError", "load_spec", "parse_spec", "trial_seeds"]
 
-KEYS = ("description", "experiment", "seed", "trials", "chunk", "settings", "grid", "small")
+KEYS = ("description", "experiment", "seed", "trials", "chunk", "settings", "grid", "points", "small")
 DEFAULT_CHUNK = 25
 
 
@@ -42,6 +44,12 @@ class CampaignSpec:
     grid: dict[str, list[Any]]
     cells: tuple[dict[str, Any], ...]
     description: str = ""
+    points: tuple[dict[str, Any], ...] = ()
+
+    @property
+    def axes(self) -> list[str]:
+        """The parameters that vary between cells: the points' (in order of appearance), then the grid's."""
+        return list(dict.fromkeys([k for p in self.points for k in p] + list(self.grid)))
 
     @property
     def adapter(self) -> Experiment:
@@ -57,7 +65,8 @@ class CampaignSpec:
 
     def as_dict(self) -> dict[str, Any]:
         return {"description": self.description, "experiment": self.experiment, "seed": self.seed,
-                "trials": self.trials, "chunk": self.chunk, "settings": self.settings, "grid": self.grid}
+                "trials": self.trials, "chunk": self.chunk, "settings": self.settings, "grid": self.grid,
+                "points": [dict(p) for p in self.points]}
 
 
 def trial_seeds(seed: int, start: int, stop: int) -> list[np.random.SeedSequence]:
@@ -103,30 +112,44 @@ def parse_spec(data: Any, small: bool = False, source: str = "spec") -> Campaign
     seed = _count(data, "seed", None, 0)
     trials = _count(data, "trials", None, 1)
     chunk = _count(data, "chunk", DEFAULT_CHUNK, 1)
-    settings, grid = _mapping(data, "settings"), _mapping(data, "grid")
-    if not grid:
-        raise SpecError("grid: empty (give at least one parameter with a list of values)")
-    for key in list(settings) + list(grid):
+    settings, grid, points = _mapping(data, "settings"), _mapping(data, "grid"), _points(data)
+    if not grid and not points:
+        raise SpecError("grid: empty (give at least one parameter with a list of values, or points)")
+    pointed = {k for p in points for k in p}
+    for key in list(settings) + list(grid) + sorted(pointed):
         if key not in adapter.defaults:
             raise SpecError(f"parameter {key!r}: unknown to experiment {name!r} "
                             f"(expected one of {', '.join(sorted(adapter.defaults))})")
-    both = sorted(set(settings) & set(grid))
-    if both:
-        raise SpecError(f"parameter(s) {', '.join(map(repr, both))}: in both settings and grid")
+    for what, a, b in (("settings and grid", settings, grid), ("settings and points", settings, pointed),
+                       ("grid and points", grid, pointed)):
+        both = sorted(set(a) & set(b))
+        if both:
+            raise SpecError(f"parameter(s) {', '.join(map(repr, both))}: in both {what}")
     for key, values in grid.items():
         if not isinstance(values, list) or not values:
             raise SpecError(f"grid: {key!r} must be a non-empty list of values, got {values!r}")
     cells = []
-    for point in itertools.product(*grid.values()):
-        cell = {**adapter.defaults, **settings, **dict(zip(grid, point))}
+    for point, product in itertools.product(points or ({},), itertools.product(*grid.values())):
+        cell = {**adapter.defaults, **settings, **point, **dict(zip(grid, product))}
         try:
             adapter.check(cell)
         except (ValueError, TypeError) as error:
-            varying = {k: cell[k] for k in grid}
+            varying = {k: cell[k] for k in [*point, *grid]}
             raise SpecError(f"cell {varying}: {error}") from None
         cells.append(cell)
     return CampaignSpec(name, seed, trials, chunk, dict(settings), {k: list(v) for k, v in grid.items()},
-                        tuple(cells), str(data.get("description", "")).strip())
+                        tuple(cells), str(data.get("description", "")).strip(), points)
+
+
+def _points(data: dict[str, Any]) -> tuple[dict[str, Any], ...]:
+    value = data.get("points")
+    if value is None:
+        return ()
+    if not (isinstance(value, list) and value and all(isinstance(p, dict) and p for p in value)
+            and all(isinstance(k, str) for p in value for k in p)):
+        raise SpecError(f"points: must be a non-empty list of non-empty mappings of parameter names to values, "
+                        f"got {value!r}"[:300])
+    return tuple(dict(p) for p in value)
 
 
 def load_spec(path: Path | str, small: bool = False) -> CampaignSpec:

@@ -30,8 +30,10 @@ import math
 import os
 import tempfile
 from collections import Counter
-from dataclasses import asdict, dataclass, field
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -95,6 +97,16 @@ class EstimatorConfig:
         if self.chi2_bins < 0 or self.chi2_bins in (1, 2):
             raise ValueError(f"chi2_bins={self.chi2_bins!r}: must be 0 (automatic) or >= 3")
         self.segmentation()  # validates the rest
+
+    @classmethod
+    def from_parameters(cls, parameters: Mapping[str, Any]) -> EstimatorConfig:
+        """The config the uncertainty_estimator node builds from its parameters (the fields' names;
+        the node's other parameters ignored; ``command_timeout`` 0 means never)."""
+        names = {f.name for f in fields(cls)}
+        kwargs = {k: v for k, v in parameters.items() if k in names}
+        if "command_timeout" in kwargs:
+            kwargs["command_timeout"] = float(kwargs["command_timeout"]) or math.inf
+        return cls(**kwargs)
 
     def segmentation(self) -> SegmentationConfig:
         return SegmentationConfig(command_timeout=self.command_timeout, direction_tolerance=self.direction_tolerance,

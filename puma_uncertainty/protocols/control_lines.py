@@ -20,6 +20,15 @@ A reset happens as ``reset`` asks: ``"experiment"`` (once before the first line,
 place and repetition) or ``"never"``; with it the simulator's ``seed`` may be set (``seeds``: a
 function of the segment's first line), so that a segment's noise is the same whichever simulator
 ran it and whatever ran before.  Everything commanded is returned as :class:`CommandedLine` records.
+
+The simulator the lines run on (:func:`simulator_parameters`: the suite's control simulators and
+the coverage campaign's pybullet cells) publishes poses at :data:`POSE_RATE` (every 20 physics
+steps: a multiple of the control period, so resets fall on the control grid) and reaches a
+commanded velocity within one control period (``max_tool_acceleration`` >= speed x
+control_rate): the commanded path length the estimator assumes is then exactly the one the noise
+of eq. 1 accrues on (a ramp over several periods would shift it by v^2 / 2a - v T / 2, biasing
+sigma_c down, see docs/ARCHITECTURE.md).  The estimator averages the last
+:func:`stationary_window` of each line's hold into its start point.
 """
 from __future__ import annotations
 
@@ -34,9 +43,28 @@ import numpy as np
 from puma_uncertainty.protocols.control import ControlUncertaintyProtocol, Line
 from puma_uncertainty.protocols.simulator import Simulator
 
-__all__ = ["CommandedLine", "LineRunner", "RESET_MODES", "save_commanded"]
+__all__ = ["CLOCK_RATE", "CommandedLine", "JOINT_STATE_RATE", "LineRunner", "POSE_RATE", "RESET_MODES",
+           "commands", "save_commanded", "simulator_parameters", "stationary_window"]
 
 RESET_MODES = ("experiment", "place", "star", "line", "never")
+POSE_RATE = 50.0  # [Hz] tool_pose of the control simulators: every 20 physics steps
+CLOCK_RATE = 10.0  # [Hz] /clock: the client paces batches half a second ahead, each wake-up costs
+JOINT_STATE_RATE = 10.0  # [Hz] nobody reads joint_states here: fewer messages, a faster sim
+
+
+def simulator_parameters(protocol: ControlUncertaintyProtocol) -> dict[str, float]:
+    """puma_sim's rates and acceleration limit for the lines of ``protocol`` (module docstring), over
+    its defaults (``control_rate``, and ``max_tool_acceleration`` as the least)."""
+    from puma_uncertainty.sim.parameters import default
+
+    reach = math.ceil(protocol.speed * float(default("control_rate")))
+    return {"publish_rate": POSE_RATE, "clock_rate": CLOCK_RATE, "joint_state_rate": JOINT_STATE_RATE,
+            "max_tool_acceleration": float(max(float(default("max_tool_acceleration")), reach))}
+
+
+def stationary_window(protocol: ControlUncertaintyProtocol) -> float:
+    """The estimator's stationary window [s]: the hold before each line, at most 0.5 s."""
+    return min(0.5, protocol.hold)
 
 
 @dataclass(frozen=True)
@@ -217,6 +245,18 @@ class LineRunner:
             seed = seeds(segment[0]) if seeds is not None and reset != "never" else None
             done += self.run_segment(segment, protocol, reset=reset != "never", seed=seed, progress=advance)
         return done
+
+
+def commands(lines: Sequence[CommandedLine]) -> tuple[np.ndarray, np.ndarray]:
+    """The ``cmd_vel`` the lines sent, as an estimator receives them: (stamps [s], linear velocities
+    (n, 3) [m/s]), each line's set-points and its stop, in stamp order."""
+    stamps: list[float] = []
+    velocities: list[np.ndarray] = []
+    for c in lines:
+        stamps += [*c.setpoint_stamps, c.t_end]
+        velocities += [c.line.velocity] * len(c.setpoint_stamps) + [np.zeros(3)]
+    order = np.argsort(stamps, kind="stable")
+    return np.asarray(stamps, dtype=float)[order], np.asarray(velocities, dtype=float).reshape(-1, 3)[order]
 
 
 def save_commanded(lines: Sequence[CommandedLine], path: str | Path) -> None:

@@ -20,17 +20,13 @@ Simulators on other hosts: the same machinery works across machines on one ROS d
 DDS profile switched to the multi-host one (``PUMA_UNCERTAINTY_DDS=system``) on every host; see
 docs/ARCHITECTURE.md ("Several simulators").
 
-The simulators run as fast as they can (``real_time_factor`` 0), publish poses at 50 Hz (every
-20 physics steps: a multiple of the control period, so resets fall on the control grid) and reach
-a commanded velocity within one control period (``max_tool_acceleration`` >= speed x
-control_rate): the commanded path length the estimator assumes is then exactly the one the noise
-of eq. 1 accrues on (a ramp over several periods would shift it by v^2 / 2a - v T / 2, biasing
-sigma_c down, see docs/ARCHITECTURE.md).
+The simulators run as fast as they can (``real_time_factor`` 0), with the lines' rates and
+acceleration limit (:func:`puma_uncertainty.protocols.control_lines.simulator_parameters`: poses at
+50 Hz, a commanded velocity reached within one control period).
 """
 from __future__ import annotations
 
 import json
-import math
 import queue
 import threading
 import time
@@ -41,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from puma_uncertainty.estimation.runs import STAMP_TOLERANCE
+from puma_uncertainty.protocols.control_lines import POSE_RATE, simulator_parameters, stationary_window
 from puma_uncertainty.suite.step_api import (ClientStep, Context, LatestMessage, OwnNode, StepResult, SuiteError,
                                              sim_parameters)
 
@@ -48,23 +45,13 @@ RECORDER_LAG = 1000
 """Poses the recorder may be behind a simulator's estimator when a star starts: the poses it
 missed before it subscribed, plus what a star adds while it falls behind, stay well inside the
 writer's SENSOR_STREAM history."""
-POSE_RATE = 50.0  # [Hz] tool_pose of the control simulators: every 20 physics steps
-CLOCK_RATE = 10.0  # [Hz] /clock: the client paces batches half a second ahead, each wake-up costs
-JOINT_STATE_RATE = 10.0  # [Hz] nobody reads joint_states here: fewer messages, a faster sim
 
 
 def _estimator_config(parameters: Mapping[str, Any]) -> Any:
     """The EstimatorConfig the uncertainty_estimator node builds from these parameters."""
-    import dataclasses
-    import math
-
     from puma_uncertainty.estimation.estimator import EstimatorConfig
 
-    names = {f.name for f in dataclasses.fields(EstimatorConfig)}
-    kwargs = {k: v for k, v in parameters.items() if k in names}
-    if "command_timeout" in kwargs:
-        kwargs["command_timeout"] = float(kwargs["command_timeout"]) or math.inf  # the node's "0 = never"
-    return EstimatorConfig(**kwargs)
+    return EstimatorConfig.from_parameters(parameters)
 
 
 def _float(values: Mapping[str, str], key: str) -> float | None:
@@ -122,11 +109,6 @@ def protocol_places(count: int) -> tuple:
     return tuple(p for p in DEFAULT_PLACES if p[0] in chosen)
 
 
-def _stationary_window(protocol: Any) -> float:
-    """The estimators' stationary window [s]: the hold before each line, at most 0.5 s."""
-    return min(0.5, protocol.hold)
-
-
 def star_seed(master: int, place_index: int, repetition: int) -> int:
     """puma_sim's seed for the star (place, repetition): a function of the master seed alone, never the master."""
     value = int(np.random.SeedSequence([int(master) & 0xFFFFFFFF, place_index, repetition]).generate_state(1)[0])
@@ -171,15 +153,12 @@ class ControlStep(ClientStep):
 
     def own_nodes(self, options: Mapping[str, Any], work: Path | None = None) -> list[OwnNode]:
         protocol = self.protocol(options)
-        control_rate = 250.0
         sim = {**sim_parameters(options), "real_time_factor": float(options.get("real_time_factor", 0.0)),
-               "publish_rate": POSE_RATE, "clock_rate": CLOCK_RATE, "joint_state_rate": JOINT_STATE_RATE,
-               # a commanded velocity reached within one control period (module docstring)
-               "max_tool_acceleration": float(max(5.0, math.ceil(protocol.speed * control_rate)))}
+               **simulator_parameters(protocol)}
         out = []
         for ns in namespaces(int(options.get("sims", 1))):
             out.append(OwnNode("puma_sim", ns, dict(sim), (f"/{ns}/puma_sim/reset", f"/{ns}/puma_sim/set_paused")))
-            est: dict[str, Any] = {"stationary_window": _stationary_window(protocol)}
+            est: dict[str, Any] = {"stationary_window": stationary_window(protocol)}
             if work is not None:
                 est["state_file"] = str(Path(work) / "data" / self.name / f"{ns}_samples.npz")
             out.append(OwnNode("uncertainty_estimator", ns, est, (f"/{ns}/uncertainty_estimator/fit",)))
@@ -208,7 +187,7 @@ class ControlStep(ClientStep):
         commanded.sort(key=lambda c: c.line.index)
         segments.sort(key=lambda s: s["keys"][0])
         save_commanded(commanded, context.data_dir(self.name) / "commanded_lines.json")
-        missing = self.missing_poses(samples, segments, _stationary_window(protocol))
+        missing = self.missing_poses(samples, segments, stationary_window(protocol))
         config = _estimator_config(context.node_parameters.get(f"{spaces[0]}/uncertainty_estimator", {}))
         estimate, runs, data = self.merged_estimate(samples, segments, config)
         from puma_uncertainty.ros.estimate_message import estimate_key_values
