@@ -1,6 +1,7 @@
 """The one ``main()`` of every node: DDS profile, init, spin, clean shutdown."""
 from __future__ import annotations
 
+import signal
 import sys
 from collections.abc import Callable, Sequence
 
@@ -17,6 +18,14 @@ def run_node(factory: Callable[[], "rclpy.node.Node"], args: Sequence[str] | Non
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
+    interrupted = []
+
+    def on_sigint(signum, frame):
+        interrupted.append(signum)
+        raise KeyboardInterrupt
+
+    # installed before rclpy.init so that rclpy's handler chains to it
+    signal.signal(signal.SIGINT, on_sigint)
     rclpy.init(args=list(sys.argv if args is None else args))
     node = None
     try:
@@ -32,8 +41,8 @@ def run_node(factory: Callable[[], "rclpy.node.Node"], args: Sequence[str] | Non
         pass
     except RuntimeError:
         # Ctrl-C landing while rclpy converts a taken message surfaces as pybind11's RuntimeError
-        # ("Unable to convert call argument"); once the signal has shut the context down it is a stop.
-        if rclpy.ok():
+        # ("Unable to convert call argument") instead of KeyboardInterrupt: still a stop.
+        if not interrupted:
             raise
     finally:
         if node is not None:
