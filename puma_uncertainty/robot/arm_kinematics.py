@@ -1,7 +1,7 @@
 """Kinematics of any :class:`~puma_uncertainty.robot.arm_spec.ArmSpec` from its URDF (ROS-free).
 
 :func:`kinematics_for` picks the back end of an arm.  :class:`ArmKinematics` loads the arm into a
-private pybullet ``DIRECT`` client (its own ``physicsClientId``, never the simulation's) and gives
+private pybullet ``DIRECT`` client (its own physics server, never the simulation's) and gives
 forward kinematics, the geometric Jacobian and a damped-least-squares IK with joint limits, so the
 experiment protocols can compute start configurations for any arm.  :func:`find_start_positions`
 and :func:`check_lines` compute and verify the control-uncertainty experiment's three start
@@ -76,13 +76,18 @@ class ArmKinematics(ChainKinematics):
 
     def __init__(self, spec: ArmSpec):
         import pybullet as pb
+        from pybullet_utils.bullet_client import BulletClient
 
-        self._pb = pb
         self.spec = spec
-        self._cid = pb.connect(pb.DIRECT)
+        self._pb = BulletClient(pb.DIRECT)
+        self._cid = self._pb._client   # BulletClient's id of its server
+        # The IK iterations' calls, bound once (a BulletClient attribute lookup per call costs more).
+        self._reset_joint_state = self._pb.resetJointState
+        self._get_link_state = self._pb.getLinkState
+        self._calculate_jacobian = self._pb.calculateJacobian
+        self._matrix_from_quaternion = pb.getMatrixFromQuaternion   # arithmetic: no server
         try:
-            self._body = pb.loadURDF(str(spec.urdf), useFixedBase=True,
-                                     flags=pb.URDF_USE_INERTIA_FROM_FILE, physicsClientId=self._cid)
+            self._body = self._pb.loadURDF(str(spec.urdf), useFixedBase=True, flags=pb.URDF_USE_INERTIA_FROM_FILE)
             self._index_links_and_joints()
         except Exception:
             self.close()
@@ -97,8 +102,8 @@ class ArmKinematics(ChainKinematics):
 
     # --- set-up ----------------------------------------------------------------------------------
     def _index_links_and_joints(self) -> None:
-        pb, cid, body = self._pb, self._cid, self._body
-        base = pb.getBodyInfo(body, physicsClientId=cid)[0].decode()
+        pb, body = self._pb, self._body
+        base = pb.getBodyInfo(body)[0].decode()
         if base != self.spec.base_link:
             raise ValueError(f"pybullet's base of {self.spec.urdf} is {base!r}, "
                              f"not base_link {self.spec.base_link!r}")
@@ -106,8 +111,8 @@ class ArmKinematics(ChainKinematics):
         joint_index: dict[str, int] = {}
         self._parent: dict[int, int] = {}
         dofs: list[int] = []
-        for j in range(pb.getNumJoints(body, physicsClientId=cid)):
-            info = pb.getJointInfo(body, j, physicsClientId=cid)
+        for j in range(pb.getNumJoints(body)):
+            info = pb.getJointInfo(body, j)
             joint_index[info[1].decode()] = j
             self.link_index[info[12].decode()] = j
             self._parent[j] = info[16]
@@ -127,7 +132,7 @@ class ArmKinematics(ChainKinematics):
     def close(self) -> None:
         if getattr(self, "_cid", None) is not None:
             try:
-                self._pb.disconnect(physicsClientId=self._cid)
+                self._pb.disconnect()
             except Exception:  # already gone (interpreter shutdown)
                 pass
             self._cid = None
@@ -153,7 +158,7 @@ class ArmKinematics(ChainKinematics):
 
     def _set(self, q: Array) -> None:
         for j, v in zip(self.joint_index, q):
-            self._pb.resetJointState(self._body, j, float(v), physicsClientId=self._cid)
+            self._reset_joint_state(self._body, j, float(v))
 
     # --- kinematics ------------------------------------------------------------------------------
     def fk(self, q: ArrayLike, link: str | None = None) -> Array:
@@ -166,10 +171,9 @@ class ArmKinematics(ChainKinematics):
         return self._pose(idx)
 
     def _pose(self, idx: int) -> Array:
-        st = self._pb.getLinkState(self._body, idx, computeForwardKinematics=True,
-                                   physicsClientId=self._cid)
+        st = self._get_link_state(self._body, idx, computeForwardKinematics=True)
         t = np.eye(4)
-        t[:3, :3] = np.array(self._pb.getMatrixFromQuaternion(st[5])).reshape(3, 3)
+        t[:3, :3] = np.array(self._matrix_from_quaternion(st[5])).reshape(3, 3)
         t[:3, 3] = st[4]
         return t
 
@@ -189,8 +193,7 @@ class ArmKinematics(ChainKinematics):
         zero = [0.0] * len(self._dofs)
         # localPosition is relative to the link frame (checked against the PUMA's DH Jacobian,
         # test_robot_arms.py), not to the centre of mass as pybullet's guide says.
-        lin, ang = self._pb.calculateJacobian(self._body, idx, [0.0, 0.0, 0.0], pos, zero, zero,
-                                              physicsClientId=self._cid)
+        lin, ang = self._calculate_jacobian(self._body, idx, [0.0, 0.0, 0.0], pos, zero, zero)
         jac = np.vstack([np.array(lin), np.array(ang)])
         return jac[:, self._column]
 
@@ -282,23 +285,22 @@ class ArmKinematics(ChainKinematics):
     def collisions(self, q: ArrayLike, clearance: float = CLEARANCE) -> list[tuple[str, str]]:
         """Pairs of links closer than ``clearance`` [m], ignoring parent/child pairs and pairs
         that are that close at home already (mesh neighbours: they touch by design)."""
-        pb, cid, body = self._pb, self._cid, self._body
+        body, detect, closest = self._body, self._pb.performCollisionDetection, self._pb.getClosestPoints
         names = {v: k for k, v in self.link_index.items()}
         if self._pairs is None:
             self._set(self.spec.home_array)
-            pb.performCollisionDetection(physicsClientId=cid)
+            detect()
             pairs = []
             for a, b in itertools.combinations(sorted(names), 2):
                 if self._parent.get(b) == a or self._parent.get(a) == b:
                     continue
-                if pb.getClosestPoints(body, body, clearance, a, b, physicsClientId=cid):
+                if closest(body, body, clearance, a, b):
                     continue
                 pairs.append((a, b))
             self._pairs = pairs
         self._set(self._as_q(q))
-        pb.performCollisionDetection(physicsClientId=cid)
-        return [(names[a], names[b]) for a, b in self._pairs
-                if pb.getClosestPoints(body, body, clearance, a, b, physicsClientId=cid)]
+        detect()
+        return [(names[a], names[b]) for a, b in self._pairs if closest(body, body, clearance, a, b)]
 
 
 def kinematics_for(arm: ArmSpec | None) -> ChainKinematics:

@@ -18,12 +18,13 @@ after the tick).  A reading there tripped the velocity-profile guard far from an
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import pybullet as p
+from pybullet_utils.bullet_client import BulletClient
 
 from puma_uncertainty.robot.arm_spec import ArmSpec
 from puma_uncertainty.sim.control import ContactPatch
@@ -85,19 +86,19 @@ class ArmBody:
     """the sensor child's centre of mass in its link frame [m]"""
 
 
-def load_arm(cid: int, spec: ArmSpec) -> ArmBody:
+def load_arm(pb: BulletClient, spec: ArmSpec) -> ArmBody:
     """Load ``spec``'s URDF (fixed base), index it against the spec, enable the F/T sensor and
     zero pybullet's default damping (ValueError when the URDF does not match the spec)."""
     try:
-        robot = p.loadURDF(str(spec.urdf), useFixedBase=True,
-                           flags=p.URDF_USE_INERTIA_FROM_FILE | p.URDF_USE_IMPLICIT_CYLINDER, physicsClientId=cid)
+        robot = pb.loadURDF(str(spec.urdf), useFixedBase=True,
+                            flags=p.URDF_USE_INERTIA_FROM_FILE | p.URDF_USE_IMPLICIT_CYLINDER)
     except p.error as error:
         raise ValueError(f"robot {spec.name!r}: pybullet cannot load {spec.urdf} ({error})") from None
     index: dict[str, int] = {}
     link_index: dict[str, int] = {spec.base_link: -1}
     movable: list[int] = []
-    for j in range(p.getNumJoints(robot, physicsClientId=cid)):
-        info = p.getJointInfo(robot, j, physicsClientId=cid)
+    for j in range(pb.getNumJoints(robot)):
+        info = pb.getJointInfo(robot, j)
         index[info[1].decode()] = j
         link_index[info[12].decode()] = j
         if info[2] != p.JOINT_FIXED:
@@ -114,12 +115,12 @@ def load_arm(cid: int, spec: ArmSpec) -> ArmBody:
     column = [dofs.index(j) for j in joints]
     ft_joint = index[spec.sensor_joint]
     ft_link = ft_joint   # pybullet: a joint's child link has the joint's index
-    infos = [p.getJointInfo(robot, j, physicsClientId=cid) for j in joints]
-    p.enableJointForceTorqueSensor(robot, ft_joint, True, physicsClientId=cid)
-    dyn = p.getDynamicsInfo(robot, ft_link, physicsClientId=cid)
+    infos = [pb.getJointInfo(robot, j) for j in joints]
+    pb.enableJointForceTorqueSensor(robot, ft_joint, True)
+    dyn = pb.getDynamicsInfo(robot, ft_link)
     ft_com_rot = np.array(p.getMatrixFromQuaternion(dyn[4])).reshape(3, 3)
-    for link in range(-1, p.getNumJoints(robot, physicsClientId=cid)):
-        p.changeDynamics(robot, link, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0, physicsClientId=cid)
+    for link in range(-1, pb.getNumJoints(robot)):
+        pb.changeDynamics(robot, link, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0)
     return ArmBody(
         robot=robot, index=index, link_index=link_index, joints=joints, column=column,
         columns_in_order=column == list(range(len(joints))), tool=link_index[spec.tool_link], ft_joint=ft_joint,
@@ -132,8 +133,9 @@ def load_arm(cid: int, spec: ArmSpec) -> ArmBody:
     )
 
 
-def tool_jacobian(cid: int, arm: ArmBody, q: Sequence[float]) -> np.ndarray:
-    """The tool's geometric Jacobian (6 x n, rows v then omega) at joint positions ``q``."""
+def tool_jacobian(calculate_jacobian: Callable[..., Any], arm: ArmBody, q: Sequence[float]) -> np.ndarray:
+    """The tool's geometric Jacobian (6 x n, rows v then omega) at joint positions ``q``;
+    ``calculate_jacobian``: the arm's client's ``calculateJacobian``, bound once (a control-step call)."""
     n_dof = len(arm.joints)
     zeros = [0.0] * n_dof
     if arm.columns_in_order:
@@ -142,7 +144,7 @@ def tool_jacobian(cid: int, arm: ArmBody, q: Sequence[float]) -> np.ndarray:
         qs = [0.0] * n_dof
         for c, x in zip(arm.column, q):
             qs[c] = float(x)
-    lin, ang = p.calculateJacobian(arm.robot, arm.tool, [0.0, 0.0, 0.0], qs, zeros, zeros, physicsClientId=cid)
+    lin, ang = calculate_jacobian(arm.robot, arm.tool, [0.0, 0.0, 0.0], qs, zeros, zeros)
     jac = np.array(lin + ang)
     return jac if arm.columns_in_order else jac[:, arm.column]
 
@@ -169,59 +171,57 @@ def draw_fixtures(fixtures: Sequence[Fixture], env: EnvironmentModel, rng: np.ra
     return states
 
 
-def build_fixtures(cid: int, states: Sequence[FixtureState], gui: bool) -> dict[int, str]:
+def build_fixtures(pb: BulletClient, states: Sequence[FixtureState], gui: bool) -> dict[int, str]:
     """The fixtures of ``states`` where they were drawn, as static bodies: body id -> fixture name
     (in :func:`~puma_uncertainty.sim.fixture_poses.fixture_bodies` order, as :func:`move_fixtures` takes them)."""
     bodies: dict[int, str] = {}
     for state in states:
         for piece in fixture_bodies(state.true):
             if piece.kind == "box":
-                shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=piece.geometry.tolist(), physicsClientId=cid)
-                visual = p.createVisualShape(p.GEOM_BOX, halfExtents=piece.geometry.tolist(),
-                                             rgbaColor=[0.6, 0.45, 0.3, 1.0], physicsClientId=cid) if gui else -1
+                shape = pb.createCollisionShape(p.GEOM_BOX, halfExtents=piece.geometry.tolist())
+                visual = pb.createVisualShape(p.GEOM_BOX, halfExtents=piece.geometry.tolist(),
+                                             rgbaColor=[0.6, 0.45, 0.3, 1.0]) if gui else -1
             else:
                 verts = piece.geometry.tolist()
-                shape = p.createCollisionShape(p.GEOM_MESH, vertices=verts, physicsClientId=cid)
-                visual = p.createVisualShape(p.GEOM_MESH, vertices=verts, rgbaColor=[0.3, 0.5, 0.7, 1.0],
-                                             physicsClientId=cid) if gui else -1
-            body = p.createMultiBody(0.0, shape, visual, basePosition=piece.position.tolist(),
-                                     baseOrientation=piece.orientation.tolist(), physicsClientId=cid)
+                shape = pb.createCollisionShape(p.GEOM_MESH, vertices=verts)
+                visual = pb.createVisualShape(p.GEOM_MESH, vertices=verts, rgbaColor=[0.3, 0.5, 0.7, 1.0]) if gui else -1
+            body = pb.createMultiBody(0.0, shape, visual, basePosition=piece.position.tolist(),
+                                     baseOrientation=piece.orientation.tolist())
             if piece.kind == "mesh":
                 # Convex hulls get an outward collision margin (~1 mm) by default: the
                 # surface must be where the polygon says.
-                p.changeDynamics(body, -1, collisionMargin=MESH_MARGIN, physicsClientId=cid)
+                pb.changeDynamics(body, -1, collisionMargin=MESH_MARGIN)
             bodies[body] = state.name
     return bodies
 
 
-def move_fixtures(cid: int, bodies: dict[int, str], states: Sequence[FixtureState]) -> None:
+def move_fixtures(pb: BulletClient, bodies: dict[int, str], states: Sequence[FixtureState]) -> None:
     """Put the bodies :func:`build_fixtures` made (of fixtures with the same shapes) where ``states`` has them."""
     pieces = [piece for state in states for piece in fixture_bodies(state.true)]
     if len(pieces) != len(bodies):
         raise ValueError(f"{len(pieces)} fixture pieces for {len(bodies)} bodies: the fixtures' shapes changed")
     for body, piece in zip(bodies, pieces):
-        p.resetBasePositionAndOrientation(body, piece.position.tolist(), piece.orientation.tolist(),
-                                          physicsClientId=cid)
+        pb.resetBasePositionAndOrientation(body, piece.position.tolist(), piece.orientation.tolist())
 
 
-def apply_contact_dynamics(cid: int, robot: int, bodies: dict[int, str], friction: float, stiffness: float,
+def apply_contact_dynamics(pb: BulletClient, robot: int, bodies: dict[int, str], friction: float, stiffness: float,
                            damping: float) -> None:
     """Friction mu, contact stiffness and damping of the fixtures; no restitution."""
     for body in bodies:
-        p.changeDynamics(body, -1, lateralFriction=friction, spinningFriction=0.0, rollingFriction=0.0,
-                         contactStiffness=stiffness, contactDamping=damping, restitution=0.0, physicsClientId=cid)
+        pb.changeDynamics(body, -1, lateralFriction=friction, spinningFriction=0.0, rollingFriction=0.0,
+                         contactStiffness=stiffness, contactDamping=damping, restitution=0.0)
     # Bullet multiplies the two bodies' friction coefficients: the arm's 1 leaves mu.
-    for link in range(-1, p.getNumJoints(robot, physicsClientId=cid)):
-        p.changeDynamics(robot, link, lateralFriction=1.0, restitution=0.0, physicsClientId=cid)
+    for link in range(-1, pb.getNumJoints(robot)):
+        pb.changeDynamics(robot, link, lateralFriction=1.0, restitution=0.0)
 
 
 NO_CONTACT = ContactState(False, 0.0, np.zeros(3), (), (), 0)
 NO_CONTACT.force.setflags(write=False)
 
 
-def contact_state(cid: int, robot: int, bodies: dict[int, str]) -> ContactState:
-    """Contacts of the arm with the fixtures (normals clustered within 20 degrees)."""
-    points = p.getContactPoints(bodyA=robot, physicsClientId=cid)
+def contact_state(points: Sequence[Any], bodies: dict[int, str]) -> ContactState:
+    """Contacts of the arm with the fixtures (normals clustered within 20 degrees), from pybullet's
+    contact points of the arm (``getContactPoints(bodyA=arm)``)."""
     if not points:
         return NO_CONTACT   # the common case in free motion: nothing to sum
     clusters: list[list[Any]] = []   # [normal sum, force sum, first normal]
@@ -264,13 +264,13 @@ def contact_state(cid: int, robot: int, bodies: dict[int, str]) -> ContactState:
     return ContactState(True, total, np.array([fx, fy, fz]), tuple(patches), tuple(sorted(touched)), count)
 
 
-def fixture_overlaps(cid: int, robot: int, bodies: dict[int, str], link_index: dict[str, int],
+def fixture_overlaps(pb: BulletClient, robot: int, bodies: dict[int, str], link_index: dict[str, int],
                      margin: float) -> list[tuple[str, str]]:
     """(fixture, link) pairs closer than ``margin`` [m] now (penetrating for 0)."""
     names = {v: k for k, v in link_index.items()}
     out = []
     for body, fixture in bodies.items():
-        for pt in p.getClosestPoints(robot, body, margin, physicsClientId=cid):
+        for pt in pb.getClosestPoints(robot, body, margin):
             if pt[8] < margin:
                 pair = (fixture, names.get(pt[3], str(pt[3])))
                 if pair not in out:

@@ -55,6 +55,7 @@ from typing import Any
 
 import numpy as np
 import pybullet as p
+from pybullet_utils.bullet_client import BulletClient
 
 from puma_uncertainty.robot import puma560
 from puma_uncertainty.sim import bodies
@@ -92,9 +93,17 @@ class PumaSimulation:
     def __init__(self, config: SimConfig | None = None) -> None:
         self.config = config if config is not None else SimConfig()
         self.config.validate()
-        self._cid = p.connect(p.GUI if self.config.gui else p.DIRECT)
+        self._pb = BulletClient(p.GUI if self.config.gui else p.DIRECT)
+        self._cid = self._pb._client   # BulletClient's id of its server (-1: none)
         if self._cid < 0:
             raise RuntimeError("pybullet: cannot connect (GUI requested without a display?)")
+        # The control step's and the measurement's pybullet calls, bound once: a BulletClient
+        # attribute lookup per call costs more than the call's own argument handling.
+        self._get_joint_states = self._pb.getJointStates
+        self._get_link_state = self._pb.getLinkState
+        self._set_joint_motors = self._pb.setJointMotorControlArray
+        self._calculate_jacobian = self._pb.calculateJacobian
+        self._get_contact_points = self._pb.getContactPoints
         try:
             self._step = 0
             self._rngs: list[np.random.Generator] = []
@@ -180,35 +189,34 @@ class PumaSimulation:
         fixtures drawn.  The bodies are built once per :meth:`_world_key`; a later reset restores
         the state saved right after (every body's pose and velocity, no contact: the same numbers
         as a new build, with no trace of what ran since) and moves the fixtures to their new draw."""
-        c, cid = self.config, self._cid
+        c, pb = self.config, self._pb
         states = bodies.draw_fixtures(c.fixtures, self.environment_model(), self.rng_environment)
         key = self._world_key()
         if self._snapshot is not None and self._snapshot[0] == key:
-            p.restoreState(self._snapshot[1], physicsClientId=cid)
-            bodies.move_fixtures(cid, self._fixture_bodies, states)
+            pb.restoreState(self._snapshot[1])
+            bodies.move_fixtures(pb, self._fixture_bodies, states)
         else:
             self._build_bodies(states)
             if self._snapshot is not None:
-                p.removeState(self._snapshot[1], physicsClientId=cid)
-            self._snapshot = (key, p.saveState(physicsClientId=cid))
+                pb.removeState(self._snapshot[1])
+            self._snapshot = (key, pb.saveState())
         self._fixture_states = states
         for j, q in zip(self._joints, np.asarray(c.home, dtype=float)):
-            p.resetJointState(self._robot, j, float(q), 0.0, physicsClientId=cid)
-        p.setJointMotorControlArray(self._robot, self._joints, p.VELOCITY_CONTROL,
-                                    targetVelocities=[0.0] * self.n_joints, forces=self._forces, physicsClientId=cid)
+            pb.resetJointState(self._robot, j, float(q), 0.0)
+        self._set_joint_motors(self._robot, self._joints, p.VELOCITY_CONTROL, targetVelocities=[0.0] * self.n_joints,
+                               forces=self._forces)
         self._apply_contact_dynamics()
 
     def _build_bodies(self, states: list[FixtureState]) -> None:
         """A new pybullet world: the arm and the fixtures of ``states``."""
-        c, cid = self.config, self._cid
-        p.resetSimulation(physicsClientId=cid)
-        p.setPhysicsEngineParameter(fixedTimeStep=self._dt, numSubSteps=0, deterministicOverlappingPairs=1,
-                                    physicsClientId=cid)
-        p.setGravity(0.0, 0.0, float(puma560.GRAVITY[2]), physicsClientId=cid)
+        c, pb = self.config, self._pb
+        pb.resetSimulation()
+        pb.setPhysicsEngineParameter(fixedTimeStep=self._dt, numSubSteps=0, deterministicOverlappingPairs=1)
+        pb.setGravity(0.0, 0.0, float(puma560.GRAVITY[2]))
         if c.gui:
-            p.configureDebugVisualizer(p.COV_ENABLE_GUI, 0, physicsClientId=cid)
+            pb.configureDebugVisualizer(p.COV_ENABLE_GUI, 0)
         spec = self.spec = c.spec
-        arm = self._arm = bodies.load_arm(cid, spec)
+        arm = self._arm = bodies.load_arm(pb, spec)
         self._robot, self._joints, self._tool, self._ft_joint = arm.robot, arm.joints, arm.tool, arm.ft_joint
         self._read_joints = list(arm.joints) + [arm.ft_joint]
         self._link_index = arm.link_index
@@ -221,7 +229,7 @@ class PumaSimulation:
         self.tool_mass_beyond_sensor = float(spec.tool_mass)
         self._controller = ResolvedRateController(self.joint_lower, self.joint_upper, self.velocity_limit,
                                                   damping=c.dls_damping, threshold=c.dls_threshold)
-        self._fixture_bodies = bodies.build_fixtures(cid, states, c.gui)
+        self._fixture_bodies = bodies.build_fixtures(pb, states, c.gui)
 
     def _reset_commands(self) -> None:
         """No command queued, the arm holding its home in joint mode, the set-points cleared."""
@@ -236,7 +244,7 @@ class PumaSimulation:
 
     def _apply_contact_dynamics(self) -> None:
         c = self.config
-        bodies.apply_contact_dynamics(self._cid, self._robot, self._fixture_bodies, c.friction_coefficient,
+        bodies.apply_contact_dynamics(self._pb, self._robot, self._fixture_bodies, c.friction_coefficient,
                                       c.contact_stiffness, c.contact_damping)
 
     def configure(self, **changes: Any) -> None:
@@ -260,9 +268,9 @@ class PumaSimulation:
             self._apply_contact_dynamics()
 
     def close(self) -> None:
-        if self._cid is not None and self._cid >= 0:
+        if self._cid >= 0:
             try:
-                p.disconnect(physicsClientId=self._cid)
+                self._pb.disconnect()
             except p.error:
                 pass
             self._cid = -1
@@ -402,6 +410,7 @@ class PumaSimulation:
         """Advance ``n`` physics steps (control every ``physics_rate / control_rate`` of them)."""
         if n < 0:
             raise ValueError(f"n={n!r}: must be >= 0")
+        # Looked up here, not bound to the client: bench_campaign times the physics by patching it.
         stepper = p.stepSimulation
         cid = self._cid
         dec = self._decimation
@@ -470,11 +479,11 @@ class PumaSimulation:
             rot = quaternion_error(sp.orientation, quat)
             qdot = controller.track(q, [qm[0] - pos[0], qm[1] - pos[1], qm[2] - pos[2], rot[0], rot[1], rot[2]],
                                     period)
-        p.setJointMotorControlArray(self._robot, self._joints, p.VELOCITY_CONTROL, targetVelocities=qdot,
-                                    forces=self._forces, physicsClientId=self._cid)
+        self._set_joint_motors(self._robot, self._joints, p.VELOCITY_CONTROL, targetVelocities=qdot,
+                               forces=self._forces)
 
     def _jacobian(self, q: Sequence[float]) -> np.ndarray:
-        return bodies.tool_jacobian(self._cid, self._arm, q)
+        return bodies.tool_jacobian(self._calculate_jacobian, self._arm, q)
 
     # ------------------------------------------------------------------ truth
 
@@ -485,7 +494,7 @@ class PumaSimulation:
         cache = self._joint_cache
         if cache is not None and cache[0] == self._step:
             return cache[1]
-        states = p.getJointStates(self._robot, self._read_joints, physicsClientId=self._cid)
+        states = self._get_joint_states(self._robot, self._read_joints)
         self._joint_cache = (self._step, states)
         return states
 
@@ -496,7 +505,7 @@ class PumaSimulation:
         cache = self._link_cache
         if cache is not None and cache[0] == self._step:
             return cache[1]
-        link = p.getLinkState(self._robot, self._tool, computeForwardKinematics=1, physicsClientId=self._cid)
+        link = self._get_link_state(self._robot, self._tool, computeForwardKinematics=1)
         self._link_cache = (self._step, link)
         return link
 
@@ -521,9 +530,9 @@ class PumaSimulation:
             raise ValueError(f"unknown link {name!r}")
         index = self._link_index[name]
         if index < 0:
-            pos, quat = p.getBasePositionAndOrientation(self._robot, physicsClientId=self._cid)
+            pos, quat = self._pb.getBasePositionAndOrientation(self._robot)
             return np.array(pos), np.array(quat)
-        link = p.getLinkState(self._robot, index, computeForwardKinematics=1, physicsClientId=self._cid)
+        link = self._get_link_state(self._robot, index, computeForwardKinematics=1)
         return np.array(link[4]), np.array(link[5])
 
     def wrench(self) -> np.ndarray:
@@ -545,12 +554,12 @@ class PumaSimulation:
 
     def contact(self) -> ContactState:
         """Contacts of the arm with the fixtures (normals clustered within 20 degrees)."""
-        return bodies.contact_state(self._cid, self._robot, self._fixture_bodies)
+        return bodies.contact_state(self._get_contact_points(bodyA=self._robot), self._fixture_bodies)
 
     def fixture_overlaps(self, margin: float = 0.0) -> list[tuple[str, str]]:
         """(fixture, link) pairs closer than ``margin`` [m] now (penetrating for 0): a world built
         into the arm at home is a configuration error (puma_sim refuses to start with one)."""
-        return bodies.fixture_overlaps(self._cid, self._robot, self._fixture_bodies, self._link_index, margin)
+        return bodies.fixture_overlaps(self._pb, self._robot, self._fixture_bodies, self._link_index, margin)
 
     @property
     def setpoint(self) -> np.ndarray:
