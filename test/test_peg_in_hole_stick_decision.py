@@ -4,7 +4,7 @@ its control noise (eq. 7's aim), for the same noise draw.
 A move pushes into the notch's top face at an angle just inside the friction cone; a noise draw
 turns its aim just outside (and, the other way round, a move just outside is turned inside).
 The 2-D model (``peg_in_hole.trials.execute`` with that draw) and puma_sim's set-point generator
-with ``noise_model`` ``aimed`` and its generalized damper (``sim.setpoint``, ``sim.control``)
+with ``noise_model`` ``aimed`` and its generalized damper (``sim.setpoint``, ``sim.damper``)
 must agree; the noise-free command, which the damper was given before, decides the other way.
 """
 from __future__ import annotations
@@ -18,7 +18,7 @@ from puma_uncertainty.peg_in_hole import compliance as cp
 from puma_uncertainty.peg_in_hole import paper_setting
 from puma_uncertainty.peg_in_hole.trials import execute
 from puma_uncertainty.protocols.peg_in_hole import PlaneMap
-from puma_uncertainty.sim.control import ContactPatch, damper_velocity
+from puma_uncertainty.sim.damper import ContactPatch, damper_velocity
 from puma_uncertainty.sim.setpoint import ToolSetpoint
 
 MODEL = paper_setting.PAPER_MODEL

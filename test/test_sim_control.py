@@ -1,14 +1,16 @@
-"""sim.control: damped least squares, joint limits, the generalized damper; the inlined SDE step."""
+"""The simulation's control: damped least squares and joint limits (sim.resolved_rate), the generalized damper
+(sim.damper), the set-point's inlined SDE step (sim.setpoint)."""
 import math
 
 import numpy as np
 import pytest
 from scipy import stats
 
-from puma_uncertainty.sim.control import (ContactPatch, ResolvedRateController, damper_velocity, dls_pinv,
-                                          quaternion_error)
+from puma_uncertainty.sim.damper import ContactPatch, damper_velocity
+from puma_uncertainty.sim.quaternions import quaternion_error
+from puma_uncertainty.sim.resolved_rate import ResolvedRateController, dls_pinv
 from puma_uncertainty.sim.setpoint import NormalStream, ToolSetpoint
-from puma_uncertainty.uncertainty.control import ControlModel
+from puma_uncertainty.uncertainty.control_noise import ControlModel
 
 
 def test_dls_is_the_inverse_away_from_singularities():

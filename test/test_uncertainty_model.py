@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from scipy import integrate, stats
 
-from puma_uncertainty.uncertainty.control import ControlModel
+from puma_uncertainty.uncertainty.control_noise import ControlModel
 from puma_uncertainty.uncertainty.environment import EnvironmentSigma
 from puma_uncertainty.uncertainty.model import (
     ContinuousUncertaintyModel,

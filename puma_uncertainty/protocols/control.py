@@ -29,8 +29,8 @@ hold still for ``hold`` (the stationary measurements averaged into the start poi
 ``speed`` for ``length / speed``, stop.
 
 :func:`simulate` runs the protocol at the core level, without ROS or pybullet: the true tool point
-follows eq. 1 (:class:`~puma_uncertainty.uncertainty.control.ControlModel`) or the classical cone
-(:class:`~puma_uncertainty.uncertainty.control.UniformConeModel`, matched to the same variance at
+follows eq. 1 (:class:`~puma_uncertainty.uncertainty.control_noise.ControlModel`) or the classical cone
+(:class:`~puma_uncertainty.uncertainty.control_noise.UniformConeModel`, matched to the same variance at
 5 in), measured by :class:`~puma_uncertainty.uncertainty.sensor.SensorModel` at ``rate`` Hz.  It
 gives the same streams puma_sim publishes (commands, measured poses), and the padded per-line
 arrays the vectorised crossing code takes directly.
@@ -46,7 +46,7 @@ from puma_uncertainty.estimation.crossings import INCH, CrossingResult, crossing
 from puma_uncertainty.robot import puma560
 from puma_uncertainty.robot.arm_kinematics import check_lines, kinematics_for
 from puma_uncertainty.robot.arm_spec import START_LABELS, ArmSpec
-from puma_uncertainty.uncertainty.control import ControlModel, UniformConeModel
+from puma_uncertainty.uncertainty.control_noise import ControlModel, UniformConeModel
 from puma_uncertainty.uncertainty.sensor import SensorModel
 
 TOOL_DOWN = np.array(puma560.TOOL_DOWN)

@@ -13,7 +13,7 @@ Core simulator (:func:`simulate_trials`), the same dynamics assumptions as the m
 independent code path: per trial the obstacle offset is drawn from
 :class:`~puma_uncertainty.uncertainty.environment.EnvironmentModel`, the start error from
 N(0, sigma_c^2), and the tool's real position along the approach is integrated cell by cell with
-:class:`~puma_uncertainty.uncertainty.control.ControlModel` (eq. 1); contact is the first
+:class:`~puma_uncertainty.uncertainty.control_noise.ControlModel` (eq. 1); contact is the first
 crossing of the surface (linear interpolation inside the crossing cell), which is the full
 first-passage law rather than the Gaussian approximation the planner uses.  The arrival time and
 impact speed come from the profile at the commanded length where contact happens, the peak force
@@ -31,7 +31,7 @@ from puma_uncertainty.protocols.agreement import agrees, binomial_p_value
 from puma_uncertainty.protocols.simulator import Simulator, trial_seed
 from puma_uncertainty.robot.puma560 import GRAVITY
 from puma_uncertainty.uncertainty.checks import check_positive_fields
-from puma_uncertainty.uncertainty.control import ControlModel
+from puma_uncertainty.uncertainty.control_noise import ControlModel
 from puma_uncertainty.velocity_profile.impact import ImpactModel
 from puma_uncertainty.velocity_profile.model import ApproachModel, VelocityProfile
 

@@ -27,7 +27,7 @@ import pybullet as p
 from pybullet_utils.bullet_client import BulletClient
 
 from puma_uncertainty.robot.arm_spec import ArmSpec
-from puma_uncertainty.sim.control import ContactPatch
+from puma_uncertainty.sim.damper import ContactPatch
 from puma_uncertainty.sim.fixture_poses import fixture_bodies
 from puma_uncertainty.sim.fixtures import Fixture
 from puma_uncertainty.uncertainty.environment import EnvironmentModel

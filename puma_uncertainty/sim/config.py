@@ -12,7 +12,7 @@ from puma_uncertainty.robot.arm_spec import ArmSpec
 from puma_uncertainty.sim.arm_world import default_world, home_problem, home_tool_position, puma_arm
 from puma_uncertainty.sim.fixtures import BoxFixture, Fixture, PrismFixture
 from puma_uncertainty.sim.parameters import GUARD_EVENTS, NOISE_MODELS, SIM_FIELDS, default, resolve_robot
-from puma_uncertainty.uncertainty.control import UniformConeModel
+from puma_uncertainty.uncertainty.control_noise import UniformConeModel
 from puma_uncertainty.uncertainty.environment import EnvironmentModel
 
 

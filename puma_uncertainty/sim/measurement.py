@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from puma_uncertainty.sim.config import SimConfig
-from puma_uncertainty.sim.control import normalize, quat_multiply, rotvec_quat
+from puma_uncertainty.sim.quaternions import normalize, quat_multiply, rotvec_quat
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,7 @@ follow q^m exactly.  Two forms of eq. 1's noise (``noise_model``):
   ends sigma_m^2 L per axis away from where it was commanded to, as a Brownian path would; the
   compliant damper acts on this noisy motion (:meth:`ToolSetpoint.motion`).
 
-The classical uniform cone (``uncertainty.control.UniformConeModel``) is applied like ``sde``.
+The classical uniform cone (``uncertainty.control_noise.UniformConeModel``) is applied like ``sde``.
 The hot path: plain floats, normals drawn in blocks (:class:`NormalStream`).
 """
 from __future__ import annotations
@@ -24,8 +24,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from puma_uncertainty.sim.control import normalize, quat_multiply, rotvec_quat
-from puma_uncertainty.uncertainty.control import UniformConeModel
+from puma_uncertainty.sim.quaternions import normalize, quat_multiply, rotvec_quat
+from puma_uncertainty.uncertainty.control_noise import UniformConeModel
 
 Vector = tuple[float, float, float]
 ZERO: Vector = (0.0, 0.0, 0.0)

@@ -9,10 +9,10 @@ How the noise enters (docs/ARCHITECTURE.md conventions, SI units, base frame = p
 
 * **Control** (eq. 1): the simulation keeps a Cartesian set-point of the tool position, q^m.
   Every control period T the commanded displacement dq^c = v^c T is perturbed by
-  ``uncertainty.control.ControlModel.perturb`` (``noise_model="sde"``: + sigma_m sqrt(|dq^c|)
+  ``uncertainty.control_noise.ControlModel.perturb`` (``noise_model="sde"``: + sigma_m sqrt(|dq^c|)
   N(0, I)), or by the classical velocity cone ``UniformConeModel.matched(sigma_m, L_ref)`` (same
   lateral second moment at the path length L_ref), and added to q^m.  A dead-beat resolved-rate
-  controller with damped least squares (``sim.control``) drives the joints (pybullet velocity
+  controller with damped least squares (``sim.resolved_rate``) drives the joints (pybullet velocity
   motors with the URDF's effort limits) so that the true ``tool0`` reaches q^m at the end of each
   period: the tracking error is orders of magnitude below sigma_m sqrt(s) (linearisation and
   solver errors, ~1e-7 m).  So the true tool position accumulates variance sigma_m^2 per metre of
@@ -62,11 +62,13 @@ from puma_uncertainty.sim import bodies
 from puma_uncertainty.sim.bodies import ContactState, FixtureState
 from puma_uncertainty.sim.commands import CommandQueue, to_step, trajectory_command, trajectory_plan, velocity_command
 from puma_uncertainty.sim.config import SimConfig
-from puma_uncertainty.sim.control import ResolvedRateController, damper_velocity, quaternion_error
+from puma_uncertainty.sim.damper import damper_velocity
 from puma_uncertainty.sim.guard import Guard
 from puma_uncertainty.sim.measurement import Measurement, noisy_reading
+from puma_uncertainty.sim.quaternions import quaternion_error
+from puma_uncertainty.sim.resolved_rate import ResolvedRateController
 from puma_uncertainty.sim.setpoint import NormalStream, ToolSetpoint
-from puma_uncertainty.uncertainty.control import UniformConeModel
+from puma_uncertainty.uncertainty.control_noise import UniformConeModel
 from puma_uncertainty.uncertainty.environment import EnvironmentModel
 from puma_uncertainty.uncertainty.sensor import SensorModel
 

@@ -49,7 +49,7 @@ from typing import Any, Literal
 import numpy as np
 
 from . import fokker_planck
-from .control import control_density, measured_variance
+from .control_noise import control_density, measured_variance
 from .environment import EnvironmentSigma, SigmaWLike, path_integral_sigma_w2
 from .checks import check_array, check_rng, check_sigma, check_sigma_vector
 from .sensor import paper_variance_to_sigma_c

@@ -40,7 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import special
 
-from puma_uncertainty.uncertainty.control import ControlModel
+from puma_uncertainty.uncertainty.control_noise import ControlModel
 from puma_uncertainty.uncertainty.environment import EnvironmentModel
 
 __all__ = ["ApproachModel", "ContactDistribution", "VelocityProfile", "cell_times"]

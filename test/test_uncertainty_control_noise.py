@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from scipy import integrate, stats
 
-from puma_uncertainty.uncertainty.control import (
+from puma_uncertainty.uncertainty.control_noise import (
     ControlModel,
     UniformConeModel,
     ball_projection_cdf,

@@ -1,4 +1,4 @@
-"""Resolved-rate control with damped least squares, and the compliant generalized damper (ROS-free).
+"""Resolved-rate control with damped least squares (ROS-free).
 
 * :func:`dls_pinv` — the damped least-squares pseudo-inverse J^T (J J^T + lambda^2 I)^-1 computed
   through the SVD (by LU where that provably gives the same), the damping switched on smoothly
@@ -9,24 +9,15 @@
   the tool from its pose now to the set-point of the end of the control period,
   ``qdot = J^+ [dp; dtheta] / T``, scaled to the joint velocity limits and clamped so that no
   joint target ever leaves its limits (minus a margin).
-* :func:`damper_velocity` — the paper's generalized damper (peg-in-hole section) in Cartesian
-  space: ``v = v_cmd + A f`` with the contact force f; on a contact whose inward commanded
-  component is ``v_in``, the tool sticks when the command lies inside the friction cone
-  (``|v_t| <= mu v_in``, angle to the inward normal below atan(mu)), otherwise it slides with
-  the tangential velocity ``v_t (1 - mu v_in / |v_t|)`` (Coulomb friction at the steady-state
-  normal force ``v_in / A``).  The normal motion is the admittance ``-v_in n + A f_n n``, which
-  regulates the pressing force to ``v_in / A``.
 """
 from __future__ import annotations
 
-import math
 import operator
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["ContactPatch", "ResolvedRateController", "damper_velocity", "dls_pinv", "quaternion_error"]
+__all__ = ["ResolvedRateController", "dls_pinv"]
 
 
 def dls_pinv(jacobian: np.ndarray, damping: float = 0.05, threshold: float = 0.05) -> np.ndarray:
@@ -59,25 +50,6 @@ def dls_pinv(jacobian: np.ndarray, damping: float = 0.05, threshold: float = 0.0
     else:
         inv = np.where(s > 1e-12, 1.0 / np.where(s > 1e-12, s, 1.0), 0.0)
     return (vt.T * inv) @ u.T
-
-
-def quaternion_error(target: Sequence[float], current: Sequence[float]) -> tuple[float, float, float]:
-    """Rotation vector [rad] (base frame) of target * current^-1, quaternions (x, y, z, w)."""
-    tx, ty, tz, tw = target
-    cx, cy, cz, cw = -current[0], -current[1], -current[2], current[3]
-    # q = t * c^-1
-    w = tw * cw - tx * cx - ty * cy - tz * cz
-    x = tw * cx + tx * cw + ty * cz - tz * cy
-    y = tw * cy - tx * cz + ty * cw + tz * cx
-    z = tw * cz + tx * cy - ty * cx + tz * cw
-    if w < 0.0:
-        w, x, y, z = -w, -x, -y, -z
-    norm = math.sqrt(x * x + y * y + z * z)
-    if norm < 1e-12:
-        return (2.0 * x, 2.0 * y, 2.0 * z)
-    angle = 2.0 * math.atan2(norm, w)
-    k = angle / norm
-    return (k * x, k * y, k * z)
 
 
 class ResolvedRateController:
@@ -176,76 +148,3 @@ class ResolvedRateController:
         same numbers)."""
         inv = 1.0 / period
         return self._limit([x * inv for x in self.apply(pose_error)], q, period)
-
-
-@dataclass(frozen=True)
-class ContactPatch:
-    """One contact (or a cluster with a common normal): outward unit ``normal`` (x, y, z, from the
-    environment to the tool, base frame), the total ``normal_force`` [N] >= 0 on the tool."""
-
-    normal: Sequence[float]
-    normal_force: float
-
-
-def damper_velocity(v_cmd: Sequence[float], contacts: Sequence[ContactPatch], mu: float,
-                    admittance: float) -> tuple[tuple[float, float, float], str]:
-    """The generalized damper's set-point velocity [m/s] (x, y, z) and the contact state.
-
-    Returns (v, state), state one of ``free`` (no active contact), ``stick``, ``slide``,
-    ``leave`` (in contact, commanded away from every surface).  ``mu`` >= 0 the friction
-    coefficient, ``admittance`` A [m/(N s)] > 0.  Each contact the command pushes into removes
-    the inward component of the command (the surface does not move) and replaces it by the
-    admittance term -v_in n + A f_n n; the tangential remainder sticks inside the friction cone
-    and slides, reduced by the Coulomb friction, outside it.  Patches are treated in the order
-    of decreasing inward speed (a corner: the second wall acts on what slides along the first).
-    Plain floats: the simulation calls it every control period in contact.
-    """
-    tx, ty, tz = (float(x) for x in v_cmd)
-    if not contacts:
-        return (tx, ty, tz), "free"
-    order = sorted(contacts, key=lambda c: tx * c.normal[0] + ty * c.normal[1] + tz * c.normal[2])
-    px = py = pz = 0.0   # the normal part
-    state = "leave"
-    for patch in order:
-        nx, ny, nz = patch.normal
-        v_in = -(tx * nx + ty * ny + tz * nz)
-        if v_in <= 0.0:
-            # Moving away from (or along) this surface: the admittance only lets it go.
-            a = admittance * patch.normal_force
-            px, py, pz = px + a * nx, py + a * ny, pz + a * nz
-            continue
-        vx, vy, vz = tx + v_in * nx, ty + v_in * ny, tz + v_in * nz
-        speed_t = math.sqrt(vx * vx + vy * vy + vz * vz)
-        a = -v_in + admittance * patch.normal_force
-        px, py, pz = px + a * nx, py + a * ny, pz + a * nz
-        if speed_t <= mu * v_in:
-            # Stuck: keep only the normal regulation of each pressed surface.
-            return (px, py, pz), "stick"
-        k = 1.0 - mu * v_in / speed_t
-        tx, ty, tz = vx * k, vy * k, vz * k
-        state = "slide"
-    return (tx + px, ty + py, tz + pz), state
-
-
-def quat_multiply(a: Sequence[float], b: Sequence[float]) -> tuple[float, float, float, float]:
-    """Hamilton product a b of quaternions (x, y, z, w)."""
-    ax, ay, az, aw = a
-    bx, by, bz, bw = b
-    return (aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-            aw * bw - ax * bx - ay * by - az * bz)
-
-
-def rotvec_quat(w: Sequence[float]) -> tuple[float, float, float, float]:
-    """The quaternion (x, y, z, w) of rotation vector ``w`` [rad]."""
-    angle = math.sqrt(w[0] ** 2 + w[1] ** 2 + w[2] ** 2)
-    if angle < 1e-15:
-        return (0.5 * w[0], 0.5 * w[1], 0.5 * w[2], 1.0)
-    s = math.sin(angle / 2.0) / angle
-    return (w[0] * s, w[1] * s, w[2] * s, math.cos(angle / 2.0))
-
-
-def normalize(q: Sequence[float]) -> tuple[float, float, float, float]:
-    n = math.sqrt(sum(x * x for x in q))
-    return tuple(x / n for x in q)  # type: ignore[return-value]
