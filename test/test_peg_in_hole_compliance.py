@@ -67,13 +67,13 @@ def test_resolve_vertex_rules():
     # edges (CCW): 4 the hole's bottom (0.4,-1)->(-0.4,-1), 5 its left wall up to (-0.4, 0)
     np.testing.assert_allclose(s.edge_b[5], [-0.4, 0.0])
     assert s.convex_end[5] and not s.convex_end[4]
-    a, _, _ = cp.resolve_vertex(s, np.array([5]), np.array([[math.cos(-0.5), math.sin(-0.5)]]), 0.2)
+    a, *_ = cp.resolve_vertex(s, np.array([5]), np.array([[math.cos(-0.5), math.sin(-0.5)]]), 0.2)
     assert a[0] == cp.LEAVE                    # convex corner, command into free space
-    a, _, _ = cp.resolve_vertex(s, np.array([4]), np.array([[math.cos(-2.0), math.sin(-2.0)]]), 0.2)
+    a, *_ = cp.resolve_vertex(s, np.array([4]), np.array([[math.cos(-2.0), math.sin(-2.0)]]), 0.2)
     assert a[0] == cp.STICK                    # concave corner pushed into
-    a, e, sg = cp.resolve_vertex(s, np.array([4]), np.array([[math.cos(2.8), math.sin(2.8)]]), 0.2)
+    a, e, sg, *_ = cp.resolve_vertex(s, np.array([4]), np.array([[math.cos(2.8), math.sin(2.8)]]), 0.2)
     assert a[0] == cp.SLIDE_ON and e[0] == 5 and sg[0] == 1   # up the left wall
-    a, e, sg = cp.resolve_vertex(s, np.array([4]), np.array([[math.cos(2.8), math.sin(2.8)]]), 1.0)
+    a, e, sg, *_ = cp.resolve_vertex(s, np.array([4]), np.array([[math.cos(2.8), math.sin(2.8)]]), 1.0)
     assert a[0] == cp.STICK                    # ... unless friction holds it
 
 

@@ -303,7 +303,7 @@ class BagWriter:
     def __enter__(self) -> BagWriter:
         return self
 
-    def __exit__(self, exc_type: Any, exc: Any, tb: Any) -> None:
+    def __exit__(self, exc_type: Any, *_: Any) -> None:
         if exc_type is None:
             self.close()
         else:

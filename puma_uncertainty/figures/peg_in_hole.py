@@ -16,6 +16,7 @@ from matplotlib.patches import Circle, Polygon as MplPolygon  # noqa: E402
 
 from puma_uncertainty.peg_in_hole import optimiser as op  # noqa: E402
 from puma_uncertainty.peg_in_hole.geometry import Scene  # noqa: E402
+from puma_uncertainty.peg_in_hole.paper_setting import PAPER_N  # noqa: E402
 from puma_uncertainty.peg_in_hole.success import PaperEstimator, SamplingEstimator  # noqa: E402
 from puma_uncertainty.peg_in_hole.trials import PegModel  # noqa: E402
 
@@ -44,7 +45,7 @@ def draw_plan(ax, plan: op.Plan, n_sigma: float = 2.0, color: str = "tab:blue", 
         ax.annotate(chr(ord("A") + k), p, textcoords="offset points", xytext=(5, 5), color=color)
 
 
-def psi_curves(scene: Scene, model: PegModel, plan: op.Plan, n_grid: int = 120, paper_n: int = 200,
+def psi_curves(scene: Scene, model: PegModel, plan: op.Plan, n_grid: int = 120, paper_n: int = PAPER_N,
                sampling_n: int = 10_000, seed: int = 0) -> list[dict[str, np.ndarray]]:
     """Psi(phi) at every step's waypoint and std: both estimators, with their standard errors."""
     phis = op.grid(n_grid)
@@ -69,7 +70,7 @@ def probability_limits(curve: dict[str, np.ndarray]) -> tuple[float, float]:
     return 0.0, min(1.0, 1.15 * top) if top > 0 else 1.0
 
 
-def figure(scene: Scene, model: PegModel, plan: op.Plan, path: str | Path, paper_n: int = 200,
+def figure(scene: Scene, model: PegModel, plan: op.Plan, path: str | Path, paper_n: int = PAPER_N,
            sampling_n: int = 10_000, n_grid: int = 120, seed: int = 0) -> Path:
     """Write the PNG; returns its path."""
     curves = psi_curves(scene, model, plan, n_grid, paper_n, sampling_n, seed)

@@ -47,7 +47,6 @@ ACTIVE_MAX = VERTEX
 
 # outcome of a segment's first impact (the paper's four cases), see classify()
 NO_CONTACT, STICK_GOAL, SLIDE_TO_GOAL, STICK_ELSEWHERE, SLIDE_AWAY = 0, 1, 2, 3, 4
-OUTCOME_NAMES = ("no contact", "stick in goal", "slide towards goal", "stick elsewhere", "slide away")
 
 # resolve_vertex results
 LEAVE, STICK, SLIDE_ON = 0, 1, 2
@@ -109,26 +108,14 @@ def _norm(a: np.ndarray) -> np.ndarray:
     return np.sqrt(_dot(a, a))
 
 
-def friction_slides(u: np.ndarray, t: np.ndarray, n: np.ndarray, mu: float) -> np.ndarray:
-    """True where a command ``u`` pushing into an edge (u.n < 0) slides rather than sticks."""
-    ut = _dot(u, t)
-    un = _dot(u, n)
-    return np.abs(ut) > mu * np.abs(un)
-
-
-def resolve_vertex(scene: Scene, e1: np.ndarray, u: np.ndarray, mu: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def resolve_vertex(scene: Scene, e1: np.ndarray, u: np.ndarray,
+                   mu: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Decide what a command ``u`` does at the vertex between edge ``e1`` and ``next_edge[e1]``.
 
-    Returns (action, edge, sgn): action LEAVE / STICK / SLIDE_ON, and for SLIDE_ON the edge to
-    slide along and the sign along its tangent (away from the vertex).
+    Returns (action, edge, sgn, u.t, u.n): action LEAVE / STICK / SLIDE_ON, and for SLIDE_ON the
+    edge to slide along and the sign along its tangent (away from the vertex); ``u.t`` and ``u.n``
+    on that edge (the friction test needs them, and so does the slide speed: computed once).
     """
-    return _resolve_vertex(scene, e1, u, mu)[:3]
-
-
-def _resolve_vertex(scene: Scene, e1: np.ndarray, u: np.ndarray,
-                    mu: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`resolve_vertex`, plus ``u.t`` and ``u.n`` on the returned edge (the friction test
-    needs them, and so does the slide speed: computed once)."""
     e2 = scene.next_edge[e1]
     n1, n2 = _rows(scene.edge_n, e1), _rows(scene.edge_n, e2)
     t1, t2 = _rows(scene.edge_t, e1), _rows(scene.edge_t, e2)
@@ -146,7 +133,7 @@ def _resolve_vertex(scene: Scene, e1: np.ndarray, u: np.ndarray,
     sgn = np.where(pick2, 1.0, -1.0)
     ut = _dot(u, _rows(scene.edge_t, edge))
     un = _dot(u, _rows(scene.edge_n, edge))
-    slides = np.abs(ut) > mu * np.abs(un)   # friction_slides(), keeping ut and un
+    slides = np.abs(ut) > mu * np.abs(un)   # outside the friction cone
     action = np.where(free, LEAVE, np.where((pick1 | pick2) & slides, SLIDE_ON, STICK))
     return action, edge, sgn, ut, un
 
@@ -253,7 +240,7 @@ def _at_vertex(mu: float, scene: Scene, state: MotionState, u: np.ndarray, speed
         return
     e1 = state.edge[idx]
     ui = _rows(u, idx)
-    action, e, sg, ut, un = _resolve_vertex(scene, e1, ui, mu)
+    action, e, sg, ut, un = resolve_vertex(scene, e1, ui, mu)
     leave, slide_on = action == LEAVE, action == SLIDE_ON
     first = state.first[idx]
     decided = ~leave & (first < 0)
@@ -307,18 +294,6 @@ def classify(scene: Scene, mu: float, p0: np.ndarray, p1: np.ndarray) -> np.ndar
 
 def is_success(outcome: np.ndarray) -> np.ndarray:
     return (outcome == STICK_GOAL) | (outcome == SLIDE_TO_GOAL)
-
-
-def nominal_move(scene: Scene, mu: float, start: np.ndarray, direction: float, v: float,
-                 dt: float) -> tuple[np.ndarray, int, int]:
-    """The noise-free result of one move of length v dt along ``direction`` from free ``start``.
-
-    Returns (end position, terminal mode, contact edge).
-    """
-    u = np.array([[np.cos(direction), np.sin(direction)]])
-    state = MotionState.free(np.asarray(start, dtype=float)[None])
-    advance(scene, mu, state, u, np.array([v]), np.array([dt]))
-    return state.pos[0].copy(), int(state.mode[0]), int(state.edge[0])
 
 
 def final_rest(scene: Scene, mu: float, state: MotionState, direction: float) -> MotionState:

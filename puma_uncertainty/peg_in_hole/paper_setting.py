@@ -21,6 +21,7 @@ from puma_uncertainty.peg_in_hole.geometry import Scene
 from puma_uncertainty.peg_in_hole.trials import PegModel
 
 PAPER_N = 200
+"""The paper's sample count N of eq. 13 (Fig. 8's estimator)."""
 PAPER_MU = 0.6
 PAPER_MODEL = PegModel(sigma_0=0.1, sigma_m=math.sqrt(0.03), v=1.0, dt=1.0, mu=PAPER_MU)
 

@@ -76,7 +76,6 @@ class ResolvedRateController:
         self.threshold = float(threshold)
         self.refresh = float(refresh)
         self._q_at: list[float] | None = None
-        self._pinv: np.ndarray | None = None
         self._rows: list[list[float]] = []
         self.saturated = False
 
@@ -95,8 +94,7 @@ class ResolvedRateController:
         return False
 
     def set_jacobian(self, q: Sequence[float], jacobian: np.ndarray) -> None:
-        self._pinv = dls_pinv(jacobian, self.damping, self.threshold)
-        self._rows = self._pinv.tolist()
+        self._rows = dls_pinv(jacobian, self.damping, self.threshold).tolist()   # the DLS inverse's rows
         self._q_at = [float(x) for x in q]
 
     def apply(self, e: Sequence[float]) -> list[float]:
@@ -104,12 +102,6 @@ class ResolvedRateController:
         the 6 n products)."""
         e0, e1, e2, e3, e4, e5 = e
         return [r[0] * e0 + r[1] * e1 + r[2] * e2 + r[3] * e3 + r[4] * e4 + r[5] * e5 for r in self._rows]
-
-    @property
-    def pinv(self) -> np.ndarray:
-        if self._pinv is None:
-            raise RuntimeError("no Jacobian set")
-        return self._pinv
 
     def limit(self, q: Sequence[float], qdot: Sequence[float], period: float) -> list[float]:
         """``qdot`` scaled uniformly to the velocity limits (the direction of motion is kept), then
@@ -139,12 +131,8 @@ class ResolvedRateController:
                 self.saturated = True
         return out
 
-    def joint_velocity(self, q: Sequence[float], pose_error: np.ndarray, period: float) -> list[float]:
-        """qdot [rad/s] that removes the 6-vector ``pose_error`` [dp (m); dtheta (rad)] in ``period`` [s]."""
-        return self.limit(q, ((self.pinv @ pose_error) * (1.0 / period)).tolist(), period)
-
     def track(self, q: Sequence[float], pose_error: list[float], period: float) -> list[float]:
-        """:meth:`joint_velocity` for a plain list ``pose_error`` (the simulation's hot path; the
-        same numbers)."""
+        """qdot [rad/s] that removes the 6-vector ``pose_error`` [dp (m); dtheta (rad)] in ``period``
+        [s], limited as :meth:`limit` does (plain floats: the simulation's hot path)."""
         inv = 1.0 / period
         return self._limit([x * inv for x in self.apply(pose_error)], q, period)

@@ -1,8 +1,8 @@
 """The Cartesian set-point generator of the simulation, where the control noise enters (ROS-free).
 
 q^m (:attr:`ToolSetpoint.position`) moves by the commanded displacement of each control period
-plus the noise; q^c (:attr:`ToolSetpoint.commanded`) by the displacement alone.  The commanded
-velocity is reached with at most the acceleration limits (a vector rate limit: a straight-line
+plus the noise; the path length s (:attr:`ToolSetpoint.path_length`) by the commanded displacement
+alone.  The commanded velocity is reached with at most the acceleration limits (a vector rate limit: a straight-line
 command stays a straight line, only its speed profile is ramped), so that the arm's dynamics can
 follow q^m exactly.  Two forms of eq. 1's noise (``noise_model``):
 
@@ -64,14 +64,12 @@ class ToolSetpoint:
         self.until: int | None = None     # the step at which the velocity command expires
         self.moving = False
         self.position = [0.0, 0.0, 0.0]   # q^m [m]
-        self.commanded = [0.0, 0.0, 0.0]  # q^c [m]
         self.orientation = (0.0, 0.0, 0.0, 1.0)
         self.path_length = 0.0            # s [m], of the ramped command
 
     def start_at(self, position: np.ndarray, quaternion: np.ndarray) -> None:
-        """q^m and q^c at the tool's pose (entering Cartesian control)."""
+        """q^m at the tool's pose (entering Cartesian control)."""
         self.position = position.tolist()
-        self.commanded = position.tolist()
         self.orientation = tuple(quaternion)
 
     def command(self, v: Sequence[float], w: Sequence[float], until: int) -> bool:
@@ -128,8 +126,8 @@ class ToolSetpoint:
                 axes: Sequence[float] = (1.0, 1.0, 1.0)) -> None:
         """One period: q^m by ``v`` T plus the path noise (``sde_sigma``: eq. 1's Brownian path;
         ``noise``: the uniform cone; neither: ``v`` already holds it, or there is none) times
-        ``axes`` per axis, q^c by ``v_commanded`` T (the same without the aim error), the orientation
-        turned by the ramped angular velocity."""
+        ``axes`` per axis, the path length by ``|v_commanded| T`` (the same without the aim error), the
+        orientation turned by the ramped angular velocity."""
         vx, vy, vz = v
         dx, dy, dz = vx * period, vy * period, vz * period
         cx, cy, cz = v_commanded
@@ -151,13 +149,10 @@ class ToolSetpoint:
                 mx, my, mz = dx + axes[0] * (px - dx), dy + axes[1] * (py - dy), dz + axes[2] * (pz - dz)
             else:
                 mx, my, mz = dx, dy, dz
-            sp, cp = self.position, self.commanded
+            sp = self.position
             sp[0] += mx
             sp[1] += my
             sp[2] += mz
-            cp[0] += cx
-            cp[1] += cy
-            cp[2] += cz
             self.path_length += ds
         wx, wy, wz = self.w_eff
         if wx != 0.0 or wy != 0.0 or wz != 0.0:

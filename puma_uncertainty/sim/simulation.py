@@ -17,8 +17,7 @@ How the noise enters (docs/ARCHITECTURE.md conventions, SI units, base frame = p
   period: the tracking error is orders of magnitude below sigma_m sqrt(s) (linearisation and
   solver errors, ~1e-7 m).  So the true tool position accumulates variance sigma_m^2 per metre of
   commanded path, per axis.  The orientation set-point is held (tool pointing down at home) or
-  turned by the commanded angular velocity, without noise.  The noise-free commanded position
-  q^c is kept beside q^m (:attr:`commanded_position`).
+  turned by the commanded angular velocity, without noise.
 * **Sensor**: :meth:`measure` adds N(0, sigma_c^2 I) to the tool position, noise to its
   orientation, the joints and the wrench (``sim.measurement``).
 * **Environment** (eq. 5): on every reset each fixture's real position is its nominal one plus
@@ -36,7 +35,7 @@ motion.  :meth:`reset` rebuilds the pybullet world from scratch for the same rea
 Timing: physics steps of 1/physics_rate; control every physics_rate/control_rate steps.
 Commands are queued by their start time (``sim.commands``); the set-point generator ramps the
 commanded velocity (``sim.setpoint``): path lengths s are those of the ramped command
-(:attr:`path_length`, :attr:`commanded_position`).
+(:attr:`path_length`).
 
 Guarded move (``guard_*``, ``sim.guard``): the first wrench reading (:meth:`measure` /
 :meth:`measure_lists`) over the threshold trips it (``guard_on`` ``force``), or the compliant
@@ -129,10 +128,6 @@ class PumaSimulation:
         return self._rngs[0]
 
     @property
-    def rng_sensor(self) -> np.random.Generator:
-        return self._rngs[1]
-
-    @property
     def rng_environment(self) -> np.random.Generator:
         return self._rngs[2]
 
@@ -166,7 +161,6 @@ class PumaSimulation:
         self._joint_cache: tuple[int, Any] | None = None   # the joints' states and then the sensor joint's
         self._link_cache: tuple[int, Any] | None = None
         self._ft_sample: tuple[int, Any] | None = None
-        self._last_truth: Measurement | tuple | None = None
         self._guard = Guard()
         if seed is not None:
             c.seed = seed
@@ -219,7 +213,7 @@ class PumaSimulation:
             pb.configureDebugVisualizer(p.COV_ENABLE_GUI, 0)
         spec = self.spec = c.spec
         arm = self._arm = bodies.load_arm(pb, spec)
-        self._robot, self._joints, self._tool, self._ft_joint = arm.robot, arm.joints, arm.tool, arm.ft_joint
+        self._robot, self._joints, self._tool = arm.robot, arm.joints, arm.tool
         self._read_joints = list(arm.joints) + [arm.ft_joint]
         self._link_index = arm.link_index
         self.joint_names: tuple[str, ...] = tuple(spec.joint_names)
@@ -526,17 +520,6 @@ class PumaSimulation:
         link = self._tool_link()
         return np.array(link[4]), np.array(link[5])
 
-    def link_pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:
-        """True pose of a URDF link (the PUMA's ``base_link``, ``flange``, ``ft_sensor``, ``tool0``, ...)."""
-        if name not in self._link_index:
-            raise ValueError(f"unknown link {name!r}")
-        index = self._link_index[name]
-        if index < 0:
-            pos, quat = self._pb.getBasePositionAndOrientation(self._robot)
-            return np.array(pos), np.array(quat)
-        link = self._get_link_state(self._robot, index, computeForwardKinematics=1)
-        return np.array(link[4]), np.array(link[5])
-
     def wrench(self) -> np.ndarray:
         """True wrench (Fx, Fy, Fz [N], Mx, My, Mz [N m]) in the ft_sensor frame, as the sensor
         sampled it at the latest control-period boundary (module docstring)."""
@@ -567,11 +550,6 @@ class PumaSimulation:
     def setpoint(self) -> np.ndarray:
         """The effective set-point q^m of the tool position [m] (meaningful in Cartesian mode)."""
         return np.array(self._sp.position)
-
-    @property
-    def commanded_position(self) -> np.ndarray:
-        """The noise-free commanded tool position q^c [m] (same start as q^m)."""
-        return np.array(self._sp.commanded)
 
     @property
     def path_length(self) -> float:
@@ -612,23 +590,9 @@ class PumaSimulation:
         return cov
 
     def measure(self) -> Measurement:
-        """One noisy reading of the current state (draws 12 normals from the sensor stream).
-
-        The noise-free state read for it is kept in :attr:`last_truth` (a Measurement too).
-        """
+        """One noisy reading of the current state (draws 12 normals from the sensor stream)."""
         meas, _ = self.measure_lists()
         return Measurement(self.time, *(np.array(x) for x in meas))
-
-    @property
-    def last_truth(self) -> Measurement:
-        """The noise-free state read by the last :meth:`measure` / :meth:`measure_lists`."""
-        truth = self._last_truth
-        if truth is None:
-            raise RuntimeError("nothing measured yet")
-        if not isinstance(truth, Measurement):
-            t, values = truth
-            truth = self._last_truth = Measurement(t, *(np.array(x) for x in values))
-        return truth
 
     def measure_lists(self, guard: bool = True) -> tuple[tuple[Sequence[float], ...], tuple[Sequence[float], ...]]:
         """:meth:`measure` in plain floats (the node's publishing path: numpy costs more than the
@@ -650,5 +614,4 @@ class PumaSimulation:
         if guard and c.guard_enabled and self._guard.trip is None and c.guard_on == "force" \
                 and self._guard.reading(force_z, c.guard_bias_samples, c.guard_force):
             self._trip_guard(force_z)
-        self._last_truth = (self.time, truth)
         return measured, truth

@@ -232,11 +232,6 @@ class UniformConeModel:
         d = _check_dim_arg(dim)
         return cls(sig * math.sqrt((d + 2) / length), direction_tolerance)
 
-    def lateral_variance(self, path_length: Any, dim: int = 3) -> np.ndarray:
-        """Per-axis variance [m^2] of the displacement after path length L: L^2 eps^2 / (dim+2)."""
-        s = check_array(path_length, "path_length")
-        return s**2 * self.epsilon**2 / (_check_dim_arg(dim) + 2)
-
     def begin_move(self, rng: np.random.Generator, shape: tuple[int, ...] | None = None) -> None:
         """Start a new move: a fresh ``u`` at the next :meth:`perturb` (or now, given ``shape``)."""
         check_rng(rng)

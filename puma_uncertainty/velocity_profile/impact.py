@@ -62,14 +62,6 @@ class ImpactModel:
         """Std dev [N] of the peak force at impact speed ``velocity``."""
         return self.noise + self.noise_slope * np.abs(np.asarray(velocity, dtype=float))
 
-    @classmethod
-    def from_physics(cls, stiffness: float, effective_mass: float, offset: float = 0.0,
-                     noise: float = 0.0) -> ImpactModel:
-        """gain = sqrt(k m_eff): an undamped spring contact [k N/m, m_eff kg]."""
-        if not (stiffness > 0 and effective_mass > 0):
-            raise ValueError(f"stiffness={stiffness!r}, effective_mass={effective_mass!r}: must be > 0")
-        return cls(math.sqrt(stiffness * effective_mass), offset, noise)
-
     def peak_force(self, velocity: np.ndarray | float) -> np.ndarray:
         """Mean peak force [N] at impact speed ``velocity`` [m/s]."""
         return self.gain * np.abs(np.asarray(velocity, dtype=float)) + self.offset

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
@@ -91,9 +91,6 @@ class PlanningProblem:
     def v_safe(self) -> float:
         """Largest impact speed whose mean peak force is <= f_max (negative: none)."""
         return self.impact.safe_velocity(self.f_max)
-
-    def with_sigmas(self, sigma_c: float, sigma_m: float) -> PlanningProblem:
-        return replace(self, model=replace(self.model, sigma_c=float(sigma_c), sigma_m=float(sigma_m)))
 
 
 @dataclass
