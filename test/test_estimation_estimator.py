@@ -71,7 +71,7 @@ def test_failed_fit_keeps_the_previous_estimate(streams):
     est.config = EstimatorConfig(min_samples=1000)
     with pytest.raises(EstimationError, match="too few samples"):
         est.fit()
-    assert est.estimate is first and "too few samples" in est.last_error
+    assert est.estimate is first
 
 
 def test_clear_errors_for_empty_and_short_input():

@@ -79,7 +79,7 @@ def test_vectorised_cast_matches_pairwise_intersection():
     assert np.max(np.abs(cross)) < 1e-9
     # the first crossing: no edge is crossed earlier along the segment
     short = pts - 1e-7 * (p1 - p0)[hit]
-    assert not np.any(s.segments_hit(p0[hit], short))
+    assert not np.any(np.isfinite(s.cast(p0[hit], short - p0[hit])[0]))
 
 
 def test_yaml_string_and_file(tmp_path):

@@ -20,10 +20,11 @@ def test_free_space_variance_grows_as_the_model_says():
     r = simulate_trials(FAR, m, np.zeros(2), np.zeros(3), 4000, 1, hold_moves=0)
     assert np.all(r.mode == cp.TIME_FREE)
     n = len(r.final)
+    sigma_3 = math.sqrt(m.sigma_0 ** 2 + 3 * m.move_variance)   # the std after 3 moves
     for axis, mean in ((0, 3.0), (1, 0.0)):
         x = r.final[:, axis]
-        assert abs(x.mean() - mean) < 3 * math.sqrt(m.sigma_after(3) ** 2 / n)
-        ratio = x.var(ddof=1) / m.sigma_after(3) ** 2   # 0.01 + 3 * 0.03
+        assert abs(x.mean() - mean) < 3 * math.sqrt(sigma_3 ** 2 / n)
+        ratio = x.var(ddof=1) / sigma_3 ** 2   # 0.01 + 3 * 0.03
         assert stats.chi2.ppf(0.001, n - 1) / (n - 1) < ratio < stats.chi2.ppf(0.999, n - 1) / (n - 1)
 
 

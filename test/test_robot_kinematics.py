@@ -47,12 +47,18 @@ def test_fk_matches_pybullet(sim):
             assert rot_angle(pose[:3, :3], got[:3, :3]) < 1e-6, (index, q)
 
 
+# Sanity values of the reference (../shared/reference/puma560.md): the wrist centre (DH frame 6
+# origin) in the base frame [m].
+WRIST_CENTRE_QZ = (0.4521, -0.15005, 1.1036)
+WRIST_CENTRE_QR = (0.0203, -0.15005, 1.5354)
+
+
 def test_fk_sanity_values():
-    np.testing.assert_allclose(K.wrist_pose(P.NAMED_CONFIGURATIONS["qz"])[:3, 3], P.WRIST_CENTRE_QZ, atol=5e-5)
-    np.testing.assert_allclose(K.wrist_pose(P.NAMED_CONFIGURATIONS["qr"])[:3, 3], P.WRIST_CENTRE_QR, atol=5e-5)
+    np.testing.assert_allclose(K.wrist_pose(P.NAMED_CONFIGURATIONS["qz"])[:3, 3], WRIST_CENTRE_QZ, atol=5e-5)
+    np.testing.assert_allclose(K.wrist_pose(P.NAMED_CONFIGURATIONS["qr"])[:3, 3], WRIST_CENTRE_QR, atol=5e-5)
     # tool0 is TOOL_OFFSET beyond the wrist centre along z6 (straight up at qr)
     np.testing.assert_allclose(K.tool_pose(P.NAMED_CONFIGURATIONS["qr"])[:3, 3],
-                               np.add(P.WRIST_CENTRE_QR, [0, 0, P.TOOL_OFFSET]), atol=5e-5)
+                               np.add(WRIST_CENTRE_QR, [0, 0, P.TOOL_OFFSET]), atol=5e-5)
 
 
 def test_batches_equal_single_calls():

@@ -120,8 +120,6 @@ def test_tables_match_reference():
         np.testing.assert_allclose(P.NAMED_CONFIGURATIONS[name], q, atol=1e-15)
     assert P.TOOL_OFFSET == pytest.approx(REF_TOOL0)
     np.testing.assert_allclose([(m, dz) for _, m, dz in P.PAYLOAD], REF_PAYLOAD)
-    np.testing.assert_allclose([d.reflected_inertia for d in P.DRIVES],
-                               [0.78, 2.33, 0.58, 0.19, 0.17, 0.19], atol=0.006)
 
 
 # --- kinematics in pybullet -----------------------------------------------------------------------

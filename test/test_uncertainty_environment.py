@@ -27,7 +27,6 @@ def test_constant_sigma_w_closed_form():
     nominal = SENSED + np.array([0.3, 0.0, -0.4])  # 0.5 m away
     assert env.offset_variance(nominal) == pytest.approx(4e-6 + 1e-4 * 0.5, rel=1e-14)
     assert env.offset_variance(SENSED) == pytest.approx(4e-6)
-    assert env.offset_std(nominal) == pytest.approx(math.sqrt(4e-6 + 5e-5))
     assert EnvironmentModel(2e-3).offset_variance(nominal) == pytest.approx(4e-6)
 
 
@@ -83,8 +82,6 @@ def test_sampled_offsets_have_the_variance_and_are_normal():
     batch = env.sample_offset(np.tile(nominal, (3000, 1)), rng)
     assert batch.shape == (3000, 3)
     assert chi2_ok(batch.ravel(), var)
-    real = env.sample_real(nominal, rng)
-    assert real.shape == (3,)
 
 
 def test_environment_sigma_gradient():

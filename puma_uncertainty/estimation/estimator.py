@@ -209,7 +209,6 @@ class UncertaintyEstimator:
         self._poses = _Rows()
         self.n_invalid = 0
         self.estimate: Estimate | None = None
-        self.last_error: str | None = None
 
     # ------------------------------------------------------------------ input
     @property
@@ -285,7 +284,6 @@ class UncertaintyEstimator:
         self._compact_at = self._compact_min
         self.n_invalid = 0
         self.estimate = None
-        self.last_error = None
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(command times, velocities, pose times, positions) in arrival order."""
@@ -326,14 +324,11 @@ class UncertaintyEstimator:
         """Fit the samples held; on failure raise :class:`EstimationError` and keep the previous estimate."""
         try:
             estimate = self._fit()
-        except EstimationError as error:
-            self.last_error = str(error)
+        except EstimationError:
             raise
         except (ValueError, np.linalg.LinAlgError) as error:
-            self.last_error = str(error)
             raise EstimationError(str(error)) from None
         self.estimate = estimate
-        self.last_error = None
         return estimate
 
     def fit_runs(self, runset: RunSet, n_commands: int = 0, n_poses: int = 0) -> Estimate:

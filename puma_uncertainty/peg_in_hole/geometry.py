@@ -423,11 +423,6 @@ class Scene:
         edge[~np.isfinite(best)] = -1
         return best, edge
 
-    def segments_hit(self, p0: np.ndarray, p1: np.ndarray) -> np.ndarray:
-        """Whether each segment p0 -> p1 (M, 2) crosses an obstacle boundary."""
-        tau, _ = self.cast(p0, np.asarray(p1) - np.asarray(p0))
-        return np.isfinite(tau)
-
     @cached_property
     def diameter(self) -> float:
         xmin, xmax, ymin, ymax = self.bounds

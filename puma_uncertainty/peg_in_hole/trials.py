@@ -67,10 +67,6 @@ class PegModel:
         """Variance added per axis by one move, sigma_m^2 v dt [m^2]."""
         return self.sigma_m ** 2 * self.v * self.dt
 
-    def sigma_after(self, k: int | np.ndarray) -> np.ndarray | float:
-        """Std after k moves: sqrt(sigma_0^2 + k sigma_m^2 v dt)."""
-        return np.sqrt(self.sigma_0 ** 2 + np.asarray(k) * self.move_variance)
-
 
 @dataclass
 class TrialResults:

@@ -17,8 +17,7 @@ What the simulation leaves out (the URDF has no armature or friction model that 
 
 * the reflected motor inertia ``G^2 Jm`` (0.78, 2.33, 0.58, 0.19, 0.17, 0.19 kg m^2), a large share
   of the real arm's effective inertia about each joint axis;
-* viscous and Coulomb friction of the drive train (:data:`DRIVES` keeps the published values, motor
-  side, for controllers or a later friction model);
+* viscous and Coulomb friction of the drive train (published, motor side, in the reference);
 * joint compliance, backlash, and the coupling of the wrist drives.
 """
 from __future__ import annotations
@@ -35,7 +34,6 @@ GRAVITY = np.array([0.0, 0.0, -9.81])
 """Gravity in the base frame [m/s^2]."""
 
 JOINT_NAMES: tuple[str, ...] = tuple(f"joint_{i}" for i in range(1, N_JOINTS + 1))
-LINK_NAMES: tuple[str, ...] = ("base_link",) + tuple(f"link_{i}" for i in range(1, N_JOINTS + 1))
 
 
 @dataclass(frozen=True)
@@ -80,7 +78,6 @@ Q_UPPER = np.array([r.upper for r in DH])
 # 80 deg/s^2).  They are conservative against the motors' no-load speed over |G| and keep the
 # tool below ~1 m/s, the speed Unimation quotes for the arm.
 VELOCITY_LIMIT = np.radians([100.0, 95.0, 100.0, 150.0, 130.0, 110.0])
-ACCELERATION_LIMIT = np.radians([45.0, 40.0, 75.0, 70.0, 90.0, 80.0])
 
 # Joint effort limits [N m]: the peak joint torques commonly quoted for the PUMA 560 in
 # time-optimal-control studies (97.6, 186.4, 89.4, 24.2, 20.1, 21.3 N m).  They equal a peak
@@ -132,39 +129,6 @@ LINKS: tuple[LinkInertia, ...] = (
 """The link-side dynamics the model and URDF use, links 1..6 (COM and inertia in DH frame i)."""
 
 
-@dataclass(frozen=True)
-class Drive:
-    """Drive train of one joint, motor side (Corke & Armstrong-Helouvry 1994).
-
-    Not simulated (see the module docstring): kept for friction models and torque limits.
-    """
-
-    gear_ratio: float
-    """G (signed): motor angle = G * joint angle"""
-    motor_inertia: float
-    """Jm [kg m^2]"""
-    viscous: float
-    """B [N m s/rad], motor side"""
-    coulomb_pos: float
-    """Tc+ [N m], motor side"""
-    coulomb_neg: float
-    """Tc- [N m], motor side"""
-
-    @property
-    def reflected_inertia(self) -> float:
-        """G^2 Jm [kg m^2]: the motor inertia seen at the joint (left out by the simulation)."""
-        return self.gear_ratio**2 * self.motor_inertia
-
-
-DRIVES: tuple[Drive, ...] = (
-    Drive(-62.6111, 200e-6, 1.48e-3, 0.395, -0.435),
-    Drive(107.815, 200e-6, 0.817e-3, 0.126, -0.071),
-    Drive(-53.7063, 200e-6, 1.38e-3, 0.132, -0.105),
-    Drive(76.0364, 33e-6, 71.2e-6, 11.2e-3, -16.9e-3),
-    Drive(71.923, 33e-6, 82.6e-6, 9.26e-3, -14.5e-3),
-    Drive(76.686, 33e-6, 36.7e-6, 3.96e-3, -10.5e-3),
-)
-
 NAMED_CONFIGURATIONS: Mapping[str, np.ndarray] = MappingProxyType(
     {
         "qz": np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0]),  # zero angles, arm in an L
@@ -182,10 +146,6 @@ HOME: tuple[float, ...] = (0.0, math.pi / 4, -math.pi, 0.0, -math.pi / 4, 0.0)
 (tool0 at about (0.596, -0.150, 0.468) m, orientation :data:`TOOL_DOWN`)."""
 TOOL_DOWN: tuple[tuple[float, float, float], ...] = ((-1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, -1.0))
 """tool0's orientation at :data:`HOME`, tool z = -base z: Ry(pi) (rows)."""
-
-# Sanity values of the reference: the wrist centre (DH frame 6 origin) in the base frame [m].
-WRIST_CENTRE_QZ = (0.4521, -0.15005, 1.1036)
-WRIST_CENTRE_QR = (0.0203, -0.15005, 1.5354)
 
 
 # --- Beyond the wrist centre: flange, force/torque sensor, tool (all along DH frame 6 z) --------

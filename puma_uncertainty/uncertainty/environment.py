@@ -19,7 +19,6 @@ known) to the fixture's nominal point.
 """
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from typing import Any, Union
 
@@ -222,21 +221,12 @@ class EnvironmentModel:
             out = values[np.asarray(inverse).reshape(-1)]
         return float(out[0]) if pts.ndim == 1 else out
 
-    def offset_std(self, nominal: np.ndarray) -> float | np.ndarray:
-        """Per-axis std dev [m] of real - nominal (square root of :meth:`offset_variance`)."""
-        var = self.offset_variance(nominal)
-        return np.sqrt(var) if isinstance(var, np.ndarray) else math.sqrt(var)
-
     def sample_offset(self, nominal: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """One offset real - nominal [m], same shape as ``nominal`` ((n,) or (m, n))."""
         check_rng(rng)
         pts = check_array(nominal, "nominal", ndim=(1, 2))
         std = np.sqrt(np.asarray(self.offset_variance(pts), dtype=float))
         return rng.standard_normal(pts.shape) * (std[..., None] if pts.ndim == 2 else std)
-
-    def sample_real(self, nominal: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """nominal + :meth:`sample_offset`: one draw of the fixture's real position [m]."""
-        return check_array(nominal, "nominal", ndim=(1, 2)) + self.sample_offset(nominal, rng)
 
     def __repr__(self) -> str:
         return (f"EnvironmentModel(sigma_w0={self.sigma_w0!r}, sigma_w={self.sigma_w!r}, "
