@@ -29,7 +29,8 @@ from puma_uncertainty.paths import node_params_file, read_params_file
 from puma_uncertainty.velocity_profile.impact import ImpactModel
 from puma_uncertainty.velocity_profile.model import ApproachModel
 from puma_uncertainty.velocity_profile.optimiser import plan_optimised
-from puma_uncertainty.velocity_profile.planner import Plan, PlanningProblem, best_constant_velocity, plan_step_by_step
+from puma_uncertainty.velocity_profile.planner import (PlanningProblem, ProfilePlan, best_constant_velocity,
+                                                      plan_step_by_step)
 from puma_uncertainty.velocity_profile.sweep import SCENARIOS, sweep
 
 SWEEP_TOLERANCE = 1e-4
@@ -42,7 +43,7 @@ def problem(resolution: float) -> PlanningProblem:
                            resolution=resolution)
 
 
-def _once(fn: Callable[[], Plan]) -> tuple[float, float, Plan]:
+def _once(fn: Callable[[], ProfilePlan]) -> tuple[float, float, ProfilePlan]:
     """(wall s, CPU s, result) of one call."""
     wall, cpu = time.perf_counter(), time.process_time()
     out = fn()

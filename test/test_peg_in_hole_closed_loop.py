@@ -6,7 +6,7 @@ import pytest
 
 from puma_uncertainty.peg_in_hole import closed_loop as cl
 from puma_uncertainty.peg_in_hole import paper_setting as ps
-from puma_uncertainty.peg_in_hole.trials import simulate_trials
+from puma_uncertainty.peg_in_hole.trials import open_loop_trials
 
 M = ps.PAPER_MODEL
 # an executed-optimal plan of the notch (executed.plan_executed, seed 0)
@@ -18,7 +18,7 @@ def test_a_policy_that_keeps_the_plan_is_the_open_loop_trials(monkeypatch):
     plan on the open-loop trials' random numbers: the same trials, exactly."""
     sc = ps.scene("notch")
     monkeypatch.setattr(cl, "OFFSETS", np.zeros(1))
-    b = simulate_trials(sc, M, sc.start, PLAN, 200, 3)
+    b = open_loop_trials(sc, M, sc.start, PLAN, 200, 3)
     for sensor in (None, 0.05):
         a = cl.closed_loop_trials(sc, M, sc.start, PLAN, 200, 3, sensor_sigma=sensor, n_inner=20)
         np.testing.assert_array_equal(a.final, b.final)
@@ -36,7 +36,7 @@ def test_replan_keeps_the_plan_unless_a_candidate_is_clearly_better():
         for off in cl.OFFSETS:
             tail = PLAN.copy()
             tail[0] += off
-            runs[off] = simulate_trials(sc, M, means[t], tail, 300, 5, initial_sigma=math.sqrt(variances[t])).success
+            runs[off] = open_loop_trials(sc, M, means[t], tail, 300, 5, initial_sigma=math.sqrt(variances[t])).success
         base = runs[0.0].astype(float)
         clear = {}
         for off, ok in runs.items():
@@ -56,7 +56,7 @@ def test_a_position_sensor_improves_on_the_open_loop_plan():
     sc = ps.scene("notch")
     n = 300
     a = cl.closed_loop_trials(sc, M, sc.start, PLAN, n, 11, sensor_sigma=0.05, n_inner=100)
-    b = simulate_trials(sc, M, sc.start, PLAN, n, 11)
+    b = open_loop_trials(sc, M, sc.start, PLAN, n, 11)
     diff = a.success.astype(float) - b.success.astype(float)
     assert diff.mean() > 3 * diff.std(ddof=1) / math.sqrt(n)
 

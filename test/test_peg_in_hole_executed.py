@@ -7,7 +7,7 @@ import pytest
 from puma_uncertainty.peg_in_hole import executed as ex
 from puma_uncertainty.peg_in_hole import optimiser as op
 from puma_uncertainty.peg_in_hole import paper_setting as ps
-from puma_uncertainty.peg_in_hole.trials import simulate_trials
+from puma_uncertainty.peg_in_hole.trials import open_loop_trials
 
 M = ps.PAPER_MODEL
 
@@ -26,7 +26,7 @@ def test_objective_is_the_trials_with_common_random_numbers():
     seqs = np.array([[-0.8, -0.8, -1.2], [-0.9, -0.7, -1.0], [-1.0, -1.0, -1.0]])
     psi, se = obj.evaluate(seqs)
     for d, p, s in zip(seqs, psi, se):
-        r = simulate_trials(sc, M, sc.start, d, 500, 4, initial_sigma=0.1)
+        r = open_loop_trials(sc, M, sc.start, d, 500, 4, initial_sigma=0.1)
         assert p == r.rate and s == pytest.approx(r.se)
     with pytest.raises(ValueError, match="directions shape"):
         obj.evaluate(np.zeros((2, 4)))
@@ -55,8 +55,8 @@ def test_plan_is_a_coordinate_optimum_on_its_sample(notch_plans):
 def test_executed_plan_beats_eq8_and_its_prediction_holds(notch_plans):
     """The acceptance: 10^4 independent 2-D trials each on the paper's notch setting."""
     sc, eq8, exe = notch_plans
-    a = simulate_trials(sc, M, sc.start, exe.directions, 10_000, 777)
-    b = simulate_trials(sc, M, sc.start, eq8.directions, 10_000, 778)
+    a = open_loop_trials(sc, M, sc.start, exe.directions, 10_000, 777)
+    b = open_loop_trials(sc, M, sc.start, eq8.directions, 10_000, 778)
     assert (a.rate - b.rate) / math.hypot(a.se, b.se) > 3
     pred = op.predict_plan_success(sc, M, exe, n=20_000)
     assert abs(pred.rate - a.rate) <= 3 * math.hypot(pred.se, a.se)

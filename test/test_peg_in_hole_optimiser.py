@@ -7,7 +7,7 @@ import pytest
 from puma_uncertainty.peg_in_hole import optimiser as op
 from puma_uncertainty.peg_in_hole import paper_setting as ps
 from puma_uncertainty.peg_in_hole.success import PaperEstimator, SamplingEstimator
-from puma_uncertainty.peg_in_hole.trials import simulate_trials
+from puma_uncertainty.peg_in_hole.trials import open_loop_trials
 
 
 class Bimodal:
@@ -55,8 +55,8 @@ def test_paper_setting_plan_reaches_the_goal_as_in_fig8():
 def test_planned_beats_straight_to_goal(name):
     sc = ps.scene(name)
     plan = op.plan_path(sc, ps.PAPER_MODEL, sc.start, n_samples=10_000, seed=1, n_grid=48)
-    a = simulate_trials(sc, ps.PAPER_MODEL, sc.start, plan.directions, 1000, 31)
-    b = simulate_trials(sc, ps.PAPER_MODEL, sc.start, op.straight_directions(sc, sc.start), 1000, 32)
+    a = open_loop_trials(sc, ps.PAPER_MODEL, sc.start, plan.directions, 1000, 31)
+    b = open_loop_trials(sc, ps.PAPER_MODEL, sc.start, op.straight_directions(sc, sc.start), 1000, 32)
     z = (a.rate - b.rate) / math.hypot(a.se, b.se)
     assert z > 5 and a.rate > b.rate + 0.2
 

@@ -8,7 +8,7 @@ from shapely.geometry import Polygon as ShapelyPolygon
 
 from puma_uncertainty.peg_in_hole import paper_setting as ps
 from puma_uncertainty.peg_in_hole import round_tool
-from puma_uncertainty.peg_in_hole.trials import PegModel, simulate_trials
+from puma_uncertainty.peg_in_hole.trials import PegModel, open_loop_trials
 
 R = 0.2  # puma_sim's tool (10 mm) at PlaneMap's default 0.05 m per plan unit
 
@@ -79,8 +79,8 @@ def test_the_rounded_rim_lets_a_peg_slide_in_where_the_sharp_one_sticks():
     model = PegModel(sigma_0=0.0, sigma_m=0.0, mu=ps.PAPER_MU)
     phi = math.atan2(-2.5, 1.2)
     start = np.array([-0.5 - 1.5 / math.tan(-phi), 1.5])  # reaches y = 0 at x = -0.5
-    sharp = simulate_trials(scene, model, start, np.array([phi]), 1, 0)
-    rounded = simulate_trials(round_tool.configuration_space(scene, R), model, start, np.array([phi]), 1, 0)
+    sharp = open_loop_trials(scene, model, start, np.array([phi]), 1, 0)
+    rounded = open_loop_trials(round_tool.configuration_space(scene, R), model, start, np.array([phi]), 1, 0)
     np.testing.assert_allclose(sharp.final[0], [-0.5, 0.0], atol=1e-9)
     assert not sharp.success[0] and rounded.success[0]
 

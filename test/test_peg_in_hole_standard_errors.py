@@ -11,7 +11,7 @@ import pytest
 from puma_uncertainty.peg_in_hole import paper_setting as ps
 from puma_uncertainty.peg_in_hole.executed import ExecutedObjective
 from puma_uncertainty.peg_in_hole.success import GuardedEstimator, PaperEstimator, RingEstimator, SamplingEstimator
-from puma_uncertainty.peg_in_hole.trials import simulate_trials
+from puma_uncertainty.peg_in_hole.trials import open_loop_trials
 
 M = ps.PAPER_MODEL
 BELIEFS = [("notch", (0.0, 0.6), 0.2), ("notch", (-0.5, 0.8), 0.17), ("notch", (0.2, 0.3), 0.1),
@@ -57,8 +57,8 @@ def test_whole_plan_estimators_standard_error():
     """The guarded-move criterion and the executed objective: Bernoulli means of trials."""
     sc = ps.scene("notch")
     seqs = np.array([[-0.8, -0.8, -1.2], [-0.92, -0.74, -2.24], [-1.0, -1.0, -1.0], [-0.6, -1.3, -1.6]])
-    truth = [simulate_trials(sc, M, sc.start, d, 200_000, 12345).rate for d in seqs]
-    g_truth = simulate_trials(sc, M, (0.0, 0.6), [-1.2], 200_000, 12345, hold_moves=12, initial_sigma=0.2).rate
+    truth = [open_loop_trials(sc, M, sc.start, d, 200_000, 12345).rate for d in seqs]
+    g_truth = open_loop_trials(sc, M, (0.0, 0.6), [-1.2], 200_000, 12345, hold_moves=12, initial_sigma=0.2).rate
     z = []
     for seed in range(40):
         psi, se = ExecutedObjective(sc, M, sc.start, M.sigma_0, 3, n=400, seed=seed).evaluate(seqs)

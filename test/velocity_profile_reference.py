@@ -57,7 +57,7 @@ def problem(request: dict) -> PlanningProblem:
 
 
 def profile(pb: PlanningProblem, family: str, params: list[float]) -> np.ndarray:
-    """The node speeds of a plan of ``family`` with its search parameters (``Plan.extras``)."""
+    """The node speeds of a plan of ``family`` with its search parameters (``ProfilePlan.extras``)."""
     if family == "brake":
         return brake_profiles(pb, params[0], params[1])
     if family == "lagrangian":

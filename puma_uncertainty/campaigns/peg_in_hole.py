@@ -11,7 +11,7 @@ standard error, reported in ``info``, stays well below a campaign's); a pybullet
 scene the tool meets there (``PlaneMap.configuration_space``: the fixture built at ``plane_scale``
 [m per plan unit] has the obstacle's convex corners rounded by the tool's radius; ``settle`` [s]:
 the trial's rest at the start).  Trials (``simulator``):
-``core``, one ``trials.simulate_trials`` run with its own seed, or ``pybullet``: the trial the
+``core``, one ``trials.open_loop_trials`` run with its own seed, or ``pybullet``: the trial the
 ROS path runs (``protocols.peg_in_hole.PegTrial``: the plan's directions open loop on puma_sim's
 fixture) on puma_sim in the worker's process
 (:class:`~puma_uncertainty.transport.in_process.InProcessSim`), the start drawn from the trial's
@@ -31,7 +31,7 @@ from puma_uncertainty.campaigns.simulators import fresh_reset, run_in_process
 from puma_uncertainty.peg_in_hole import optimiser as op
 from puma_uncertainty.peg_in_hole import paper_setting as ps
 from puma_uncertainty.peg_in_hole.success import ESTIMATORS
-from puma_uncertainty.peg_in_hole.trials import PegModel, simulate_trials
+from puma_uncertainty.peg_in_hole.trials import PegModel, open_loop_trials
 from puma_uncertainty.protocols.peg_in_hole import PegTrial, PlaneMap, plans
 
 PLANS = ("optimised", "executed", "straight")
@@ -100,7 +100,7 @@ def trials(cell: dict[str, Any], prepared: Prepared, seeds: Sequence[np.random.S
     if cell["simulator"] == "pybullet":
         return run_in_process("peg_in_hole", SIM_TRIALS, cell, prepared, seeds)
     scene, m = ps.scene(cell["geometry"]), model(cell)
-    return [{"success": bool(simulate_trials(scene, m, scene.start, prepared.payload, 1, np.random.default_rng(s),
+    return [{"success": bool(open_loop_trials(scene, m, scene.start, prepared.payload, 1, np.random.default_rng(s),
                                              hold_moves=cell["hold_moves"]).success[0])} for s in seeds]
 
 

@@ -245,7 +245,7 @@ class UncertaintyEstimator:
 
     def add_commands(self, times, velocities) -> None:
         """Many commands at once; all are refused if any is bad."""
-        rows = _rows(times, velocities, "commands")
+        rows = _checked_rows(times, velocities, "commands")
         if rows is None:
             self.n_invalid += 1
             raise ValueError("commands: times and velocities must be finite, velocities of shape (n, 3)")
@@ -253,7 +253,7 @@ class UncertaintyEstimator:
 
     def add_poses(self, times, positions) -> None:
         """Many poses at once; all are refused if any is bad."""
-        rows = _rows(times, positions, "poses")
+        rows = _checked_rows(times, positions, "poses")
         if rows is None:
             self.n_invalid += 1
             raise ValueError("poses: times and positions must be finite, positions of shape (n, 3)")
@@ -453,7 +453,7 @@ class _Rows:
         return self._data[:self._n].copy()
 
 
-def _rows(times, vectors, name: str) -> np.ndarray | None:
+def _checked_rows(times, vectors, name: str) -> np.ndarray | None:
     try:
         t = np.asarray(times, dtype=float).reshape(-1)
         v = np.asarray(vectors, dtype=float).reshape(-1, 3) if np.size(vectors) else np.empty((0, 3))

@@ -79,7 +79,7 @@ class FitResult:
                 "iterations": self.iterations}
 
 
-def _check(data: CrossingData, level: float) -> None:
+def _check_crossings(data: CrossingData, level: float) -> None:
     if not (0.0 < level < 1.0):
         raise ValueError(f"interval level={level!r}: must lie in (0, 1)")
     counts = data.counts
@@ -136,7 +136,7 @@ def least_squares(data: CrossingData, weighted: bool = True, level: float = 0.95
     ``k_j`` is the mean sensor factor 1 + 1/N at circle j, ``s_j`` the mean commanded path length.
     Circles with fewer than 2 displacements are left out.
     """
-    _check(data, level)
+    _check_crossings(data, level)
     stats_ = [d for d in distance_stats(data) if d.count >= 2]
     keep = data.counts >= 2
     present = data.present[:, keep]
@@ -281,7 +281,7 @@ def _floor(data: CrossingData) -> np.ndarray:
     return np.array([0.05 * scale, 0.05 * scale / s_max])
 
 
-def _start(data: CrossingData) -> np.ndarray:
+def _ml_start(data: CrossingData) -> np.ndarray:
     try:
         ls = least_squares(data, weighted=True)
         theta = np.array([ls.sigma_c ** 2, ls.sigma_m ** 2])
@@ -298,11 +298,11 @@ def maximum_likelihood(data: CrossingData, level: float = 0.95, interval: str = 
     ``interval``: 'profile' (profile likelihood, chi-square(1) calibrated) or 'fisher' (Wald from the
     expected information).  ``exact``: one covariance per run with its own path lengths (slower).
     """
-    _check(data, level)
+    _check_crossings(data, level)
     if interval not in ("profile", "fisher"):
         raise ValueError(f"interval={interval!r}: expected 'profile' or 'fisher'")
     lik = _Likelihood(_groups(data, exact))
-    theta, best, iterations = _score(lik, _start(data), np.array([True, True]))
+    theta, best, iterations = _score(lik, _ml_start(data), np.array([True, True]))
     _, _, info = lik.evaluate(theta)
     cov = np.linalg.pinv(info)
     se = np.sqrt(np.maximum(np.diag(cov), 0.0))

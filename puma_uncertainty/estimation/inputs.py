@@ -27,7 +27,8 @@ DERIVED_POSE_TYPES = (TF, JOINT_STATE)
 TF_STATIC_TOPIC = "/tf_static"
 
 
-def stamp_seconds(stamp) -> float:
+def stamp_to_seconds(stamp) -> float:
+    """A message's ``builtin_interfaces/Time`` in seconds."""
     return stamp.sec + stamp.nanosec * 1e-9
 
 
@@ -35,7 +36,7 @@ def command_numbers(msg, t_ns: int) -> tuple[float, tuple[float, float, float]]:
     """(t, linear velocity) of a TwistStamped or Twist; ``t_ns`` the receive/record time [ns]."""
     header = getattr(msg, "header", None)
     v = msg.twist.linear if header is not None else msg.linear
-    t = stamp_seconds(header.stamp) if header is not None else 0.0
+    t = stamp_to_seconds(header.stamp) if header is not None else 0.0
     return (t if t != 0.0 else t_ns * 1e-9), (v.x, v.y, v.z)
 
 
@@ -46,7 +47,7 @@ def pose_numbers(msg, t_ns: int) -> tuple[float, tuple[float, float, float]]:  #
     """
     pose = msg.pose.pose if hasattr(msg.pose, "pose") else msg.pose
     p = pose.position
-    return stamp_seconds(msg.header.stamp), (p.x, p.y, p.z)
+    return stamp_to_seconds(msg.header.stamp), (p.x, p.y, p.z)
 
 
 def frame_of(msg) -> str:
@@ -124,7 +125,7 @@ class TransformChain:
                 continue
             above, below = link
             p = above @ (_matrix(ts.transform) @ below[:, 3])
-            out.append((stamp_seconds(ts.header.stamp), (float(p[0]), float(p[1]), float(p[2]))))
+            out.append((stamp_to_seconds(ts.header.stamp), (float(p[0]), float(p[1]), float(p[2]))))
         return out
 
 
@@ -164,7 +165,7 @@ class JointForwardKinematics:
             return None
         q = [float(msg.position[i]) for i in index]
         p = self._kinematics.fk(q)[:3, 3]
-        return stamp_seconds(msg.header.stamp), (float(p[0]), float(p[1]), float(p[2]))
+        return stamp_to_seconds(msg.header.stamp), (float(p[0]), float(p[1]), float(p[2]))
 
     def close(self) -> None:
         self._kinematics.close()

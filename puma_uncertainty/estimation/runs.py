@@ -175,7 +175,7 @@ class _Segment:
     velocity: np.ndarray
 
 
-def _norm(v: np.ndarray) -> float:
+def _norm3(v: np.ndarray) -> float:
     """``np.linalg.norm`` of a 3-vector, bit for bit (it is ``sqrt(v.dot(v))``), without its overhead."""
     return math.sqrt(float(v.dot(v)))
 
@@ -190,7 +190,7 @@ def _motion_segments(t: np.ndarray, v: np.ndarray, cfg: SegmentationConfig) -> l
     t, v = t[keep], v[keep]
     t1 = t + cfg.command_timeout
     t1[:-1] = np.minimum(t1[:-1], t[1:])
-    # vectorised: only a comparison depends on these norms, the numbers use _norm
+    # vectorised: only a comparison depends on these norms, the numbers use _norm3
     moving = (t1 > t) & (np.sqrt(np.einsum("ij,ij->i", v, v)) > cfg.min_speed)
     return [_Segment(float(a), float(b), c) for a, b, c in zip(t[moving], t1[moving], v[moving])]
 
@@ -215,7 +215,7 @@ def _knots(group: list[_Segment]) -> tuple[np.ndarray, np.ndarray]:
     knots_s = [0.0]
     for seg in group:
         knots_t.append(seg.t1)
-        knots_s.append(knots_s[-1] + _norm(seg.velocity) * (seg.t1 - seg.t0))
+        knots_s.append(knots_s[-1] + _norm3(seg.velocity) * (seg.t1 - seg.t0))
     return np.array(knots_t), np.array(knots_s)
 
 
@@ -250,8 +250,8 @@ def _windows(ct: np.ndarray, cv: np.ndarray, cfg: SegmentationConfig, normal: np
         # sequential sums (np.add.accumulate), in the segments' order: the numbers of a Python sum
         dt = np.array([s.t1 - s.t0 for s in group])
         displacement = np.add.accumulate(dt[:, None] * np.array([s.velocity for s in group]), axis=0)[-1]
-        length = float(np.add.accumulate(np.array([_norm(s.velocity) for s in group]) * dt)[-1])
-        direction = displacement / _norm(displacement)
+        length = float(np.add.accumulate(np.array([_norm3(s.velocity) for s in group]) * dt)[-1])
+        direction = displacement / _norm3(displacement)
         previous_end = t1
         out.append(_Window(group, t0, t1, window_start, direction, length,
                            abs(float(direction @ normal)) <= cfg.plane_tolerance))

@@ -22,14 +22,14 @@ import numpy as np  # noqa: E402
 
 from puma_uncertainty.protocols.velocity_profile import TrialRecord  # noqa: E402
 from puma_uncertainty.velocity_profile.model import VelocityProfile  # noqa: E402
-from puma_uncertainty.velocity_profile.planner import Plan, PlanningProblem  # noqa: E402
+from puma_uncertainty.velocity_profile.planner import PlanningProblem, ProfilePlan  # noqa: E402
 from puma_uncertainty.velocity_profile.success_map import SuccessMap, success_map  # noqa: E402
 from puma_uncertainty.velocity_profile.sweep import SweepRow  # noqa: E402
 
 __all__ = ["figure_planned_trials", "figure_profile", "figure_success_map", "figure_sweep", "make_figures"]
 
 
-def figure_success_map(problem: PlanningProblem, plan: Plan, path: Path, smap: SuccessMap | None = None) -> Path:
+def figure_success_map(problem: PlanningProblem, plan: ProfilePlan, path: Path, smap: SuccessMap | None = None) -> Path:
     smap = success_map(problem, plan) if smap is None else smap
     fig, ax = plt.subplots(figsize=(6.4, 4.2), dpi=120)
     (s0, s1), (v0, v1) = smap.position_range, smap.velocity_range
@@ -50,7 +50,7 @@ def figure_success_map(problem: PlanningProblem, plan: Plan, path: Path, smap: S
     return Path(path)
 
 
-def figure_profile(problem: PlanningProblem, plan: Plan, records: list[TrialRecord], path: Path,
+def figure_profile(problem: PlanningProblem, plan: ProfilePlan, records: list[TrialRecord], path: Path,
                    downward: bool = True) -> Path:
     sign = -1.0 if downward else 1.0
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(6.4, 6.0), dpi=120)
@@ -78,7 +78,7 @@ def figure_profile(problem: PlanningProblem, plan: Plan, records: list[TrialReco
     return Path(path)
 
 
-def make_figures(problem: PlanningProblem, plan: Plan, records: list[TrialRecord], outdir: Path) -> list[Path]:
+def make_figures(problem: PlanningProblem, plan: ProfilePlan, records: list[TrialRecord], outdir: Path) -> list[Path]:
     """Both figures as outdir/velocity_profile_fig6.png and velocity_profile_fig7.png."""
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)

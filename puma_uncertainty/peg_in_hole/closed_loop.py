@@ -15,7 +15,7 @@ plan's direction (``OFFSETS``), estimated over ``n_inner`` common random draws p
 beliefs share the draws of all their trials, up to ``MAX_INNER``); the best candidate that beats
 the plan's direction by ``KEEP_Z`` paired standard errors is commanded, else the plan's.  A belief whose mean lies inside an obstacle, or whose predicted mean
 made contact (no sensor), is not re-planned: the plan's direction is kept.  After the planned moves
-each trial holds its last direction, as in :func:`trials.simulate_trials`, whose random numbers it
+each trial holds its last direction, as in :func:`trials.open_loop_trials`, whose random numbers it
 shares (without a sensor and with all re-plans keeping the plan, the two give the same trials).
 """
 from __future__ import annotations
@@ -90,7 +90,7 @@ def closed_loop_trials(scene: Scene, model: PegModel, start: np.ndarray, directi
     n, k_n = int(n_trials), len(directions)
     s0 = model.sigma_0 if sigma_0 is None else float(sigma_0)
     rng = np.random.default_rng(seed)
-    z0 = rng.standard_normal((n, 2))               # the draws of simulate_trials, in its order
+    z0 = rng.standard_normal((n, 2))               # the draws of open_loop_trials, in its order
     noise = rng.standard_normal((k_n + hold_moves, n, 2))
     sensed = rng.standard_normal((k_n, n, 2))
     p0 = start + s0 * z0

@@ -22,7 +22,7 @@ from puma_uncertainty.peg_in_hole import closed_loop as cl
 from puma_uncertainty.peg_in_hole import executed as ex
 from puma_uncertainty.peg_in_hole import optimiser as op
 from puma_uncertainty.peg_in_hole.geometry import Scene
-from puma_uncertainty.peg_in_hole.trials import PegModel, simulate_trials
+from puma_uncertainty.peg_in_hole.trials import PegModel, open_loop_trials
 
 # the position sensor of the closed-loop row with a sensor: std of one measurement [m]
 SENSOR_SIGMA = 0.05
@@ -75,7 +75,7 @@ def compare(scene: Scene, model: PegModel, start: np.ndarray | None = None, n_tr
     rows = []
     for k, (name, plan) in enumerate((("eq8", eq8), ("executed", exe))):
         pred = op.predict_plan_success(scene, model, plan, n=n_predict, seed=seed + 101 + k)
-        meas = simulate_trials(scene, model, q, plan.directions, n_trials, seed + 201 + k)
+        meas = open_loop_trials(scene, model, q, plan.directions, n_trials, seed + 201 + k)
         rows.append(Row(name, plan.directions, pred.rate, pred.se, meas.rate, meas.se, n_trials))
     for k, (name, sensor) in enumerate((("closed loop", None), ("closed loop, sensor", sensor_sigma))):
         runs = [cl.closed_loop_trials(scene, model, q, exe.directions, n_closed, seed + s + k, sensor_sigma=sensor,

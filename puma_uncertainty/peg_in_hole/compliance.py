@@ -98,12 +98,12 @@ def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1]
 
 
-def _rows(a: np.ndarray, idx: np.ndarray) -> np.ndarray:
+def _take_rows(a: np.ndarray, idx: np.ndarray) -> np.ndarray:
     """``a[idx]`` for a 2-D ``a`` and integer ``idx``: np.take does it several times faster."""
     return np.take(a, idx, axis=0)
 
 
-def _norm(a: np.ndarray) -> np.ndarray:
+def _row_norms(a: np.ndarray) -> np.ndarray:
     """Row-wise Euclidean norm of (..., 2), the same sum as ``np.linalg.norm(a, axis=-1)``."""
     return np.sqrt(_dot(a, a))
 
@@ -117,8 +117,8 @@ def resolve_vertex(scene: Scene, e1: np.ndarray, u: np.ndarray,
     on that edge (the friction test needs them, and so does the slide speed: computed once).
     """
     e2 = scene.next_edge[e1]
-    n1, n2 = _rows(scene.edge_n, e1), _rows(scene.edge_n, e2)
-    t1, t2 = _rows(scene.edge_t, e1), _rows(scene.edge_t, e2)
+    n1, n2 = _take_rows(scene.edge_n, e1), _take_rows(scene.edge_n, e2)
+    t1, t2 = _take_rows(scene.edge_t, e1), _take_rows(scene.edge_t, e2)
     un1 = _dot(u, n1)
     un2 = _dot(u, n2)
     convex = scene.convex_end[e1]
@@ -131,8 +131,8 @@ def resolve_vertex(scene: Scene, e1: np.ndarray, u: np.ndarray,
     pick1 = c1 & ~pick2
     edge = np.where(pick2, e2, e1)
     sgn = np.where(pick2, 1.0, -1.0)
-    ut = _dot(u, _rows(scene.edge_t, edge))
-    un = _dot(u, _rows(scene.edge_n, edge))
+    ut = _dot(u, _take_rows(scene.edge_t, edge))
+    un = _dot(u, _take_rows(scene.edge_n, edge))
     slides = np.abs(ut) > mu * np.abs(un)   # outside the friction cone
     action = np.where(free, LEAVE, np.where((pick1 | pick2) & slides, SLIDE_ON, STICK))
     return action, edge, sgn, ut, un
@@ -171,9 +171,9 @@ def _fly(scene: Scene, state: MotionState, u: np.ndarray, speed: np.ndarray, t: 
     idx = np.nonzero(state.mode == FREE)[0]
     if len(idx) == 0:
         return
-    p, ui, ti, vi = _rows(state.pos, idx), _rows(u, idx), t[idx], speed[idx]
+    p, ui, ti, vi = _take_rows(state.pos, idx), _take_rows(u, idx), t[idx], speed[idx]
     unbounded = ~np.isfinite(ti)
-    reach = np.where(unbounded, 4.0 * scene.diameter + _norm(p), vi * ti)
+    reach = np.where(unbounded, 4.0 * scene.diameter + _row_norms(p), vi * ti)
     delta = ui * reach[:, None]
     tau, e = scene.cast(p, delta, state.ex1[idx], state.ex2[idx])
     hit = np.isfinite(tau)
@@ -195,8 +195,8 @@ def _on_edge(mu: float, scene: Scene, state: MotionState, u: np.ndarray, speed: 
     if len(idx) == 0:
         return
     e = state.edge[idx]
-    ui = _rows(u, idx)
-    tn, nn = _rows(scene.edge_t, e), _rows(scene.edge_n, e)
+    ui = _take_rows(u, idx)
+    tn, nn = _take_rows(scene.edge_t, e), _take_rows(scene.edge_n, e)
     ut = _dot(ui, tn)
     un = _dot(ui, nn)
     leave = un >= 0
@@ -218,15 +218,15 @@ def _slide(scene: Scene, state: MotionState, t: np.ndarray, slide_speed: np.ndar
         return
     e = state.edge[idx]
     sg = state.sgn[idx]
-    p, ti = _rows(state.pos, idx), t[idx]
+    p, ti = _take_rows(state.pos, idx), t[idx]
     # the vertex ahead: edge_b[e] is edge_a[next_edge[e]], so one gather of edge_a
-    target = _rows(scene.edge_a, np.where(sg > 0, scene.next_edge[e], e))
-    dist = _norm(target - p)
+    target = _take_rows(scene.edge_a, np.where(sg > 0, scene.next_edge[e], e))
+    dist = _row_norms(target - p)
     vs = slide_speed[idx]
     need = dist / np.maximum(vs, 1e-300)
     reaches = need <= ti
     step = np.where(reaches, dist, vs * ti)
-    state.pos[idx] = np.where(reaches[:, None], target, p + (sg * step)[:, None] * _rows(scene.edge_t, e))
+    state.pos[idx] = np.where(reaches[:, None], target, p + (sg * step)[:, None] * _take_rows(scene.edge_t, e))
     t[idx] = np.where(reaches, ti - need, 0.0)
     state.edge[idx] = np.where(reaches, np.where(sg > 0, e, scene.prev_edge[e]), e)
     state.mode[idx] = np.where(reaches, VERTEX, TIME_CONTACT)
@@ -239,7 +239,7 @@ def _at_vertex(mu: float, scene: Scene, state: MotionState, u: np.ndarray, speed
     if len(idx) == 0:
         return
     e1 = state.edge[idx]
-    ui = _rows(u, idx)
+    ui = _take_rows(u, idx)
     action, e, sg, ut, un = resolve_vertex(scene, e1, ui, mu)
     leave, slide_on = action == LEAVE, action == SLIDE_ON
     first = state.first[idx]
@@ -277,7 +277,7 @@ def classify(scene: Scene, mu: float, p0: np.ndarray, p1: np.ndarray) -> np.ndar
     if len(hit) == 0:
         return out
     dh = d[hit]
-    norm = _norm(dh)
+    norm = _row_norms(dh)
     u = dh / norm[:, None]
     state = MotionState.free(p0[hit] + dh * tau[hit, None])
     state.mode[:] = EDGE

@@ -3,7 +3,7 @@
 The per-step planner (:func:`optimiser.plan_path`) maximises eq. 8 at each nominal waypoint, with
 the start and end points of a move drawn independently as the paper writes it.  What is executed
 is correlated: a move ends at start + step + noise, then compliance, and the next move starts
-where that one ended (:func:`trials.simulate_trials`).  Here the criterion is that execution:
+where that one ended (:func:`trials.open_loop_trials`).  Here the criterion is that execution:
 
     J(phi_1 .. phi_K) = P{the plan, executed from N(start, sigma_0^2 I), the last direction held
                           for ``HOLD_MOVES`` more moves, ends stuck on the goal edge}
@@ -38,7 +38,7 @@ CHUNK = 200_000
 class ExecutedObjective:
     """J(directions) over ``n`` executed trials with one fixed set of random numbers.
 
-    The draws are those of ``simulate_trials(scene, model, start, directions, n, seed,
+    The draws are those of ``open_loop_trials(scene, model, start, directions, n, seed,
     initial_sigma=sigma_0)`` (start first, then one pair per move and trial), so
     ``evaluate(d)[0]`` is that call's rate, for any ``d`` of length ``horizon``.
     """

@@ -26,7 +26,7 @@ import numpy as np
 from puma_uncertainty.peg_in_hole import compliance as cp
 from puma_uncertainty.peg_in_hole.geometry import Scene
 from puma_uncertainty.peg_in_hole.success import make_estimator
-from puma_uncertainty.peg_in_hole.trials import HOLD_MOVES, PegModel, TrialResults, simulate_trials
+from puma_uncertainty.peg_in_hole.trials import HOLD_MOVES, PegModel, TrialResults, open_loop_trials
 
 
 def wrap(phi: float | np.ndarray) -> float | np.ndarray:
@@ -185,4 +185,4 @@ def predict_plan_success(scene: Scene, model: PegModel, plan: Plan | np.ndarray,
         start = plan.waypoints[0] if isinstance(plan, Plan) else scene.start
     if start is None:
         raise ValueError("start: needed for a bare direction sequence (the scene has none)")
-    return simulate_trials(scene, model, start, directions, n, seed, hold_moves=hold_moves)
+    return open_loop_trials(scene, model, start, directions, n, seed, hold_moves=hold_moves)

@@ -360,7 +360,7 @@ class GuardedEstimator:
     """An alternative criterion (not the paper's): P{holding phi from N(q, sigma_t^2 I) until the
     robot sticks ends on the goal}, i.e. eq. 8's question asked about the whole guarded move
     instead of one move of length v dt.  Estimated by simulating the guarded moves
-    (:func:`trials.simulate_trials`) with common random numbers across phi.
+    (:func:`trials.open_loop_trials`) with common random numbers across phi.
     """
 
     scene: Scene
@@ -380,12 +380,12 @@ class GuardedEstimator:
             if isinstance(self.seed, np.random.Generator) else int(self.seed)
 
     def evaluate(self, phi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        from puma_uncertainty.peg_in_hole.trials import simulate_trials
+        from puma_uncertainty.peg_in_hole.trials import open_loop_trials
 
         phi = np.atleast_1d(np.asarray(phi, dtype=float))
         psi = np.empty(len(phi))
         for k, f in enumerate(phi):
-            r = simulate_trials(self.scene, self.model, self.q, np.array([f]), self.n, self._seed,
+            r = open_loop_trials(self.scene, self.model, self.q, np.array([f]), self.n, self._seed,
                                 hold_moves=self.hold_moves, initial_sigma=self.sigma_t)
             psi[k] = r.rate
         return psi, binomial_se(psi, self.n)

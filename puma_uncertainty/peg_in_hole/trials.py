@@ -92,7 +92,7 @@ def binomial_se(p: float | np.ndarray, n: int) -> np.ndarray:
     return np.sqrt(np.maximum(p * (1 - p), 1.0 / n) / n)
 
 
-def simulate_trials(scene: Scene, model: PegModel, start: np.ndarray, directions: np.ndarray,
+def open_loop_trials(scene: Scene, model: PegModel, start: np.ndarray, directions: np.ndarray,
                     n_trials: int, rng: np.random.Generator | int, hold_moves: int = HOLD_MOVES,
                     initial_sigma: float | None = None) -> TrialResults:
     """Run ``n_trials`` open-loop trials of the direction sequence ``directions`` [rad].

@@ -74,7 +74,7 @@ from puma_uncertainty.peg_in_hole import optimiser as op
 from puma_uncertainty.peg_in_hole import paper_setting as ps
 from puma_uncertainty.peg_in_hole import round_tool
 from puma_uncertainty.peg_in_hole.geometry import Scene
-from puma_uncertainty.peg_in_hole.trials import PegModel, simulate_trials
+from puma_uncertainty.peg_in_hole.trials import PegModel, open_loop_trials
 from puma_uncertainty.protocols.agreement import agrees, binomial_p_value
 from puma_uncertainty.protocols.simulator import Simulator, trial_seed
 from puma_uncertainty.robot import puma560
@@ -152,7 +152,7 @@ def run(scene: Scene, model: PegModel, n_trials: int = 10_000, n_predict: int = 
                        seed=seed, plans=(eq8, exe))
     straight = op.straight_directions(scene, scene.start)
     pred = op.predict_plan_success(scene, model, straight, n=n_predict, seed=seed + 501, start=scene.start)
-    meas = simulate_trials(scene, model, scene.start, straight, n_trials, seed + 601)
+    meas = open_loop_trials(scene, model, scene.start, straight, n_trials, seed + 601)
     rows.append(cmp.Row("straight", straight, pred.rate, pred.se, meas.rate, meas.se, n_trials))
     return Comparison(scene.name, planner, eq8, exe, rows)
 

@@ -59,7 +59,7 @@ from puma_uncertainty.ros.raw_messages import stamp_parts
 from puma_uncertainty.velocity_profile.impact import ImpactModel
 from puma_uncertainty.velocity_profile.model import ApproachModel
 from puma_uncertainty.velocity_profile.optimiser import plan_optimised
-from puma_uncertainty.velocity_profile.planner import NEGLIGIBLE, Plan, PlanningProblem, plan_step_by_step
+from puma_uncertainty.velocity_profile.planner import NEGLIGIBLE, PlanningProblem, ProfilePlan, plan_step_by_step
 from puma_uncertainty.velocity_profile.success_map import SuccessMap, success_map
 
 __all__ = ["PARAMS", "PREFIX", "VelocityProfileServer", "planning_problem"]
@@ -150,7 +150,7 @@ class VelocityProfileServer:
         self.psi_pub = node.create_publisher(Float64, "~/success_probability", LATCHED)
         self.map_pub = node.create_publisher(Image, "~/success_map", LATCHED)
         self.marker_pub = node.create_publisher(MarkerArray, "velocity_profile/markers", LATCHED)
-        self.last_plan: Plan | None = None
+        self.last_plan: ProfilePlan | None = None
         self.last_map: SuccessMap | None = None
         self.last_reason = ""
         self._publishing = ThreadPoolExecutor(max_workers=1, thread_name_prefix="velocity-profile-publish")
@@ -178,7 +178,7 @@ class VelocityProfileServer:
         self._node.get_logger().warning(text, throttle_duration_sec=1.0)
 
     # ---------------------------------------------------------------- planning
-    def plan(self, start: np.ndarray, goal: np.ndarray) -> Plan:
+    def plan(self, start: np.ndarray, goal: np.ndarray) -> ProfilePlan:
         """Plan the approach from ``start`` to ``goal`` (positions [m]); ValueError for bad input."""
         if not all_finite(start, goal):
             raise ValueError(f"start {np.asarray(start).tolist()} / goal {np.asarray(goal).tolist()}: not finite")
@@ -222,7 +222,7 @@ class VelocityProfileServer:
         self._publishing.submit(self._publish, plan, p0, q0, direction)
         return response
 
-    def _publish(self, plan: Plan, p0: np.ndarray, q0: np.ndarray, direction: np.ndarray) -> None:
+    def _publish(self, plan: ProfilePlan, p0: np.ndarray, q0: np.ndarray, direction: np.ndarray) -> None:
         problem_frame = self._table[PREFIX + "frame_id"]
         prof = plan.profile
         traj = MultiDOFJointTrajectory()

@@ -54,6 +54,13 @@ def check_array(value: Any, name: str, *, ndim: tuple[int, ...] | None = None,
     return arr
 
 
+def check_positive_int(value: Any, name: str) -> int:
+    """A positive integer (not a bool), or ``ValueError`` naming ``name`` and the value."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    return int(value)
+
+
 def check_points(value: Any, name: str) -> tuple[np.ndarray, bool]:
     """``value`` as finite points (..., n), a scalar as one point of one axis: (points, was_scalar),
     so a function of points can hand a scalar back as a scalar."""

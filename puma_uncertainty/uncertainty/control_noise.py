@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 from scipy import special
 
-from .checks import check_array, check_points, check_rng, check_sigma, check_sigma_vector
+from .checks import check_array, check_points, check_positive_int, check_rng, check_sigma, check_sigma_vector
 
 __all__ = [
     "ControlModel",
@@ -143,9 +143,7 @@ class ControlModel:
         when ``dim`` is given.
         """
         if dim is not None:
-            if isinstance(dim, bool) or not isinstance(dim, (int, np.integer)) or dim < 1:
-                raise ValueError(f"dim must be a positive integer, got {dim!r}")
-            self._check_dim(int(dim), "dim")
+            self._check_dim(check_positive_int(dim, "dim"), "dim")
             sig = np.broadcast_to(self.sigma_m, (int(dim),))
             return control_variance(path_length, sig)
         return control_variance(path_length, self.sigma_m)
@@ -166,7 +164,7 @@ def ball_projection_pdf(x: Any, dim: int) -> np.ndarray:
 
     f(x) = (1 - x^2)^((dim-1)/2) / B(1/2, (dim+1)/2) on [-1, 1]; variance 1 / (dim + 2).
     """
-    d = _check_dim_arg(dim)
+    d = check_positive_int(dim, "dim")
     xs = np.asarray(x, dtype=float)
     norm = special.beta(0.5, (d + 1) / 2.0)
     inside = np.abs(xs) <= 1.0
@@ -176,16 +174,10 @@ def ball_projection_pdf(x: Any, dim: int) -> np.ndarray:
 def ball_projection_cdf(x: Any, dim: int) -> np.ndarray:
     """CDF of :func:`ball_projection_pdf`: (X + 1)/2 ~ Beta((dim+1)/2, (dim+1)/2).
     """
-    d = _check_dim_arg(dim)
+    d = check_positive_int(dim, "dim")
     xs = np.clip(np.asarray(x, dtype=float), -1.0, 1.0)
     a = (d + 1) / 2.0
     return special.betainc(a, a, (xs + 1.0) / 2.0)
-
-
-def _check_dim_arg(dim: Any) -> int:
-    if isinstance(dim, bool) or not isinstance(dim, (int, np.integer)) or dim < 1:
-        raise ValueError(f"dim must be a positive integer, got {dim!r}")
-    return int(dim)
 
 
 def _unit_ball(shape: tuple[int, ...], rng: np.random.Generator) -> np.ndarray:
@@ -229,7 +221,7 @@ class UniformConeModel:
         length = check_sigma(reference_length, "reference_length")
         if length == 0.0:
             raise ValueError(f"reference_length must be positive, got {reference_length!r}")
-        d = _check_dim_arg(dim)
+        d = check_positive_int(dim, "dim")
         return cls(sig * math.sqrt((d + 2) / length), direction_tolerance)
 
     def begin_move(self, rng: np.random.Generator, shape: tuple[int, ...] | None = None) -> None:

@@ -32,6 +32,8 @@ from typing import Any
 import numpy as np
 from scipy import linalg, special
 
+from .checks import check_positive_int
+
 __all__ = [
     "FokkerPlanckResult",
     "gaussian_cell_averages",
@@ -48,13 +50,7 @@ def _finite(value: Any, name: str) -> float:
     return float(value)
 
 
-def _positive_int(value: Any, name: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise ValueError(f"{name} must be a positive integer, got {value!r}")
-    return int(value)
-
-
-def _evaluate(coef: Coefficient, x: np.ndarray, name: str, *, non_negative: bool) -> np.ndarray:
+def _coefficient_values(coef: Coefficient, x: np.ndarray, name: str, *, non_negative: bool) -> np.ndarray:
     if callable(coef):
         out = np.asarray(coef(x), dtype=float)
         if out.shape == ():
@@ -218,20 +214,20 @@ def solve_fokker_planck(
     lo, hi = _finite(x_min, "x_min"), _finite(x_max, "x_max")
     if not hi > lo:
         raise ValueError(f"x_max must exceed x_min, got x_min = {x_min!r}, x_max = {x_max!r}")
-    n = _positive_int(n_cells, "n_cells")
+    n = check_positive_int(n_cells, "n_cells")
     if n < 3:
         raise ValueError(f"n_cells must be >= 3, got {n_cells!r}")
     total = _finite(length, "length")
     if total < 0.0:
         raise ValueError(f"length must be >= 0, got {length!r}")
-    steps = _positive_int(n_steps, "n_steps")
+    steps = check_positive_int(n_steps, "n_steps")
     th = _finite(theta, "theta")
     if not 0.5 <= th <= 1.0:
         raise ValueError(f"theta must lie in [0.5, 1] (unconditionally stable), got {theta!r}")
     if isinstance(rannacher_steps, bool) or not isinstance(rannacher_steps, (int, np.integer)) or rannacher_steps < 0:
         raise ValueError(f"rannacher_steps must be a non-negative integer, got {rannacher_steps!r}")
     c = _finite(frame_velocity, "frame_velocity")
-    every = steps if record_every is None else _positive_int(record_every, "record_every")
+    every = steps if record_every is None else check_positive_int(record_every, "record_every")
     tols = _boundary_tols(boundary_tol)
     if not (callable(sigma) or isinstance(sigma, (int, float, np.integer, np.floating))) or isinstance(sigma, bool):
         raise ValueError(f"sigma must be a number or a callable, got {sigma!r}")
@@ -244,7 +240,7 @@ def solve_fokker_planck(
     if callable(p0):
         nodes, weights = np.polynomial.legendre.leggauss(3)
         pts = centres0[:, None] + 0.5 * h * nodes[None, :]
-        vals = _evaluate(p0, pts.ravel(), "p0", non_negative=True).reshape(pts.shape)
+        vals = _coefficient_values(p0, pts.ravel(), "p0", non_negative=True).reshape(pts.shape)
         p = 0.5 * vals @ weights
     else:
         p = np.asarray(p0, dtype=float).copy()
@@ -257,8 +253,8 @@ def solve_fokker_planck(
     def operator_at(s: float) -> np.ndarray:
         shift = c * s
         interfaces = edges0[1:-1] + shift
-        a = _evaluate(drift, interfaces, "drift", non_negative=False) - c
-        b = _evaluate(sigma, centres0 + shift, "sigma", non_negative=True)
+        a = _coefficient_values(drift, interfaces, "drift", non_negative=False) - c
+        b = _coefficient_values(sigma, centres0 + shift, "sigma", non_negative=True)
         return _operator(centres0, h, a, b**2)
 
     def step(p: np.ndarray, s: float, dt: float, th_: float, ab: np.ndarray | None) -> np.ndarray:

@@ -51,7 +51,7 @@ import numpy as np
 from . import fokker_planck
 from .control_noise import control_density, measured_variance
 from .environment import EnvironmentSigma, SigmaWLike, path_integral_sigma_w2
-from .checks import check_array, check_rng, check_sigma, check_sigma_vector
+from .checks import check_array, check_positive_int, check_rng, check_sigma, check_sigma_vector
 from .sensor import paper_variance_to_sigma_c
 
 __all__ = [
@@ -169,11 +169,6 @@ def _record_indices(n_steps: int, record_every: int | None) -> np.ndarray:
     return idx if idx[-1] == n_steps else np.append(idx, n_steps)
 
 
-def _positive_int(value: Any, name: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise ValueError(f"{name} must be a positive integer, got {value!r}")
-    return int(value)
-
 
 def integrate_sde(
     x0: Any,
@@ -200,7 +195,7 @@ def integrate_sde(
     """
     x = check_array(x0, "x0", ndim=(2,)).copy()
     total = check_sigma(length, "length")
-    steps = _positive_int(n_steps, "n_steps")
+    steps = check_positive_int(n_steps, "n_steps")
     sig = EnvironmentSigma.of(sigma)
     kind = _scheme(scheme)
     ds = total / steps
@@ -413,7 +408,7 @@ class ContinuousUncertaintyModel:
         if rng is None:
             raise ValueError("rng must be a numpy.random.Generator, got None")
         check_rng(rng)
-        paths = _positive_int(n_paths, "n_paths")
+        paths = check_positive_int(n_paths, "n_paths")
         kind = _scheme(scheme)
         start = self._check_q0(q0)
         t, inc = self.nominal_increments(start, command, duration, dt)
@@ -491,7 +486,7 @@ class ContinuousUncertaintyModel:
         else:
             def sigma(x: np.ndarray) -> np.ndarray:
                 return np.sqrt(sm2 + sig(x[:, None]) ** 2)
-        edges = np.linspace(x_min, x_max, _positive_int(n_cells, "n_cells") + 1)
+        edges = np.linspace(x_min, x_max, check_positive_int(n_cells, "n_cells") + 1)
         p0 = fokker_planck.gaussian_cell_averages(edges, start, math.sqrt(var0))
         return fokker_planck.solve_fokker_planck(
             p0, x_min, x_max, n_cells, length, n_steps, sigma, drift=direction,

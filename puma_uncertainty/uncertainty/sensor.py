@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from .checks import check_array, check_points, check_rng, check_sigma, check_sigma_vector
+from .checks import check_array, check_points, check_positive_int, check_rng, check_sigma, check_sigma_vector
 
 __all__ = [
     "SensorModel",
@@ -141,9 +141,7 @@ class SensorModel:
 
     def gaussian_covariance(self, dim: int) -> np.ndarray:
         """Sigma [m^2] of the Gaussian part alone, shape (dim, dim)."""
-        if isinstance(dim, bool) or not isinstance(dim, (int, np.integer)) or dim < 1:
-            raise ValueError(f"dim must be a positive integer, got {dim!r}")
-        self._check_dim(int(dim), "dim")
+        self._check_dim(check_positive_int(dim, "dim"), "dim")
         if self._cov is not None:
             return self._cov.copy()
         return np.diag(np.broadcast_to(self.sigma_c**2, (int(dim),)).astype(float))

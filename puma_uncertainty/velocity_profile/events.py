@@ -313,7 +313,7 @@ def _check_limits(tau_max: float, f_max: float) -> None:
         raise ValueError(f"f_max={f_max!r}: must be > 0")
 
 
-def _check(velocity: np.ndarray, tau_max: float, f_max: float) -> np.ndarray:
+def _check_profile(velocity: np.ndarray, tau_max: float, f_max: float) -> np.ndarray:
     v = np.asarray(velocity, dtype=float)
     if v.shape[-1] < 2:
         raise ValueError(f"velocity needs >= 2 nodes, got shape {v.shape}")
@@ -410,7 +410,7 @@ def event_probabilities(velocity: np.ndarray, resolution: float, contact: Contac
     ``velocity`` [m/s]: node speeds (..., N + 1) on the grid s_i = i * resolution [m], starting
     at the tool's start; ``tau_max`` [s] > 0, ``f_max`` [N] > 0.
     """
-    v = _check(velocity, tau_max, f_max)
+    v = _check_profile(velocity, tau_max, f_max)
     h = float(resolution)
     parts = _success_parts(v, h, contact, impact, tau_max, f_max)
     success = parts.cells.sum(axis=-1)
@@ -447,7 +447,7 @@ def success_probability(velocity: np.ndarray, resolution: float, contact: Contac
                         impact: ImpactModel, tau_max: float, f_max: float) -> np.ndarray | float:
     """Psi{S} of the profile(s) ``velocity``, the same value as ``event_probabilities(...).success``
     for about half the work (the other events are not computed)."""
-    v = _check(velocity, tau_max, f_max)
+    v = _check_profile(velocity, tau_max, f_max)
     h = float(resolution)
     success = window_success(*window_nodes(v, h, contact), h, v.shape[-1] - 1, contact, impact, tau_max, f_max)
     return float(success) if v.ndim == 1 else success

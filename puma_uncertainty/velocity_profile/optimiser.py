@@ -56,7 +56,7 @@ import numpy as np
 
 from .events import TOLERANCE, window_bounds, window_nodes, window_start, window_success
 from .impact import ImpactModel
-from .planner import Plan, PlanningProblem, _evaluate, best_constant_velocity, diagnose, fastest_profile
+from .planner import PlanningProblem, ProfilePlan, _profile_events, best_constant_velocity, diagnose, fastest_profile
 from .model import VelocityProfile, cell_times
 
 __all__ = ["brake_profiles", "lagrangian_profiles", "plan_optimised", "project", "upper_bound"]
@@ -421,7 +421,7 @@ def _lagrangian_family(problem: PlanningProblem, grid: int, pw: _Pointwise) -> _
                    np.array([log_lam[-1] + 3.0, 3.0 * spread]))
 
 
-def plan_optimised(problem: PlanningProblem, grid: int = 16) -> Plan:
+def plan_optimised(problem: PlanningProblem, grid: int = 16) -> ProfilePlan:
     """The best profile of the search of the module docstring, with :func:`upper_bound`.
 
     ``grid``: points per parameter of the families' grids (the refinement follows).  With a
@@ -446,7 +446,7 @@ def plan_optimised(problem: PlanningProblem, grid: int = 16) -> Plan:
                                     (math.exp(lam), float(delta)))
     name = max(candidates, key=lambda key: candidates[key][0])
     v = candidates[name][1]
-    plan = Plan("optimised", VelocityProfile(problem.resolution, v), _evaluate(problem, v),
+    plan = ProfilePlan("optimised", VelocityProfile(problem.resolution, v), _profile_events(problem, v),
                 upper_bound=upper_bound(problem))
     plan.extras.update({key: (value[0], value[2]) for key, value in candidates.items()}, family=name)
     plan.reason = diagnose(problem, plan)

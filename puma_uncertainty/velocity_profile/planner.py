@@ -29,7 +29,7 @@ from .events import EventProbabilities, cell_success, event_probabilities, succe
 from .impact import ImpactModel
 from .model import ApproachModel, ContactDistribution, VelocityProfile
 
-__all__ = ["Plan", "PlanningProblem", "Lattice", "best_constant_velocity", "constant_velocity_profile",
+__all__ = ["Lattice", "PlanningProblem", "ProfilePlan", "best_constant_velocity", "constant_velocity_profile",
            "diagnose", "fastest_profile", "plan_step_by_step"]
 
 NOISY_LEVEL_PROBABILITIES = (0.5, 0.9, 0.99, 0.999)
@@ -37,7 +37,7 @@ NOISY_LEVEL_PROBABILITIES = (0.5, 0.9, 0.99, 0.999)
 NEGLIGIBLE = 1e-3
 
 
-def _positive(value: float, name: str) -> float:
+def _finite_positive(value: float, name: str) -> float:
     x = float(value)
     if not math.isfinite(x) or x <= 0.0:
         raise ValueError(f"{name}={value!r}: must be finite and > 0")
@@ -65,10 +65,10 @@ class PlanningProblem:
 
     def __post_init__(self) -> None:
         for name in ("tau_max", "f_max", "v_max", "a_max", "resolution"):
-            _positive(getattr(self, name), name)
+            _finite_positive(getattr(self, name), name)
         if not (math.isfinite(self.overshoot_sigmas) and self.overshoot_sigmas >= 0):
             raise ValueError(f"overshoot_sigmas={self.overshoot_sigmas!r}: must be finite and >= 0")
-        _positive(self.min_overshoot, "min_overshoot")
+        _finite_positive(self.min_overshoot, "min_overshoot")
         if self.length / self.resolution > 2e6:
             raise ValueError(f"resolution={self.resolution!r}: {self.length / self.resolution:.3g} steps, too many")
 
@@ -94,7 +94,7 @@ class PlanningProblem:
 
 
 @dataclass
-class Plan:
+class ProfilePlan:
     """A planned profile with its event probabilities (:mod:`.events`).
 
     ``method``: "optimised", "step_by_step", "constant".  ``upper_bound``: a bound on Psi{S} of
@@ -150,7 +150,7 @@ def fastest_profile(problem: PlanningProblem) -> np.ndarray:
     return constant_velocity_profile(problem, problem.v_max)
 
 
-def _evaluate(problem: PlanningProblem, v: np.ndarray) -> EventProbabilities:
+def _profile_events(problem: PlanningProblem, v: np.ndarray) -> EventProbabilities:
     return event_probabilities(v, problem.resolution, problem.contact, problem.impact,
                                problem.tau_max, problem.f_max)
 
@@ -162,7 +162,7 @@ def _success(problem: PlanningProblem, v: np.ndarray) -> np.ndarray:
                                           problem.tau_max, problem.f_max))
 
 
-def best_constant_velocity(problem: PlanningProblem, candidates: int = 256) -> Plan:
+def best_constant_velocity(problem: PlanningProblem, candidates: int = 256) -> ProfilePlan:
     """The best constant cruise speed (ramped at a_max from rest), searched on a fine grid of speeds.
 
     The grid is uniform in (0, v_max] plus the safe speed, the noise-free model's best constant
@@ -176,7 +176,7 @@ def best_constant_velocity(problem: PlanningProblem, candidates: int = 256) -> P
     success = _success(problem, v)
     # Ties (e.g. Psi = 1 everywhere below the safe speed): the fastest.
     k = int(np.flatnonzero(success >= success.max() - 1e-12)[np.argmax(speeds[success >= success.max() - 1e-12])])
-    plan = Plan("constant", VelocityProfile(problem.resolution, v[k]), _evaluate(problem, v[k]),
+    plan = ProfilePlan("constant", VelocityProfile(problem.resolution, v[k]), _profile_events(problem, v[k]),
                 constant_velocity=float(speeds[k]), constant_success=float(success[k]))
     plan.reason = diagnose(problem, plan)
     return plan
@@ -235,7 +235,7 @@ def _slow_speeds(problem: PlanningProblem) -> np.ndarray:
 # --------------------------------------------------------------------------- the paper's rule
 
 
-def plan_step_by_step(problem: PlanningProblem, switch_points: int = 48) -> Plan:
+def plan_step_by_step(problem: PlanningProblem, switch_points: int = 48) -> ProfilePlan:
     """The paper's planner: at each position step the reachable speed maximising Psi{S} given the past.
 
     At node i (time t_i, speed level j) each allowed next level j' (speed v') is scored by the
@@ -292,7 +292,7 @@ def plan_step_by_step(problem: PlanningProblem, switch_points: int = 48) -> Plan
         t = float(t1[d])
         levels[i + 1] = j
     v = _finish(problem, dp.v[levels])
-    plan = Plan("step_by_step", VelocityProfile(h, v), _evaluate(problem, v))
+    plan = ProfilePlan("step_by_step", VelocityProfile(h, v), _profile_events(problem, v))
     plan.reason = diagnose(problem, plan)
     return plan
 
@@ -300,7 +300,7 @@ def plan_step_by_step(problem: PlanningProblem, switch_points: int = 48) -> Plan
 # --------------------------------------------------------------------------- degenerate cases
 
 
-def diagnose(problem: PlanningProblem, plan: Plan) -> str:
+def diagnose(problem: PlanningProblem, plan: ProfilePlan) -> str:
     """Why Psi{S} is ~0 for this problem (empty when the plan's Psi{S} is not negligible)."""
     if plan.success >= NEGLIGIBLE:
         return ""

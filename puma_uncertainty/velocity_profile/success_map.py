@@ -26,7 +26,7 @@ import numpy as np
 
 from .events import success_cells
 from .model import VelocityProfile
-from .planner import Plan, PlanningProblem
+from .planner import PlanningProblem, ProfilePlan
 
 __all__ = ["SuccessMap", "success_map", "parse_frame_id"]
 
@@ -57,10 +57,10 @@ def parse_frame_id(text: str) -> tuple[tuple[float, float], tuple[float, float]]
     return (s[0], s[1]), (v[0], v[1])
 
 
-def success_map(problem: PlanningProblem, plan: Plan | VelocityProfile, columns: int = 200,
+def success_map(problem: PlanningProblem, plan: ProfilePlan | VelocityProfile, columns: int = 200,
                 rows: int = 100) -> SuccessMap:
     """M(s, v) on ``rows`` x ``columns`` bins (module docstring) for the plan's profile."""
-    profile = plan.profile if isinstance(plan, Plan) else plan
+    profile = plan.profile if isinstance(plan, ProfilePlan) else plan
     if columns < 1 or rows < 1:
         raise ValueError(f"columns={columns!r}, rows={rows!r}: must be >= 1")
     contact = problem.contact
