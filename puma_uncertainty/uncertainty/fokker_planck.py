@@ -27,7 +27,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from scipy import linalg, special
@@ -184,6 +184,127 @@ def _banded_matvec(ab: np.ndarray, p: np.ndarray) -> np.ndarray:
     return out
 
 
+class _Settings(NamedTuple):
+    """:func:`solve_fokker_planck`'s arguments, checked."""
+
+    x_min: float
+    x_max: float
+    n_cells: int
+    length: float
+    n_steps: int
+    theta: float
+    rannacher_steps: int
+    frame_velocity: float
+    record_every: int
+    boundary_tols: tuple[float | None, float | None]
+
+
+def _checked_settings(x_min: Any, x_max: Any, n_cells: Any, length: Any, n_steps: Any, sigma: Any, drift: Any,
+                      theta: Any, rannacher_steps: Any, frame_velocity: Any, record_every: Any,
+                      boundary_tol: Any) -> _Settings:
+    """The arguments of :func:`solve_fokker_planck` checked, in order (ValueError naming the first bad one)."""
+    lo, hi = _finite(x_min, "x_min"), _finite(x_max, "x_max")
+    if not hi > lo:
+        raise ValueError(f"x_max must exceed x_min, got x_min = {x_min!r}, x_max = {x_max!r}")
+    n = check_positive_int(n_cells, "n_cells")
+    if n < 3:
+        raise ValueError(f"n_cells must be >= 3, got {n_cells!r}")
+    total = _finite(length, "length")
+    if total < 0.0:
+        raise ValueError(f"length must be >= 0, got {length!r}")
+    steps = check_positive_int(n_steps, "n_steps")
+    th = _finite(theta, "theta")
+    if not 0.5 <= th <= 1.0:
+        raise ValueError(f"theta must lie in [0.5, 1] (unconditionally stable), got {theta!r}")
+    if isinstance(rannacher_steps, bool) or not isinstance(rannacher_steps, (int, np.integer)) or rannacher_steps < 0:
+        raise ValueError(f"rannacher_steps must be a non-negative integer, got {rannacher_steps!r}")
+    c = _finite(frame_velocity, "frame_velocity")
+    every = steps if record_every is None else check_positive_int(record_every, "record_every")
+    tols = _boundary_tols(boundary_tol)
+    if not (callable(sigma) or isinstance(sigma, (int, float, np.integer, np.floating))) or isinstance(sigma, bool):
+        raise ValueError(f"sigma must be a number or a callable, got {sigma!r}")
+    if not (callable(drift) or isinstance(drift, (int, float, np.integer, np.floating))) or isinstance(drift, bool):
+        raise ValueError(f"drift must be a number or a callable, got {drift!r}")
+    return _Settings(lo, hi, n, total, steps, th, int(rannacher_steps), c, every, tols)
+
+
+def _initial_cell_averages(p0: Callable[[np.ndarray], np.ndarray] | np.ndarray, centres: np.ndarray,
+                           h: float) -> np.ndarray:
+    """The cell averages of ``p0`` on cells of width ``h``: a callable's by 3-point Gauss-Legendre,
+    an array as given (checked)."""
+    if callable(p0):
+        nodes, weights = np.polynomial.legendre.leggauss(3)
+        pts = centres[:, None] + 0.5 * h * nodes[None, :]
+        vals = _coefficient_values(p0, pts.ravel(), "p0", non_negative=True).reshape(pts.shape)
+        return 0.5 * vals @ weights
+    p = np.asarray(p0, dtype=float).copy()
+    if p.shape != (len(centres),) or not np.all(np.isfinite(p)) or np.any(p < 0.0):
+        raise ValueError(f"p0 must be {len(centres)} finite non-negative cell averages, got shape {p.shape}")
+    return p
+
+
+class _ThetaStep:
+    """One theta-scheme step of dP/ds = A P on the cells of ``edges0`` (width ``h``) moving as
+    x + ``frame_velocity`` s: A from the coefficients at mid-step, or once when the cells stay put."""
+
+    def __init__(self, edges0: np.ndarray, centres0: np.ndarray, h: float, sigma: Coefficient, drift: Coefficient,
+                 frame_velocity: float) -> None:
+        self.edges0, self.centres0, self.h = edges0, centres0, h
+        self.sigma, self.drift, self.c = sigma, drift, frame_velocity
+        self.fixed = None if frame_velocity != 0.0 else self.operator_at(0.0)
+
+    def operator_at(self, s: float) -> np.ndarray:
+        """A at path length ``s`` (banded), the drift taken relative to the moving cells."""
+        shift = self.c * s
+        interfaces = self.edges0[1:-1] + shift
+        a = _coefficient_values(self.drift, interfaces, "drift", non_negative=False) - self.c
+        b = _coefficient_values(self.sigma, self.centres0 + shift, "sigma", non_negative=True)
+        return _operator(self.centres0, self.h, a, b**2)
+
+    def __call__(self, p: np.ndarray, s: float, dt: float, theta: float) -> np.ndarray:
+        """``p`` at s + ``dt`` from ``p`` at s: (I - theta dt A) P' = (I + (1 - theta) dt A) P."""
+        ab = self.fixed if self.fixed is not None else self.operator_at(s + 0.5 * dt)
+        rhs = p + (1.0 - theta) * dt * _banded_matvec(ab, p) if theta < 1.0 else p.copy()
+        lhs = -theta * dt * ab
+        lhs[1] += 1.0
+        return linalg.solve_banded((1, 1), lhs, rhs, check_finite=False)
+
+
+def _march(p: np.ndarray, step: _ThetaStep, cfg: _Settings) -> tuple[list[float], list[np.ndarray], list[float]]:
+    """``cfg.n_steps`` steps from the cell averages ``p`` (the first ``rannacher_steps`` of a
+    Crank-Nicolson run as pairs of implicit half steps): (path lengths, cell averages, grid
+    shifts) at s = 0, every ``record_every`` steps and at the end."""
+    ds = cfg.length / cfg.n_steps
+    rec_s, rec_p, rec_shift = [0.0], [p.copy()], [0.0]
+    s = 0.0
+    for k in range(cfg.n_steps):
+        if k < cfg.rannacher_steps and cfg.theta < 1.0:
+            p = step(p, s, 0.5 * ds, 1.0)
+            p = step(p, s + 0.5 * ds, 0.5 * ds, 1.0)
+        else:
+            p = step(p, s, ds, cfg.theta)
+        s = (k + 1) * ds
+        if (k + 1) % cfg.record_every == 0 or k + 1 == cfg.n_steps:
+            rec_s.append(s)
+            rec_p.append(p.copy())
+            rec_shift.append(cfg.frame_velocity * s)
+    return rec_s, rec_p, rec_shift
+
+
+def _check_tails(result: FokkerPlanckResult, h: float, cfg: _Settings, boundary_tol: Any) -> None:
+    """ValueError when a record holds more than its ``boundary_tol`` share of the mass in the
+    outer 2 % of cells on a side: the grid is too narrow there."""
+    edge_cells = max(1, int(math.ceil(0.02 * cfg.n_cells)))
+    for j in range(len(result.s)):
+        mass = result.mass(j)
+        tails = (np.sum(result.p[j, :edge_cells]) * h, np.sum(result.p[j, -edge_cells:]) * h)
+        for side, tail, limit in zip(("x_min", "x_max"), tails, cfg.boundary_tols):
+            if limit is not None and mass > 0.0 and tail > limit * mass:
+                raise ValueError(f"grid [x_min, x_max] = [{cfg.x_min!r}, {cfg.x_max!r}] too narrow at {side}: mass "
+                                 f"{tail:.3g} in the outer cells at s = {result.s[j]:.6g} exceeds "
+                                 f"boundary_tol = {boundary_tol!r}")
+
+
 def solve_fokker_planck(
     p0: Callable[[np.ndarray], np.ndarray] | np.ndarray,
     x_min: float,
@@ -211,75 +332,13 @@ def solve_fokker_planck(
     allowed in the outer 2 % of cells, one value or (left, right); None skips a side (a natural
     boundary such as x = 0 for sigma(x) = k x, where the wall is physical).
     """
-    lo, hi = _finite(x_min, "x_min"), _finite(x_max, "x_max")
-    if not hi > lo:
-        raise ValueError(f"x_max must exceed x_min, got x_min = {x_min!r}, x_max = {x_max!r}")
-    n = check_positive_int(n_cells, "n_cells")
-    if n < 3:
-        raise ValueError(f"n_cells must be >= 3, got {n_cells!r}")
-    total = _finite(length, "length")
-    if total < 0.0:
-        raise ValueError(f"length must be >= 0, got {length!r}")
-    steps = check_positive_int(n_steps, "n_steps")
-    th = _finite(theta, "theta")
-    if not 0.5 <= th <= 1.0:
-        raise ValueError(f"theta must lie in [0.5, 1] (unconditionally stable), got {theta!r}")
-    if isinstance(rannacher_steps, bool) or not isinstance(rannacher_steps, (int, np.integer)) or rannacher_steps < 0:
-        raise ValueError(f"rannacher_steps must be a non-negative integer, got {rannacher_steps!r}")
-    c = _finite(frame_velocity, "frame_velocity")
-    every = steps if record_every is None else check_positive_int(record_every, "record_every")
-    tols = _boundary_tols(boundary_tol)
-    if not (callable(sigma) or isinstance(sigma, (int, float, np.integer, np.floating))) or isinstance(sigma, bool):
-        raise ValueError(f"sigma must be a number or a callable, got {sigma!r}")
-    if not (callable(drift) or isinstance(drift, (int, float, np.integer, np.floating))) or isinstance(drift, bool):
-        raise ValueError(f"drift must be a number or a callable, got {drift!r}")
-
-    h = (hi - lo) / n
-    edges0 = lo + h * np.arange(n + 1)
+    cfg = _checked_settings(x_min, x_max, n_cells, length, n_steps, sigma, drift, theta, rannacher_steps,
+                            frame_velocity, record_every, boundary_tol)
+    h = (cfg.x_max - cfg.x_min) / cfg.n_cells
+    edges0 = cfg.x_min + h * np.arange(cfg.n_cells + 1)
     centres0 = 0.5 * (edges0[:-1] + edges0[1:])
-    if callable(p0):
-        nodes, weights = np.polynomial.legendre.leggauss(3)
-        pts = centres0[:, None] + 0.5 * h * nodes[None, :]
-        vals = _coefficient_values(p0, pts.ravel(), "p0", non_negative=True).reshape(pts.shape)
-        p = 0.5 * vals @ weights
-    else:
-        p = np.asarray(p0, dtype=float).copy()
-        if p.shape != (n,) or not np.all(np.isfinite(p)) or np.any(p < 0.0):
-            raise ValueError(f"p0 must be {n} finite non-negative cell averages, got shape {p.shape}")
-
-    ds = total / steps
-    moving = c != 0.0
-
-    def operator_at(s: float) -> np.ndarray:
-        shift = c * s
-        interfaces = edges0[1:-1] + shift
-        a = _coefficient_values(drift, interfaces, "drift", non_negative=False) - c
-        b = _coefficient_values(sigma, centres0 + shift, "sigma", non_negative=True)
-        return _operator(centres0, h, a, b**2)
-
-    def step(p: np.ndarray, s: float, dt: float, th_: float, ab: np.ndarray | None) -> np.ndarray:
-        if ab is None:
-            ab = operator_at(s + 0.5 * dt)
-        rhs = p + (1.0 - th_) * dt * _banded_matvec(ab, p) if th_ < 1.0 else p.copy()
-        lhs = -th_ * dt * ab
-        lhs[1] += 1.0
-        return linalg.solve_banded((1, 1), lhs, rhs, check_finite=False)
-
-    fixed = None if moving else operator_at(0.0)
-    rec_s, rec_p, rec_shift = [0.0], [p.copy()], [0.0]
-    s = 0.0
-    for k in range(steps):
-        if k < rannacher_steps and th < 1.0:
-            p = step(p, s, 0.5 * ds, 1.0, fixed)
-            p = step(p, s + 0.5 * ds, 0.5 * ds, 1.0, fixed)
-        else:
-            p = step(p, s, ds, th, fixed)
-        s = (k + 1) * ds
-        if (k + 1) % every == 0 or k + 1 == steps:
-            rec_s.append(s)
-            rec_p.append(p.copy())
-            rec_shift.append(c * s)
-
+    p = _initial_cell_averages(p0, centres0, h)
+    rec_s, rec_p, rec_shift = _march(p, _ThetaStep(edges0, centres0, h, sigma, drift, cfg.frame_velocity), cfg)
     shifts = np.asarray(rec_shift)
     result = FokkerPlanckResult(
         s=np.asarray(rec_s),
@@ -287,13 +346,5 @@ def solve_fokker_planck(
         centres=centres0[None, :] + shifts[:, None],
         p=np.asarray(rec_p),
     )
-    edge_cells = max(1, int(math.ceil(0.02 * n)))
-    for j in range(len(result.s)):
-        mass = result.mass(j)
-        tails = (np.sum(result.p[j, :edge_cells]) * h, np.sum(result.p[j, -edge_cells:]) * h)
-        for side, tail, limit in zip(("x_min", "x_max"), tails, tols):
-            if limit is not None and mass > 0.0 and tail > limit * mass:
-                raise ValueError(f"grid [x_min, x_max] = [{lo!r}, {hi!r}] too narrow at {side}: mass "
-                                 f"{tail:.3g} in the outer cells at s = {result.s[j]:.6g} exceeds "
-                                 f"boundary_tol = {boundary_tol!r}")
+    _check_tails(result, h, cfg, boundary_tol)
     return result
