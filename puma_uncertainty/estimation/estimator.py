@@ -209,7 +209,6 @@ class UncertaintyEstimator:
         self._poses = _Rows()
         self.n_invalid = 0
         self.estimate: Estimate | None = None
-        self.last_error: str | None = None
 
     # ------------------------------------------------------------------ input
     @property
@@ -246,7 +245,7 @@ class UncertaintyEstimator:
 
     def add_commands(self, times, velocities) -> None:
         """Many commands at once; all are refused if any is bad."""
-        rows = _rows(times, velocities, "commands")
+        rows = _checked_rows(times, velocities, "commands")
         if rows is None:
             self.n_invalid += 1
             raise ValueError("commands: times and velocities must be finite, velocities of shape (n, 3)")
@@ -254,7 +253,7 @@ class UncertaintyEstimator:
 
     def add_poses(self, times, positions) -> None:
         """Many poses at once; all are refused if any is bad."""
-        rows = _rows(times, positions, "poses")
+        rows = _checked_rows(times, positions, "poses")
         if rows is None:
             self.n_invalid += 1
             raise ValueError("poses: times and positions must be finite, positions of shape (n, 3)")
@@ -285,7 +284,6 @@ class UncertaintyEstimator:
         self._compact_at = self._compact_min
         self.n_invalid = 0
         self.estimate = None
-        self.last_error = None
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(command times, velocities, pose times, positions) in arrival order."""
@@ -326,14 +324,11 @@ class UncertaintyEstimator:
         """Fit the samples held; on failure raise :class:`EstimationError` and keep the previous estimate."""
         try:
             estimate = self._fit()
-        except EstimationError as error:
-            self.last_error = str(error)
+        except EstimationError:
             raise
         except (ValueError, np.linalg.LinAlgError) as error:
-            self.last_error = str(error)
             raise EstimationError(str(error)) from None
         self.estimate = estimate
-        self.last_error = None
         return estimate
 
     def fit_runs(self, runset: RunSet, n_commands: int = 0, n_poses: int = 0) -> Estimate:
@@ -458,7 +453,7 @@ class _Rows:
         return self._data[:self._n].copy()
 
 
-def _rows(times, vectors, name: str) -> np.ndarray | None:
+def _checked_rows(times, vectors, name: str) -> np.ndarray | None:
     try:
         t = np.asarray(times, dtype=float).reshape(-1)
         v = np.asarray(vectors, dtype=float).reshape(-1, 3) if np.size(vectors) else np.empty((0, 3))

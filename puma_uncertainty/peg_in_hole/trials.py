@@ -67,10 +67,6 @@ class PegModel:
         """Variance added per axis by one move, sigma_m^2 v dt [m^2]."""
         return self.sigma_m ** 2 * self.v * self.dt
 
-    def sigma_after(self, k: int | np.ndarray) -> np.ndarray | float:
-        """Std after k moves: sqrt(sigma_0^2 + k sigma_m^2 v dt)."""
-        return np.sqrt(self.sigma_0 ** 2 + np.asarray(k) * self.move_variance)
-
 
 @dataclass
 class TrialResults:
@@ -96,7 +92,7 @@ def binomial_se(p: float | np.ndarray, n: int) -> np.ndarray:
     return np.sqrt(np.maximum(p * (1 - p), 1.0 / n) / n)
 
 
-def simulate_trials(scene: Scene, model: PegModel, start: np.ndarray, directions: np.ndarray,
+def open_loop_trials(scene: Scene, model: PegModel, start: np.ndarray, directions: np.ndarray,
                     n_trials: int, rng: np.random.Generator | int, hold_moves: int = HOLD_MOVES,
                     initial_sigma: float | None = None) -> TrialResults:
     """Run ``n_trials`` open-loop trials of the direction sequence ``directions`` [rad].
