@@ -1,8 +1,12 @@
-"""ros.node_main.run_node: a Ctrl-C that lands while rclpy converts a taken message is a clean stop.
+"""ros.node_main.run_node: a signal that lands while a callback is at work is a clean stop.
 
-pybind11 turns the KeyboardInterrupt raised inside the conversion into a RuntimeError ("Unable to
-convert call argument '0' to Python object"); puma_sim exited 1 on it in CI.  Here a timer callback
-plays that conversion: it sends itself SIGINT and turns the KeyboardInterrupt into that RuntimeError.
+* SIGINT while rclpy converts a taken message: pybind11 turns the KeyboardInterrupt raised inside
+  the conversion into a RuntimeError ("Unable to convert call argument '0' to Python object");
+  puma_sim exited 1 on it in CI.
+* SIGTERM while the planner plans: rclpy shuts the context down and the callback's next publish
+  raises RCLError ("publisher's context is invalid"); the planner exited 1 on it.
+
+A timer callback plays both; without a signal its RuntimeError is a failure (exit 1).
 """
 import subprocess
 import sys
@@ -10,19 +14,30 @@ import sys
 import pytest
 
 PROBE = """
-import os, signal, sys
+import os, signal, sys, time
+import rclpy
+from std_msgs.msg import String
 from puma_uncertainty.ros.node_main import run_node
+
+SIGNAL = {signal!r}
 
 def factory():
     from rclpy.node import Node
     node = Node("node_main_probe")
+    pub = node.create_publisher(String, "node_main_probe", 1)
 
     def tick():
+        if SIGNAL == "SIGTERM":
+            os.kill(os.getpid(), signal.SIGTERM)
+            deadline = time.monotonic() + 20.0
+            while rclpy.ok() and time.monotonic() < deadline:
+                time.sleep(0.01)
+            pub.publish(String())      # RCLError: the context is gone
         try:
-            if {signal}:
+            if SIGNAL == "SIGINT":
                 os.kill(os.getpid(), signal.SIGINT)
-            for _ in range(10**7):   # the Python handler runs between two bytecodes
-                pass
+                for _ in range(10**7):   # the Python handler runs between two bytecodes
+                    pass
         except KeyboardInterrupt:
             pass
         raise RuntimeError("Unable to convert call argument '0' to Python object")
@@ -33,10 +48,10 @@ sys.exit(run_node(factory, []))
 """
 
 
-@pytest.mark.parametrize("signal, code", [(True, 0), (False, 1)], ids=["after-sigint", "without-sigint"])
-def test_runtime_error_is_a_stop_only_after_sigint(signal, code):
+@pytest.mark.parametrize("signal, code", [("SIGINT", 0), ("SIGTERM", 0), (None, 1)])
+def test_a_callback_failing_on_a_signal_is_a_stop_and_without_one_a_failure(signal, code):
     done = subprocess.run([sys.executable, "-c", PROBE.format(signal=signal)], capture_output=True,
                           text=True, timeout=120)
     assert done.returncode == code, done.stderr[-2000:]
-    if not signal:
+    if signal is None:
         assert "Unable to convert call argument" in done.stderr

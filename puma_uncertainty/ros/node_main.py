@@ -41,8 +41,9 @@ def run_node(factory: Callable[[], "rclpy.node.Node"], args: Sequence[str] | Non
         pass
     except RuntimeError:
         # Ctrl-C landing while rclpy converts a taken message surfaces as pybind11's RuntimeError
-        # ("Unable to convert call argument") instead of KeyboardInterrupt: still a stop.
-        if not interrupted:
+        # ("Unable to convert call argument") instead of KeyboardInterrupt; a callback that was at
+        # work when SIGTERM shut the context down fails on it (RCLError "context is invalid"): stops.
+        if not interrupted and rclpy.ok():
             raise
     finally:
         if node is not None:
