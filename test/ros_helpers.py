@@ -215,14 +215,24 @@ class RosSession:
     # graph ----------------------------------------------------------------------------------
     def wait_for_node(self, name: str, timeout: float = 60.0, proc: NodeProcess | None = None,
                       services: Iterable[str] = ()) -> None:
-        """Until node ``name`` (at the root) is in the graph with ``services`` (absolute names) offered."""
+        """Until node ``name`` (at the root) is in the graph and ``services`` (absolute names) are offered.
+
+        The services are looked up in the whole graph, not by node: a restarted node's predecessor
+        may linger in the graph under the same name a while, and a query by node answers for the
+        first of the two (rmw's graph cache), which offers nothing."""
         wanted = set(services)
 
         def up() -> bool:
             if (name, "/") not in self.node.get_node_names_and_namespaces():
                 return False
-            return wanted <= {n for n, _ in self.node.get_service_names_and_types_by_node(name, "/")}
-        wait_until(up, timeout, f"{name} in the graph with {sorted(wanted)}", [proc] if proc else [])
+            return wanted <= {n for n, _ in self.node.get_service_names_and_types()}
+        try:
+            wait_until(up, timeout, f"{name} in the graph with {sorted(wanted)}", [proc] if proc else [])
+        except AssertionError as error:   # what the graph held instead
+            nodes = self.node.get_node_names_and_namespaces()
+            offered = (sorted(n for n, _ in self.node.get_service_names_and_types_by_node(name, "/"))
+                       if (name, "/") in nodes else None)
+            raise AssertionError(f"{error}; nodes {sorted(nodes)}, {name}'s services {offered}") from None
 
     def subscriptions_of(self, name: str) -> dict[str, str]:
         return {t: types[0] for t, types in self.node.get_subscriber_names_and_types_by_node(name, "/")}

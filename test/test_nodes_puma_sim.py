@@ -103,12 +103,13 @@ def test_invalid_parameters_are_refused_with_a_reason(sim_harness):
 def test_reset_redraws_fixtures_and_pause_stops_time(sim_harness):
     h = sim_harness(topics=("ground_truth/tool_pose",), real_time_factor=5.0, sigma_w0=0.005)
     before = h.node.sim.fixture("table").offset.copy()
+    # home from a pose read before the move (a lagging client's queue may drop the first poses)
+    home = position(h.wait_for(lambda: h.received("ground_truth/tool_pose"), 30.0, "a tool pose")[0])
     h.send_velocity([0.05, 0.0, 0.0])
     h.wait_sim(h.sim_time + 0.4)
     h.reset()
     after = h.node.sim.fixture("table").offset
     assert not np.array_equal(before, after)
-    home = position(h.received("ground_truth/tool_pose")[0])
     h.wait_sim(h.sim_time + 0.1)
     assert np.linalg.norm(position(h.received("ground_truth/tool_pose")[-1]) - home) < 1e-5
     h.pause(True)
