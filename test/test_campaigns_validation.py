@@ -142,3 +142,40 @@ def test_the_velocity_profiles_succeed_as_predicted_on_the_pybullet_world(small)
     assert all(r["agrees_3_sigma"] for r in data), data
     if not small:
         assert all(r["within_error"] for r in data), [(r["cell"], r["abs_error"]) for r in data]
+
+
+def _free_motion_force(sim, sigma_m: float, speed: float, runs: int = 10) -> np.ndarray:
+    """Per run: the largest |F_z| of the wrist readings over their rest value while the tool moves
+    30 mm straight down at ``speed`` in free air (70 mm above the table)."""
+    sim.set_parameters({"compliant": True, "sigma_m": sigma_m, "sigma_w0": 0.0, "guard_enabled": False})
+    out = []
+    for i in range(runs):
+        t = sim.reset(1000 + i)
+        sim.send_twist([0.0, 0.0, -speed], t + 0.1)
+        sim.send_twist([0.0, 0.0, 0.0], t + 0.1 + 0.03 / speed)
+        sim.set_paused(False)
+        sim.advance_to(t + 0.1 + 0.03 / speed)
+        sim.set_paused(True)
+        fz = np.array([s.values[2] for s in sim.collected("wrist_wrench")])
+        out.append(np.max(np.abs(fz[10:] - fz[:5].mean())))
+    return np.array(out)
+
+
+def test_large_control_noise_shakes_the_wrist_sensor_over_the_contact_threshold_in_free_air():
+    """Where the velocity-profile model stops holding (docs/VALIDATION.md): puma_sim's wrist readings
+    at the control ticks are sensor noise alone (sigma_force 0.1 N) in free motion up to sigma_m
+    0.003 at the profiles' top speed, 0.25 m/s, but at sigma_m 0.01 they carry the tool's inertial
+    transient of the noisy set-point (its jump per 4 ms period, sigma_m sqrt(v T) = 0.32 mm, is
+    no longer taken up within the period), over the 2 N contact threshold: the guard trips in free
+    air, which the model (contact only where the surface is) does not know."""
+    pytest.importorskip("pybullet")
+    from puma_uncertainty.campaigns.simulators import base_parameters
+    from puma_uncertainty.protocols.velocity_profile import TrialProtocol
+    from puma_uncertainty.transport.in_process import InProcessSim
+
+    with InProcessSim(base_parameters()) as sim:
+        sigma_force = float(sim.get_parameters(["sigma_force"])["sigma_force"])
+        quiet = _free_motion_force(sim, 0.003, 0.25)
+        shaken = _free_motion_force(sim, 0.01, 0.25)
+    assert np.all(quiet < 5 * sigma_force), quiet
+    assert np.median(shaken) > TrialProtocol().contact_threshold, shaken
