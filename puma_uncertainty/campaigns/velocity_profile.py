@@ -27,6 +27,7 @@ from puma_uncertainty.campaigns.simulators import base_parameters, fresh_reset, 
 from puma_uncertainty.paths import config_file
 from puma_uncertainty.protocols.velocity_profile import GuardedApproach, TrialProtocol, run_trial, simulate_trials
 from puma_uncertainty.paths import read_params_file
+from puma_uncertainty.sim.fixtures import TABLE_BELOW_HOME
 from puma_uncertainty.velocity_profile.impact import ImpactModel
 from puma_uncertainty.velocity_profile.model import ApproachModel
 from puma_uncertainty.velocity_profile.optimiser import plan_optimised
@@ -35,7 +36,7 @@ from puma_uncertainty.velocity_profile.planner import PlanningProblem, best_cons
 PLANNERS = {"optimised": plan_optimised, "step_by_step": plan_step_by_step, "constant": best_constant_velocity}
 SIMULATORS = ("core", "pybullet")
 DOWN = (0.0, 0.0, -1.0)   # the approach, base frame: straight down onto the table
-PYBULLET_DISTANCE = 0.10  # [m] home tool0 to the nominal table top of config/puma_sim.yaml
+PYBULLET_DISTANCE = TABLE_BELOW_HOME  # [m] home tool0 to the nominal table top of config/puma_sim.yaml
 _PROBLEM_KEYS = ("tau_max", "f_max", "v_max", "a_max", "resolution", "overshoot_sigmas")
 _MODEL_KEYS = ("sigma_w0", "sigma_w", "sigma_c", "sigma_m")
 _IMPACT_KEYS = ("gain", "offset", "noise", "noise_slope")

@@ -78,6 +78,7 @@ from puma_uncertainty.peg_in_hole.trials import PegModel, open_loop_trials
 from puma_uncertainty.protocols.agreement import agrees, binomial_p_value
 from puma_uncertainty.protocols.simulator import Simulator, trial_seed
 from puma_uncertainty.robot import puma560
+from puma_uncertainty.sim.fixtures import DEFAULT_TABLE_HEIGHT
 from puma_uncertainty.uncertainty.checks import check_positive_fields
 
 TOOL_DOWN = np.diag([-1.0, 1.0, -1.0])
@@ -179,7 +180,7 @@ class PlaneMap:
     origin: tuple[float, float] = (0.6, 0.25)
     scale: float = 0.05
     tool_radius: float = puma560.TOOL.radius
-    table_height: float = 0.3679
+    table_height: float = DEFAULT_TABLE_HEIGHT
     hole_height: float = 0.1
     tip_height: float = 0.05
 

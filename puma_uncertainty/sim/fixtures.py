@@ -36,7 +36,9 @@ __all__ = [
     "BASE_CLEARANCE",
     "BoxFixture",
     "Fixture",
+    "DEFAULT_TABLE_HEIGHT",
     "PUMA_HOME_TOOL",
+    "TABLE_BELOW_HOME",
     "PrismFixture",
     "arm_fixtures",
     "default_fixtures",
@@ -205,7 +207,15 @@ def notch_polygon(width: float = 0.2, depth: float = 0.1, notch_width: float = 0
     return np.array([(-w, -d), (-nw, -d), (-nw, bottom), (nw, bottom), (nw, -d), (w, -d), (w, d), (-w, d)])
 
 
-def default_fixtures(table_height: float = 0.3679) -> tuple[Fixture, ...]:
+PUMA_HOME_TOOL: tuple[float, float, float] = (0.5963, -0.15005, 0.4679)
+"""The PUMA-560's tool tip at its home [m] (rounded): the reference point of the default world."""
+TABLE_BELOW_HOME = 0.1
+"""[m]: the default table top lies this far below the home tool tip (the velocity-profile approach)."""
+DEFAULT_TABLE_HEIGHT = round(PUMA_HOME_TOOL[2] - TABLE_BELOW_HOME, 6)
+"""[m]: the default table top (config/puma_sim.yaml's ``table_height``)."""
+
+
+def default_fixtures(table_height: float = DEFAULT_TABLE_HEIGHT) -> tuple[Fixture, ...]:
     """The default world (see config/puma_sim.yaml): table, block, notch fixture."""
     return (
         BoxFixture("table", (0.7, 1.2, 0.05), (0.65, 0.0, table_height)),
@@ -214,8 +224,6 @@ def default_fixtures(table_height: float = 0.3679) -> tuple[Fixture, ...]:
     )
 
 
-PUMA_HOME_TOOL: tuple[float, float, float] = (0.5963, -0.15005, 0.4679)
-"""The PUMA-560's tool tip at its home [m] (rounded): the reference point of the default world."""
 BASE_CLEARANCE = 0.2
 """[m]: the table's edge toward the base stays at least this far (in x) from the base z axis."""
 
@@ -234,7 +242,7 @@ def world_layout(tool_home: Sequence[float]) -> dict[str, object]:
     if near < BASE_CLEARANCE:
         far = centre_x + size_x / 2.0
         size_x, centre_x = far - BASE_CLEARANCE, (far + BASE_CLEARANCE) / 2.0
-    return {"table_height": 0.3679 + dz, "table_size": [size_x, 1.2, 0.05], "table_position": [centre_x, 0.0 + dy],
+    return {"table_height": DEFAULT_TABLE_HEIGHT + dz, "table_size": [size_x, 1.2, 0.05], "table_position": [centre_x, 0.0 + dy],
             "block_size": [0.1, 0.1, 0.05], "block_position": [0.85 + dx, -0.15 + dy],
             "hole_height": 0.15, "hole_position": [0.6 + dx, 0.25 + dy]}
 

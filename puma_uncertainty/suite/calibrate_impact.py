@@ -20,6 +20,7 @@ from puma_uncertainty.clients.session import ros_session
 from puma_uncertainty.protocols.velocity_profile import (GuardedApproach, TrialProtocol, TrialRecord, free_force,
                                                          measure_impacts, run_trial)
 from puma_uncertainty.paths import node_params_file, read_params_file
+from puma_uncertainty.sim.fixtures import TABLE_BELOW_HOME
 
 __all__ = ["CALIBRATION", "CALIBRATION_SPEEDS", "CALIBRATION_SIM", "HELD_OUT_SPEEDS", "impact_trials",
            "in_process_trials"]
@@ -36,7 +37,7 @@ CALIBRATION_SIM: dict[str, Any] = {"compliant": True, "real_time_factor": 0.0, "
 # comes within ~50 ms of the contact, so a short hold loses nothing.
 CALIBRATION = TrialProtocol(trials=1, tau_max=10.0, f_max=1e3, target_force=5.0, contact_threshold=2.0,
                             hold_time=0.1)
-DISTANCE = 0.1   # home tool0 to the nominal table top [m] (config/puma_sim.yaml)
+DISTANCE = TABLE_BELOW_HOME   # home tool0 to the nominal table top [m] (config/puma_sim.yaml)
 
 
 @contextlib.contextmanager

@@ -13,6 +13,7 @@ import numpy as np
 from puma_uncertainty.campaigns.experiment import Prepared
 from puma_uncertainty.figures.velocity_profile import figure_planned_trials, figure_sweep
 from puma_uncertainty.paths import node_params_file, read_params_file
+from puma_uncertainty.sim.fixtures import TABLE_BELOW_HOME
 from puma_uncertainty.suite.in_process import in_process_spec, matched, result_rows, run_plans
 from puma_uncertainty.suite.vp_sweep import load_table
 from puma_uncertainty.suite.step_api import ClientStep, Context, LatestMessage, StepResult, SuiteError, sim_parameters
@@ -206,7 +207,7 @@ class VelocityProfileStep(ClientStep):
             start = self.home_start(context, client)
             p = start.pose.position
             # the nominal contact point: straight down onto the nominal table top
-            goal = np.array([p.x, p.y, float(sim.get("table_height", p.z - 0.1))])
+            goal = np.array([p.x, p.y, float(sim.get("table_height", p.z - TABLE_BELOW_HOME))])
             # the planner's problem in the core, for the constant-speed baseline and Psi{C0}
             problem = planning_problem(planner, float(p.z - goal[2]), *self.robot_sigmas(context, planner))
             for method in self.compared[:-1]:
