@@ -124,7 +124,7 @@ def _add_suite_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--storage", choices=("mcap", "sqlite3"), default=D["storage"],
                         help="bag storage (default mcap)")
     parser.add_argument("--no-record", action="store_true", help="do not record a bag")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+    parser.add_argument("--no-progress", action="store_true", help="plain progress lines instead of bars")
     parser.add_argument("-p", "--param", action="append", type=_node_param, default=[], metavar="NODE:NAME=VALUE",
                         help="override a node parameter (repeatable), e.g. -p puma_sim:seed=7")
     parser.add_argument("--ready-timeout", type=_positive_float, default=120.0,

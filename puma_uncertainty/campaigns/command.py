@@ -40,7 +40,7 @@ def add_parser(sub: Any, positive_int: Any, positive_float: Any) -> argparse.Arg
                    help="stop when no task finishes for this many seconds (default 600)")
     p.add_argument("--connect-timeout", type=positive_float, default=20.0,
                    help="seconds to reach the scheduler and start the workers (default 20)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--no-progress", action="store_true", help="plain progress lines instead of a bar")
     p.add_argument("--ros-check", type=int, default=ROS_CHECK, metavar="K",
                    help=f"run K trials of each pybullet cell again through puma_sim over ROS and count the "
                    f"matching outcomes (default {ROS_CHECK}; 0: none)")

@@ -13,7 +13,6 @@ Every wait is bounded: connecting (``connect_timeout``), and each wait for the n
 from __future__ import annotations
 
 import math
-import sys
 import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
@@ -25,6 +24,7 @@ import numpy as np
 from puma_uncertainty.campaigns.experiment import Prepared
 from puma_uncertainty.campaigns.registry import EXPERIMENTS
 from puma_uncertainty.campaigns.spec import CampaignSpec, SpecError, trial_seeds
+from puma_uncertainty.progress import Progress
 
 __all__ = ["CampaignError", "CampaignResult", "CellResult", "connect", "run_campaign"]
 
@@ -139,7 +139,6 @@ def _run(spec: CampaignSpec, client: Any, progress: bool, stall_timeout: float,
          on_chunk: Callable[[int, int], None] | None, given: Sequence[Prepared] | None,
          priority: int = 0) -> CampaignResult:
     from distributed import wait
-    from tqdm import tqdm
 
     start = time.perf_counter()
     n_workers = len(client.scheduler_info().get("workers", {}))
@@ -156,7 +155,8 @@ def _run(spec: CampaignSpec, client: Any, progress: bool, stall_timeout: float,
     tasks = (len(plans) if given is None else 0) + len(pending)
     per_cell: list[dict[int, list[dict[str, bool]]]] = [{} for _ in spec.cells]
     done = 0
-    bar = tqdm(total=spec.total_trials, unit="trial", desc=spec.experiment, disable=not progress, file=sys.stderr)
+    bar = Progress(spec.experiment, bar=progress)
+    bar.total(spec.total_trials)
     try:
         while pending:
             try:
@@ -173,7 +173,7 @@ def _run(spec: CampaignSpec, client: Any, progress: bool, stall_timeout: float,
                                         f"{' '.join(str(error).split())[:300]}") from error
                 per_cell[cell][first] = outcomes
                 done += len(outcomes)
-                bar.update(len(outcomes))
+                bar.advance(len(outcomes))
                 if on_chunk is not None:
                     on_chunk(done, spec.total_trials)
         prepared = [plan.result(timeout=stall_timeout) for plan in plans]

@@ -56,7 +56,8 @@ from puma_uncertainty.paths import node_params_file, read_params_file
 from puma_uncertainty.clients.processes import NodeProcess, namespaced, namespaced_params_file
 from puma_uncertainty.suite.results import (choose_domain_id, finish_out_dir, jsonable, prepare_out_dir,
                                             software_versions)
-from puma_uncertainty.suite.step_api import Context, LatestMessage, OwnNode, Progress, Step, SuiteError
+from puma_uncertainty.progress import Progress
+from puma_uncertainty.suite.step_api import Context, LatestMessage, OwnNode, Step, SuiteError
 from puma_uncertainty.suite.steps.control import ControlStep
 from puma_uncertainty.suite.steps.peg_in_hole import PegInHoleStep
 from puma_uncertainty.suite.steps.velocity_profile import VelocityProfileStep
