@@ -19,7 +19,7 @@ from typing import Any
 from puma_uncertainty.clients.session import ros_session
 from puma_uncertainty.protocols.velocity_profile import (GuardedApproach, TrialProtocol, TrialRecord, free_force,
                                                          measure_impacts, run_trial)
-from puma_uncertainty.paths import node_params_file, read_params_file
+from puma_uncertainty.campaigns.simulators import base_parameters
 from puma_uncertainty.sim.fixtures import TABLE_BELOW_HOME
 
 __all__ = ["CALIBRATION", "CALIBRATION_SPEEDS", "CALIBRATION_SIM", "HELD_OUT_SPEEDS", "impact_trials",
@@ -48,7 +48,7 @@ def impact_trials(sim: Mapping[str, Any], ros: bool = False) -> Iterator[Callabl
     if ros:
         from puma_uncertainty.clients.velocity_profile import VelocityProfileClient
 
-        admittance = float({**read_params_file(node_params_file("puma_sim"), "puma_sim"), **sim}["admittance"])
+        admittance = float({**base_parameters(), **sim}["admittance"])
         with ros_session(sim, None) as session:
             client = VelocityProfileClient(session.node, CALIBRATION, admittance)
             try:
@@ -56,7 +56,7 @@ def impact_trials(sim: Mapping[str, Any], ros: bool = False) -> Iterator[Callabl
             finally:
                 client.close()
         return
-    with in_process_trials({**read_params_file(node_params_file("puma_sim"), "puma_sim"), **sim},
+    with in_process_trials({**base_parameters(), **sim},
                            CALIBRATION) as trial:
         yield trial
 
