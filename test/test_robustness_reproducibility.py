@@ -1,9 +1,10 @@
 """Reproducibility (issue 9): ``puma-uncertainty run`` twice with the same seed gives the same numbers.
 
-Two runs of the whole suite at tiny sizes (3 lines, 1 velocity-profile trial per planner through
-ROS and 3 in process, 2 peg-in-hole 2-D trials and 1 in process per plan, no puma_sim peg trials,
-as fast as possible) with one seed, at the same time in two ROS domains, the in-process trials on
-1 Dask worker in the first and on 2 in the second; compared:
+Two runs of the whole suite at tiny sizes (6 lines: 3 directions at 2 places, 1 velocity-profile
+trial per planner through ROS and 3 in process, 2 peg-in-hole 2-D trials and 1 in process per plan,
+no puma_sim peg trials, as fast as possible) with one seed, at the same time in two ROS domains:
+the first on 1 control simulator and 1 Dask worker, the second on 2 of each (issue 10: the stars
+spread over sim_0 and sim_1, per-star seeds, one merged estimate); compared:
 
 * results.json: every experiment's status, headline, results and figures, and the options,
   exactly (floats included);
@@ -17,6 +18,7 @@ ran, not on the seed); log and result paths.
 """
 from __future__ import annotations
 
+import difflib
 import json
 import os
 import re
@@ -32,10 +34,9 @@ from ros_helpers import domain, run_command
 pytestmark = pytest.mark.ros  # starts ROS 2 nodes
 
 SEED = 11
-TINY = ["--directions", "3", "--places", "1", "--runs", "1", "--velocity-profile-trials", "1",
+TINY = ["--directions", "3", "--places", "2", "--runs", "1", "--velocity-profile-trials", "1",
         "--peg-in-hole-trials", "2", "--peg-in-hole-sim-trials", "0", "--peg-in-hole-samples", "20",
         "--velocity-profile-in-process-trials", "3", "--peg-in-hole-in-process-trials", "1", "--no-progress",
-        "--sims", "1",   # one control simulator: test_suite_end_to_end shows 1 and 2 give the same
         # 3 lines give 3 displacements per circle: let the estimator fit with them
         "-p", "uncertainty_estimator:min_samples=2",
         # small peg-in-hole plans (the suite plans as the planner node does): seconds, not tens
@@ -43,16 +44,19 @@ TINY = ["--directions", "3", "--places", "1", "--runs", "1", "--velocity-profile
         "-p", "planner:peg_in_hole.n_grid=24"]
 IGNORED_KEYS = {"created_utc", "wall_time_s", "wall_window_ns", "environment", "software", "command", "bag",
                 "log", "logs", "params_file", "state_file",
+                "nodes",   # the node processes: sim_1/puma_sim in the second run only (checked there)
                 # a step's wall-clock figures and bookkeeping (absolute simulation times), not results
                 "timing"}
 
 
+SIMULATORS = re.compile(r"on \d simulators?")   # 1 and 2 by design, in the headline and the report
 TIMEOUT = 360.0   # [s] per run, the two sharing the machine
 
 
-def run_suite(out: Path, ros_domain: int, workers: int) -> tuple[dict, str]:
+def run_suite(out: Path, ros_domain: int, n: int) -> tuple[dict, str]:
+    """The suite on ``n`` control simulators and ``n`` Dask workers."""
     cmd = [sys.executable, "-m", "puma_uncertainty.cli", "run", "--out", str(out), "--seed", str(SEED), *TINY,
-           "--workers", str(workers)]
+           "--workers", str(n), "--sims", str(n)]
     done = run_command(cmd, TIMEOUT, env={**os.environ, "ROS_DOMAIN_ID": str(ros_domain)})
     if done.returncode is None:
         pytest.fail(f"puma-uncertainty run did not finish within {TIMEOUT:.0f} s:\n{done.output[-3000:]}")
@@ -90,14 +94,18 @@ def report_numbers(text: str) -> list[str]:
         if line.startswith("## "):
             section = line
         if line.startswith("### "):
-            timing = line.startswith("### Timing")
-        if timing:  # wall-clock figures and bookkeeping, not results
+            # wall-clock figures and bookkeeping, not results; the second simulator's nodes (second run only)
+            timing = line.startswith(("### Timing", "### Node `sim_1/"))
+        if timing:
             continue
         if line.startswith("Created ") or re.match(r"^\| `[^`]*wall[^`]*` \|", line):  # wall-clock figures
             continue
-        if line.startswith("| `workers` |"):   # 1 and 2 by design (the numbers must not differ)
+        if line.startswith(("| `workers` |", "| `sims` |")):   # 1 and 2 by design (the numbers must not differ)
             continue
         line = re.sub(r"wall time [0-9.]+ s", "wall time <t> s", line)
+        line = SIMULATORS.sub("on <n> simulators", line)
+        if re.match(r"^\| `?simulators`? \|", line):
+            continue
         line = re.sub(r"/[^\s`|]*\.partial-\d+", "<results>", line)  # the run's working directory
         if section == "## Summary" and line.startswith("|") and not line.startswith("|---"):
             cells = line.split("|")
@@ -105,6 +113,8 @@ def report_numbers(text: str) -> list[str]:
                 cells[3] = " <t> "
             line = "|".join(cells)
         lines.append(line)
+    while lines and not lines[-1]:   # the blank line a skipped last section leaves
+        lines.pop()
     return lines
 
 
@@ -117,16 +127,22 @@ def test_same_seed_same_numbers(tmp_path):
                 for k, name in enumerate(("first", "second"))]
         (first, report_1), (second, report_2) = (run.result() for run in runs)
     assert first["options"]["seed"] == SEED
-    assert (first["options"]["workers"], second["options"]["workers"]) == (1, 2)
-    for data in (first, second):   # the one option that differs, by design
-        del data["options"]["workers"]
+    for k, data in enumerate((first, second), start=1):   # the options that differ, by design
+        assert (data["options"].pop("workers"), data["options"].pop("sims")) == (k, k)
+        control = data["experiments"]["control"]
+        assert control["status"] == "ok", control.get("error")
+        # every simulator ran a star
+        assert {s["namespace"] for s in control["results"]["timing"]["segments"]} == {f"sim_{i}" for i in range(k)}
+        assert {f"sim_{i}/puma_sim" for i in range(k)} <= set(data["nodes"])
+        assert control["results"]["details"]["poses missing"] == 0
+        assert control["results"]["details"].pop("simulators") == k
+        control["headline"] = SIMULATORS.sub("on <n> simulators", control["headline"])
     for name, entry in first["experiments"].items():
         assert entry.get("status") in ("ok", "failed"), f"{name}: {entry.get('status')}"
     diff = differences(comparable(first), comparable(second))
     assert not diff, "results.json differs between two runs with the same seed:\n" + "\n".join(diff[:40])
     a, b = report_numbers(report_1), report_numbers(report_2)
-    lines = [f"- {x}\n+ {y}" for x, y in zip(a, b) if x != y]
-    assert len(a) == len(b) and not lines, "report.md differs:\n" + "\n".join(lines[:20])
+    assert a == b, "report.md differs:\n" + "\n".join(list(difflib.unified_diff(a, b, lineterm="", n=1))[:40])
     # the cross-check: the estimate recomputed from the bag (per simulator namespace, merged) is the live one
     for data in (first, second):
         control = data["experiments"]["control"]["results"]

@@ -8,11 +8,10 @@ import signal
 import subprocess
 import sys
 import textwrap
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
-from ros_helpers import RosSession, domain, group_gone, kill_group, run_command, wait_until
+from ros_helpers import RosSession, group_gone, kill_group, run_command, wait_until
 
 from puma_uncertainty.bag.reader import read_messages, topics
 from puma_uncertainty.clients.processes import NodeProcess
@@ -193,15 +192,6 @@ def test_interrupted_suite_stops_its_processes_and_keeps_the_bag(tmp_path: Path,
     assert group_gone(proc.pid)  # nothing of the run's process group is left
 
 
-CLIENTS = ["puma_uncertainty.clients.control",
-           "puma_uncertainty.clients.velocity_profile",
-           "puma_uncertainty.clients.peg_in_hole",
-           "puma_uncertainty.nodes.puma_sim", "puma_uncertainty.nodes.uncertainty_estimator",
-           "puma_uncertainty.nodes.planner"]
-MISSING = [m for m in CLIENTS if importlib.util.find_spec(m) is None]
-
-
-@pytest.mark.skipif(bool(MISSING), reason=f"not written yet: {', '.join(MISSING)}")
 @pytest.mark.slow  # the whole suite: about 3 min
 def test_puma_uncertainty_run_small(tmp_path: Path) -> None:
     out = tmp_path / "results"
@@ -224,50 +214,6 @@ def test_puma_uncertainty_run_small(tmp_path: Path) -> None:
     control = data["experiments"]["control"]["results"]
     assert control["offline_from_bag"]["sigma_m"] == control["sigma_m"]["estimate"]  # the bag saw it all
     assert "control" in done.output
-
-
-def _control(tmp_path: Path, sims: int, ros_domain: int) -> tuple[int, dict, str]:
-    out = tmp_path / f"sims_{sims}"
-    proc = subprocess.Popen([sys.executable, "-m", "puma_uncertainty.cli", "experiment", "control", "--no-progress",
-                             "--out", str(out), "--seed", "11", "--directions", "8", "--places", "1", "--runs", "3",
-                             "--sims", str(sims), "--no-record"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
-                            env={**os.environ, "ROS_DOMAIN_ID": str(ros_domain)})
-    try:
-        _, stderr = proc.communicate(timeout=600)
-    finally:
-        if proc.poll() is None:
-            kill_group(proc.pid)
-            proc.wait()
-    # nothing of the run's process group is left (the simulators and estimators were its children)
-    assert group_gone(proc.pid)
-    final = out if out.exists() else out.with_name(out.name + ".incomplete")
-    return proc.returncode, json.loads((final / "results.json").read_text()), stderr
-
-
-@pytest.mark.skipif(bool(MISSING), reason=f"not written yet: {', '.join(MISSING)}")
-def test_one_and_two_simulators_give_identical_estimates(tmp_path: Path) -> None:
-    """Issue 10: the stars spread over 2 simulator processes (sim_0, sim_1), per-star seeds, one merged estimate."""
-    results = {}
-    with ThreadPoolExecutor(max_workers=2) as pool:   # at once, each in a spare ROS domain of this worker's
-        runs = {sims: pool.submit(_control, tmp_path, sims, domain(k + 1)) for k, sims in enumerate((1, 2))}
-    for sims, run in runs.items():
-        code, data, stderr = run.result()
-        assert code == 0, stderr[-3000:]
-        entry = data["experiments"]["control"]
-        assert entry["status"] == "ok"
-        used = {s["namespace"] for s in entry["results"]["timing"]["segments"]}
-        assert used == {f"sim_{i}" for i in range(sims)}  # every simulator ran a star
-        assert {f"sim_{i}/puma_sim" for i in range(sims)} <= set(data["nodes"])
-        results[sims] = entry["results"]
-    one, two = results[1], results[2]
-    assert one["details"]["poses missing"] == two["details"]["poses missing"] == 0
-    assert one["details"]["n_runs"] == two["details"]["n_runs"] == 24
-    for key in ("sigma_c", "sigma_m"):
-        assert one[key]["estimate"] == two[key]["estimate"]
-        assert one[key]["ci"] == two[key]["ci"]
-    assert [r["variance"] for r in one["chi_square"]] == [r["variance"] for r in two["chi_square"]]
-    assert one["stars"] == two["stars"]  # seeds, lines and times relative to each star's reset
 
 
 def test_launch_file_describes_the_three_nodes() -> None:
