@@ -241,9 +241,8 @@ def run_trial(sim: Simulator, profile: VelocityProfile, direction: np.ndarray, p
     from t0.
     """
     d = np.asarray(direction, dtype=float) / np.linalg.norm(direction)
-    n = approach.baseline_samples
     t_reset = sim.reset(seed)
-    t0 = t_reset + n * wrench_period + approach.lead
+    t0 = t_reset + approach.baseline_samples * wrench_period + approach.lead
     finite = np.isfinite(profile.t)
     t_nodes, s_nodes = profile.t[finite], profile.s[finite]
     cell_v = np.diff(s_nodes) / np.diff(t_nodes)
@@ -252,15 +251,48 @@ def run_trial(sim: Simulator, profile: VelocityProfile, direction: np.ndarray, p
     sim.send_twist(np.zeros(3), t0 + t_nodes[-1])     # the end of the path: hold still
     sim.deliver(len(cell_v) + 1)
     sim.set_paused(False)
-    end = t0 + float(t_nodes[-1])
+    watched = _watch_wrenches(sim, protocol, approach, t_reset, t0, t0 + float(t_nodes[-1]))
+    sim.set_paused(True)
+    pos = [s for s in sim.collected("tool_pose") if s.stamp <= watched.stamp]
+    pt = np.array([s.stamp - t0 for s in pos])
+    px = np.array([(np.array(s.values[:3]) - np.array(pos[0].values[:3])) @ d for s in pos]) if pos else np.zeros(0)
+    traces = dict(trace_time=np.array(watched.times), trace_force=np.array(watched.forces), trace_position_time=pt,
+                  trace_position=px)
+    if not math.isnan(watched.at_rest):
+        return TrialRecord(True, 0.0, 0.0, math.nan, watched.at_rest, False, start_in_contact=True, **traces)
+    contact_t, peak = watched.contact_t, watched.peak
+    if math.isnan(contact_t):
+        return TrialRecord(False, math.nan, math.nan, 0.0, 0.0, False, **traces, decided_early=watched.early)
+    s_c = float(np.interp(contact_t, t_nodes, s_nodes))
+    # contacts fall on the reading grid, tau_max often on it too: compared to a stamp's resolution
+    ok = bool(contact_t <= protocol.tau_max + STAMP_EPS and peak <= protocol.f_max)
+    return TrialRecord(True, contact_t, s_c, float(profile.velocity_at(s_c)), peak, ok, **traces,
+                       decided_early=watched.early)
+
+
+@dataclass
+class _Watched:
+    """What :func:`_watch_wrenches` saw: the force trace, the last reading's stamp, the contact."""
+
+    times: list[float] = field(default_factory=list)
+    forces: list[float] = field(default_factory=list)
+    stamp: float = math.nan
+    contact_t: float = math.nan
+    peak: float = 0.0
+    early: bool = False
+    at_rest: float = math.nan    # the force felt at rest over the free tool's, when over the threshold
+
+
+def _watch_wrenches(sim: Simulator, protocol: TrialProtocol, approach: GuardedApproach, t_reset: float,
+                    t0: float, end: float) -> _Watched:
+    """Steps 3 to 5 of :func:`run_trial`: the baseline, the contact, the hold (or the early end)."""
+    n = approach.baseline_samples
+    out = _Watched(stamp=t_reset)
     baseline = trip = math.nan
-    contact_t, peak, stamp = math.nan, 0.0, t_reset
-    early = False
-    at_rest = math.nan    # the force felt at rest over the free tool's, when over the threshold
     rest: list[tuple[float, float]] = []
-    times, forces = [], []
     for k, sample in enumerate(sim.samples("wrist_wrench")):
         stamp, fz = sample.stamp, float(sample.values[2])
+        out.stamp = stamp
         if k < n:
             rest.append((stamp, fz))
             if k < n - 1:
@@ -271,44 +303,30 @@ def run_trial(sim: Simulator, profile: VelocityProfile, direction: np.ndarray, p
             if stamp >= t0:
                 raise RuntimeError(f"the baseline's {n} wrenches ended at t = {stamp} s, after the profile's "
                                    f"start {t0} s: the simulator publishes slower than publish_rate")
-            times += [s - t0 for s, _ in rest]
-            forces += [f - baseline for _, f in rest]
+            out.times += [s - t0 for s, _ in rest]
+            out.forces += [f - baseline for _, f in rest]
             if baseline - approach.free_force > protocol.contact_threshold:
-                at_rest = baseline - approach.free_force
+                out.at_rest = baseline - approach.free_force
                 break
             continue
         f = fz - baseline
-        times.append(stamp - t0)
-        forces.append(f)
-        if math.isnan(contact_t) and fz > trip:  # the reading that trips the guard
-            contact_t = stamp - t0
-        if not math.isnan(contact_t):
-            peak = max(peak, f)
-            if stamp - t0 - contact_t >= protocol.hold_time - STAMP_EPS:
+        out.times.append(stamp - t0)
+        out.forces.append(f)
+        if math.isnan(out.contact_t) and fz > trip:  # the reading that trips the guard
+            out.contact_t = stamp - t0
+        if not math.isnan(out.contact_t):
+            out.peak = max(out.peak, f)
+            if stamp - t0 - out.contact_t >= protocol.hold_time - STAMP_EPS:
                 break
-            if protocol.early_stop and (peak > protocol.f_max or contact_t > protocol.tau_max + STAMP_EPS):
-                early = True   # a failure whatever the rest of the hold shows
+            if protocol.early_stop and (out.peak > protocol.f_max or out.contact_t > protocol.tau_max + STAMP_EPS):
+                out.early = True   # a failure whatever the rest of the hold shows
                 break
         elif stamp - end > 0.2 + STAMP_EPS:
             break
         elif protocol.early_stop and stamp - t0 > protocol.tau_max + STAMP_EPS:
-            early = True   # no contact within tau_max: a later one fails too
+            out.early = True   # no contact within tau_max: a later one fails too
             break
-    sim.set_paused(True)
-    pos = [s for s in sim.collected("tool_pose") if s.stamp <= stamp]
-    pt = np.array([s.stamp - t0 for s in pos])
-    px = np.array([(np.array(s.values[:3]) - np.array(pos[0].values[:3])) @ d for s in pos]) if pos else np.zeros(0)
-    traces = dict(trace_time=np.array(times), trace_force=np.array(forces), trace_position_time=pt,
-                  trace_position=px)
-    if not math.isnan(at_rest):
-        return TrialRecord(True, 0.0, 0.0, math.nan, at_rest, False, start_in_contact=True, **traces)
-    if math.isnan(contact_t):
-        return TrialRecord(False, math.nan, math.nan, 0.0, 0.0, False, **traces, decided_early=early)
-    s_c = float(np.interp(contact_t, t_nodes, s_nodes))
-    # contacts fall on the reading grid, tau_max often on it too: compared to a stamp's resolution
-    ok = bool(contact_t <= protocol.tau_max + STAMP_EPS and peak <= protocol.f_max)
-    return TrialRecord(True, contact_t, s_c, float(profile.velocity_at(s_c)), peak, ok, **traces,
-                       decided_early=early)
+    return out
 
 
 def impact_profile(speed: float, distance: float, a_max: float, fast: float | None = None,
