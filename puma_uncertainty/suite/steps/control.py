@@ -216,94 +216,27 @@ class ControlStep(ClientStep):
     def _run_stars(self, context: Context, protocol: Any, lines: Sequence[Any], spaces: Sequence[str]) -> tuple:
         """Every star on whichever simulator of ``spaces`` is free, each from its reset and seed;
         (commanded lines, segments, each simulator's samples from its estimator, wall time [s])."""
-        from puma_uncertainty.clients.control import ControlUncertaintyClient
-
-        work: queue.Queue = queue.Queue()
-        for star in stars(lines):
-            work.put(star)
-        segments: list[dict[str, Any]] = []
-        commanded: list[Any] = []
-        lock = threading.Lock()
-        errors: list[BaseException] = []
         started = time.monotonic()
-
-        from std_srvs.srv import Trigger
-
-        # long-lived service clients: a response to a client created just before its call can be
-        # lost while the server has not matched it yet
-        clients = {ns: ControlUncertaintyClient(
-            context.node, sim_name=f"{ns}/puma_sim", cmd_vel_topic=f"/{ns}/cmd_vel", spin=time.sleep)
-            for ns in spaces}
-        fitters = {ns: context.node.create_client(Trigger, f"/{ns}/uncertainty_estimator/fit") for ns in spaces}
-        # a star's first poses reach only the readers the simulator has matched by then: the
-        # estimators' and the recorder's (the bag is estimated from again, offline_check)
-        from diagnostic_msgs.msg import DiagnosticArray
-
-        from puma_uncertainty.ros.qos import LATCHED
-        from puma_uncertainty.ros.status import status_counts
-
-        statuses = {ns: LatestMessage(context.node, DiagnosticArray, f"/{ns}/uncertainty_estimator/status", LATCHED)
-                    for ns in spaces}
-        self._wait_for_poses(statuses)
-        context.wait_recorded({f"/{ns}/tool_pose": 1 for ns in spaces})
-        # what the estimators counted before the recorder subscribed (the simulators ran as fast
-        # as they could meanwhile): read once, with every simulator paused and the counts settled
-        for ns in spaces:
-            clients[ns].set_paused(True)
-        offsets = self._settled_offsets(context, statuses)
-
-        def keep_up(ns: str) -> None:
-            """The simulator paused until the recorder is at most RECORDER_LAG poses behind its
-            estimator: in fast mode it publishes faster than a recorder of every topic can write
-            on two cores, and a reliable KEEP_LAST writer drops what a reader has not taken once
-            its history (SENSOR_STREAM's depth) is full."""
-            clients[ns].set_paused(True)
-            received = status_counts(statuses[ns].message).get("n_poses", 0)
-            context.wait_recorded({f"/{ns}/tool_pose": received - offsets[ns] - RECORDER_LAG})
-
-        def worker(index: int, ns: str) -> None:
-            client = clients[ns]
-            try:
-                while not errors:
-                    try:
-                        star = work.get_nowait()
-                    except queue.Empty:
-                        return
-                    seed = star_seed(context.seed, star[0].place_index, star[0].repetition)
-                    done = client.run_segment(star, protocol, reset=True, seed=seed,
-                                              progress=lambda k: context.progress.advance(k))
-                    keep_up(ns)
-                    with lock:
-                        commanded.extend(done)
-                        segments.append({"sim": index, "namespace": ns, "seed": seed,
-                                         "t_base": client.last_segment_base,
-                                         "t_end": done[-1].t_end + client.grid,
-                                         "starts": [c.t_start for c in done],
-                                         "keys": [c.line.index for c in done]})
-            except BaseException as error:  # noqa: BLE001 - reported by the step
-                errors.append(error)
-
-        threads = [threading.Thread(target=worker, args=(i, ns), name=f"control-{ns}", daemon=True)
-                   for i, ns in enumerate(spaces)]
+        links = _Links(context, spaces)
         try:
-            for thread in threads:
-                thread.start()
-            for thread in threads:
-                while thread.is_alive():
-                    thread.join(timeout=0.2)
-            if errors:
-                raise errors[0]
+            # a star's first poses reach only the readers the simulator has matched by then: the
+            # estimators' and the recorder's (the bag is estimated from again, offline_check)
+            self._wait_for_poses(links.statuses)
+            context.wait_recorded({f"/{ns}/tool_pose": 1 for ns in spaces})
+            # what the estimators counted before the recorder subscribed (the simulators ran as fast
+            # as they could meanwhile): read once, with every simulator paused and the counts settled
+            for ns in spaces:
+                links.clients[ns].set_paused(True)
+            offsets = self._settled_offsets(context, links.statuses)
+            commanded, segments = _drive_stars(context, protocol, lines, links, offsets)
             lines_wall = time.monotonic() - started
             # the samples of every simulator: stop them, then collect what their estimators saved
             for ns in spaces:
-                clients[ns].set_paused(True)
-            samples = {ns: self._collect(context, fitters[ns], ns, max(
+                links.clients[ns].set_paused(True)
+            samples = {ns: self._collect(context, links.fitters[ns], ns, max(
                 (s["t_end"] for s in segments if s["namespace"] == ns), default=0.0)) for ns in spaces}
         finally:
-            for ns in spaces:
-                clients[ns].close()
-                context.node.destroy_client(fitters[ns])
-                statuses[ns].close()
+            links.close()
         return commanded, segments, samples, lines_wall
 
     def _collect(self, context: Context, fitter: Any, ns: str, t_last: float, timeout: float = 120.0) -> tuple:
@@ -498,3 +431,86 @@ FIGURE_TITLES = {"fig2_paths": "observed paths of one star of runs (cf. paper Fi
 
 
 __all__ = ["ControlStep", "namespaces", "star_seed", "stars"]
+
+
+class _Links:
+    """Per simulator namespace: its control client, its estimator's fit service and status.  Long-lived:
+    a response to a client created just before its call can be lost while the server has not matched it."""
+
+    def __init__(self, context: Context, spaces: Sequence[str]) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+        from std_srvs.srv import Trigger
+
+        from puma_uncertainty.clients.control import ControlUncertaintyClient
+        from puma_uncertainty.ros.qos import LATCHED
+
+        self.node = context.node
+        self.clients = {ns: ControlUncertaintyClient(
+            context.node, sim_name=f"{ns}/puma_sim", cmd_vel_topic=f"/{ns}/cmd_vel", spin=time.sleep)
+            for ns in spaces}
+        self.fitters = {ns: context.node.create_client(Trigger, f"/{ns}/uncertainty_estimator/fit") for ns in spaces}
+        self.statuses = {ns: LatestMessage(context.node, DiagnosticArray, f"/{ns}/uncertainty_estimator/status",
+                                           LATCHED) for ns in spaces}
+
+    def close(self) -> None:
+        for ns, client in self.clients.items():
+            client.close()
+            self.node.destroy_client(self.fitters[ns])
+            self.statuses[ns].close()
+
+
+def _drive_stars(context: Context, protocol: Any, lines: Sequence[Any], links: _Links,
+                 offsets: Mapping[str, int]) -> tuple[list[Any], list[dict[str, Any]]]:
+    """The stars of ``lines`` on one thread per simulator, each taking the next star when free;
+    (commanded lines, segments)."""
+    from puma_uncertainty.ros.status import status_counts
+
+    work: queue.Queue = queue.Queue()
+    for star in stars(lines):
+        work.put(star)
+    segments: list[dict[str, Any]] = []
+    commanded: list[Any] = []
+    lock = threading.Lock()
+    errors: list[BaseException] = []
+
+    def keep_up(ns: str) -> None:
+        """The simulator paused until the recorder is at most RECORDER_LAG poses behind its
+        estimator: in fast mode it publishes faster than a recorder of every topic can write
+        on two cores, and a reliable KEEP_LAST writer drops what a reader has not taken once
+        its history (SENSOR_STREAM's depth) is full."""
+        links.clients[ns].set_paused(True)
+        received = status_counts(links.statuses[ns].message).get("n_poses", 0)
+        context.wait_recorded({f"/{ns}/tool_pose": received - offsets[ns] - RECORDER_LAG})
+
+    def worker(index: int, ns: str) -> None:
+        client = links.clients[ns]
+        try:
+            while not errors:
+                try:
+                    star = work.get_nowait()
+                except queue.Empty:
+                    return
+                seed = star_seed(context.seed, star[0].place_index, star[0].repetition)
+                done = client.run_segment(star, protocol, reset=True, seed=seed,
+                                          progress=lambda k: context.progress.advance(k))
+                keep_up(ns)
+                with lock:
+                    commanded.extend(done)
+                    segments.append({"sim": index, "namespace": ns, "seed": seed,
+                                     "t_base": client.last_segment_base,
+                                     "t_end": done[-1].t_end + client.grid,
+                                     "starts": [c.t_start for c in done],
+                                     "keys": [c.line.index for c in done]})
+        except BaseException as error:  # noqa: BLE001 - reported by the step
+            errors.append(error)
+
+    threads = [threading.Thread(target=worker, args=(i, ns), name=f"control-{ns}", daemon=True)
+               for i, ns in enumerate(links.clients)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        while thread.is_alive():
+            thread.join(timeout=0.2)
+    if errors:
+        raise errors[0]
+    return commanded, segments
