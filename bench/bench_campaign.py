@@ -134,7 +134,7 @@ def run(tiny: bool = False) -> dict[str, float]:
             trials, chunk = (TINY if tiny else SIZES)[name]
             spec = parse_spec({**data, "trials": trials, "chunk": chunk})
             warm = parse_spec({**data, "trials": 2, "chunk": 1})
-            for client in (one, two):
+            for client in (one, many):
                 run_campaign(warm, client, progress=False)
             rounds = repeats if name in ROS_NAMES else 3 * repeats
             rates, busiest, result = _paired(spec, {1: one, n: many}, rounds)
