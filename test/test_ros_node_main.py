@@ -31,7 +31,7 @@ def factory():
             os.kill(os.getpid(), signal.SIGTERM)
             deadline = time.monotonic() + 20.0
             while rclpy.ok() and time.monotonic() < deadline:
-                time.sleep(0.01)
+                time.sleep(0.01)   # polls, bounded: rclpy's handler shuts the context down on its thread
             pub.publish(String())      # RCLError: the context is gone
         try:
             if SIGNAL == "SIGINT":
