@@ -31,7 +31,7 @@ def test_the_pybullet_coverage_cell_runs_the_control_steps_simulator_and_estimat
     assert sim["max_tool_acceleration"] == 50.0 and sim["publish_rate"] == 50.0   # 0.2 m/s in one 4 ms period
     assert (sim["sigma_c"], sim["sigma_m"], sim["noise_model"]) == (2.54e-4, 1.4e-3, "sde")
     node = read_params_file(node_params_file("uncertainty_estimator"), "uncertainty_estimator")
-    config = coverage.estimator_config(cell)
+    config = coverage.cell_estimator_config(cell)
     assert config == estimator_config({**node, "stationary_window": stationary_window(p)})
     assert (config.stationary_window, config.interval_level, config.ml_interval) == (0.5, 0.95, "profile")
     assert config.command_timeout == math.inf   # the node's 0: never

@@ -113,7 +113,7 @@ def sim_parameters(cell: dict[str, Any]) -> dict[str, Any]:
             "sigma_m": float(cell["sigma_m"]), "noise_model": cell["noise_model"]}
 
 
-def estimator_config(cell: dict[str, Any]) -> Any:
+def cell_estimator_config(cell: dict[str, Any]) -> Any:
     """The suite's estimator config (the node's parameter file, the protocol's stationary window) at
     the cell's interval level."""
     from puma_uncertainty.estimation.settings import estimator_config as from_values
@@ -131,7 +131,7 @@ def sim_estimate(sim: Any, cell: dict[str, Any], prepared: Prepared, seed: np.ra
     from puma_uncertainty.estimation.merge import Segment, fit_runs, segment_runs
     from puma_uncertainty.protocols.control_lines import LineRunner, commands
 
-    p, config = protocol(cell), estimator_config(cell)
+    p, config = protocol(cell), cell_estimator_config(cell)
     runner = LineRunner(sim)
     keyed, rejected = [], []
     for place, group in itertools.groupby(prepared.payload, key=lambda line: line.place_index):

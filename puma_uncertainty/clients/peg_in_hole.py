@@ -22,7 +22,7 @@ from rcl_interfaces.srv import SetParameters
 from puma_uncertainty.clients.puma_sim import PumaSimClient
 from puma_uncertainty.peg_in_hole.geometry import Scene
 from puma_uncertainty.peg_in_hole.trials import PegModel
-from puma_uncertainty.protocols.peg_in_hole import PegTrial, PlaneMap, SimTrials, sim_trials
+from puma_uncertainty.protocols.peg_in_hole import PegTrial, PegTrialResults, PlaneMap, sim_trials
 from puma_uncertainty.ros.parameter_client import refusals, set_parameters_request
 from puma_uncertainty.ros.service_call import call_service
 
@@ -68,7 +68,7 @@ class PegInHoleSimClient:
         return waypoints, directions
 
     def run(self, scene: Scene, model: PegModel, n_trials: int = 30, seed: int = 0, n_predict: int = 20_000,
-            progress: Any = None) -> SimTrials:
+            progress: Any = None) -> PegTrialResults:
         """Plan, predict and run ``n_trials`` trials (:func:`~puma_uncertainty.protocols.peg_in_hole.sim_trials`);
         ``progress(record)`` after each."""
         if scene.start is None:
@@ -96,11 +96,11 @@ class PegInHoleSimClient:
 
 def run_sim_trials(node: Any, scene: Scene, model: PegModel, n_trials: int = 30, seed: int = 0,
                    plane: PlaneMap | None = None, n_predict: int = 20_000, progress: Any = None,
-                   **client_options: Any) -> SimTrials:
+                   **client_options: Any) -> PegTrialResults:
     """The suite's entry: ``n_trials`` pybullet trials through ROS on ``node`` (spun by the caller
     in another thread; puma_sim and planner running), with the plan's predicted success.
 
-    Returns :class:`SimTrials`: ``records`` (one :class:`TrialRecord` per trial), ``successes``,
+    Returns :class:`PegTrialResults`: ``records`` (one :class:`PegTrialRecord` per trial), ``successes``,
     ``trials``, ``rate``, ``predicted`` (+ ``predicted_se``), ``p_value`` / ``agrees`` (exact
     binomial test at 3 standard errors), ``directions``, ``waypoints``; ``as_dict()`` for JSON.
     """
@@ -112,7 +112,7 @@ def run_sim_trials(node: Any, scene: Scene, model: PegModel, n_trials: int = 30,
 
 
 def run_trials(scene: Scene, model: PegModel, n_trials: int = 30, plane: PlaneMap | None = None, seed: int = 0,
-               **options: Any) -> SimTrials:
+               **options: Any) -> PegTrialResults:
     """:func:`run_sim_trials` on a node of its own (rclpy's default context, initialised if needed)."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor

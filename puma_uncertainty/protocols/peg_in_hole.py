@@ -245,7 +245,7 @@ class PlaneMap:
 
 
 @dataclass
-class TrialRecord:
+class PegTrialRecord:
     """One pybullet trial (plan units unless ``_sim``: metres, base frame; times: sim s after the first move)."""
 
     index: int
@@ -262,13 +262,13 @@ class TrialRecord:
 
 
 @dataclass
-class SimTrials:
+class PegTrialResults:
     """N trials of one plan in puma_sim against the plan's predicted success (Monte Carlo, 2-D model)."""
 
     successes: int
     trials: int
     finals: list[list[float]]
-    records: list[TrialRecord] = field(default_factory=list)
+    records: list[PegTrialRecord] = field(default_factory=list)
     predicted: float = float("nan")
     predicted_se: float = float("nan")
     directions: list[float] = field(default_factory=list)
@@ -327,7 +327,7 @@ class PegTrial:
             raise ValueError(f"hold_moves={self.hold_moves!r}: must be >= 0")
 
     def run(self, sim: Simulator, index: int, scene: Scene, model: PegModel, q0: np.ndarray,
-            directions: np.ndarray, seed: int | None = None) -> TrialRecord:
+            directions: np.ndarray, seed: int | None = None) -> PegTrialRecord:
         """One trial from the drawn start ``q0`` (plan units) on ``sim`` (``seed``: the simulator's
         for this trial); the simulator is configured with :meth:`PlaneMap.sim_parameters`."""
         from puma_uncertainty.robot.kinematics import inverse_kinematics
@@ -335,7 +335,7 @@ class PegTrial:
 
         plane = self.plane
         if bool(scene.inside(q0[None])[0]):  # the 2-D model counts it a failure without moving
-            return TrialRecord(index, q0.tolist(), [], q0.tolist(), [], False, False, 0.0, 0, True)
+            return PegTrialRecord(index, q0.tolist(), [], q0.tolist(), [], False, False, 0.0, 0, True)
         xy = plane.to_sim(q0)
         p_start = np.array([xy[0], xy[1], plane.z])
         q_start = inverse_kinematics(p_start, TOOL_DOWN, q0=np.array(HOME), restarts=0)
@@ -370,7 +370,7 @@ class PegTrial:
         q_end = plane.to_plan(np.array([x, y]))
         success = stuck and bool(scene.on_goal(q_end[None], self.goal_tol)[0])
         moves = min(len(schedule), int((t_s - t0) // dt) + 1)
-        return TrialRecord(index, q0.tolist(), list(first.values[:3]), q_end.tolist(), [x, y, z], stuck, success,
+        return PegTrialRecord(index, q0.tolist(), list(first.values[:3]), q_end.tolist(), [x, y, z], stuck, success,
                            t_s - t0, moves, decided_early=early)
 
     def watch(self, sim: Simulator, t0: float, t_end: float, gone: tuple | None = None) -> tuple[bool, Any, bool]:
@@ -433,7 +433,7 @@ def cannot_return(q: np.ndarray, box: tuple[float, float, float, float], directi
 
 def sim_trials(sim: Simulator, scene: Scene, model: PegModel, directions: np.ndarray, n_trials: int, seed: int = 0,
                trial: PegTrial | None = None, n_predict: int = 20_000, waypoints: Any = (),
-               progress: Any = None) -> SimTrials:
+               progress: Any = None) -> PegTrialResults:
     """``n_trials`` trials (:class:`PegTrial`) of the plan ``directions`` from ``scene.start`` on
     ``sim`` (set up with the trial's :meth:`PlaneMap.sim_parameters`), against the plan's predicted
     success (``n_predict`` model samples on the scene the tool meets there,
@@ -456,7 +456,7 @@ def sim_trials(sim: Simulator, scene: Scene, model: PegModel, directions: np.nda
         records.append(trial.run(sim, i, scene, model, q0, directions, seed=trial_seed(seed, i)))
         if progress is not None:
             progress(records[-1])
-    return SimTrials(sum(r.success for r in records), len(records), [r.final for r in records], records, pred.rate,
+    return PegTrialResults(sum(r.success for r in records), len(records), [r.final for r in records], records, pred.rate,
                      pred.se, directions.tolist(), np.asarray(waypoints, dtype=float).tolist())
 
 

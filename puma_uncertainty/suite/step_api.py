@@ -144,7 +144,7 @@ bag; /clock); their ticks fall on the readings' (publish_rate 100 Hz), so the re
 noise are those of the parameter file's rates (``suite.in_process.world_differences``)."""
 
 
-def sim_parameters(options: Mapping[str, Any]) -> dict[str, Any]:
+def run_sim_overrides(options: Mapping[str, Any]) -> dict[str, Any]:
     """puma_sim's overrides of a run: its seed and pace, the rates of :data:`UNREAD_RATES`."""
     return {"seed": int(options["seed"]), "real_time_factor": float(options.get("real_time_factor", 1.0)),
             **UNREAD_RATES}

@@ -40,7 +40,7 @@ from puma_uncertainty.estimation.runs import STAMP_TOLERANCE
 from puma_uncertainty.estimation.settings import estimator_config
 from puma_uncertainty.protocols.control_lines import POSE_RATE, simulator_parameters, stationary_window
 from puma_uncertainty.suite.step_api import (ClientStep, Context, LatestMessage, OwnNode, StepResult, SuiteError,
-                                             sim_parameters)
+                                             run_sim_overrides)
 
 RECORDER_LAG = 1000
 """Poses the recorder may be behind a simulator's estimator when a star starts: the poses it
@@ -147,7 +147,7 @@ class ControlStep(ClientStep):
 
     def own_nodes(self, options: Mapping[str, Any], work: Path | None = None) -> list[OwnNode]:
         protocol = self.protocol(options)
-        sim = {**sim_parameters(options), "real_time_factor": float(options.get("real_time_factor", 0.0)),
+        sim = {**run_sim_overrides(options), "real_time_factor": float(options.get("real_time_factor", 0.0)),
                **simulator_parameters(protocol)}
         out = []
         for ns in namespaces(int(options.get("sims", 1))):
@@ -159,11 +159,11 @@ class ControlStep(ClientStep):
         return out
 
     @staticmethod
-    def injected(sim_parameters: Mapping[str, Any]) -> dict[str, float | None]:
+    def injected(run_sim_overrides: Mapping[str, Any]) -> dict[str, float | None]:
         from puma_uncertainty.protocols.control import effective_sigma_c
 
-        sigma_c, sigma_m = sim_parameters.get("sigma_c"), sim_parameters.get("sigma_m")
-        quantization = float(sim_parameters.get("quantization") or 0.0)
+        sigma_c, sigma_m = run_sim_overrides.get("sigma_c"), run_sim_overrides.get("sigma_m")
+        quantization = float(run_sim_overrides.get("quantization") or 0.0)
         return {"sigma_c": None if sigma_c is None else effective_sigma_c(float(sigma_c), quantization),
                 "sigma_m": None if sigma_m is None else float(sigma_m),
                 "sigma_c (without quantization)": sigma_c, "quantization": quantization}

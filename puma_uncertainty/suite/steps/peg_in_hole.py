@@ -13,7 +13,7 @@ import numpy as np
 
 from puma_uncertainty.campaigns import peg_in_hole as peg_adapter
 from puma_uncertainty.suite.in_process import in_process_spec, result_rows, run_plans
-from puma_uncertainty.suite.step_api import ClientStep, Context, StepResult, sim_parameters
+from puma_uncertainty.suite.step_api import ClientStep, Context, StepResult, run_sim_overrides
 
 # closed-loop trials per run (prediction and measurement): the policy re-plans every move of every
 # trial, about 100 x the cost of an open-loop 2-D trial
@@ -47,7 +47,7 @@ class PegInHoleStep(ClientStep):
         self._campaign: Future | None = None   # their trials in process: (result or None, why none)
 
     def node_parameters(self, options: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
-        return {"puma_sim": {**sim_parameters(options), "compliant": True}}
+        return {"puma_sim": {**run_sim_overrides(options), "compliant": True}}
 
     def start(self, context: Context) -> None:
         """Plan, then run the plans' trials in process, from the start of the run on (the plans need

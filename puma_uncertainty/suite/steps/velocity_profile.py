@@ -16,7 +16,7 @@ from puma_uncertainty.paths import node_params_file, read_params_file
 from puma_uncertainty.sim.fixtures import TABLE_BELOW_HOME
 from puma_uncertainty.suite.in_process import in_process_spec, matched, result_rows, run_plans
 from puma_uncertainty.suite.vp_sweep import load_table
-from puma_uncertainty.suite.step_api import ClientStep, Context, LatestMessage, StepResult, SuiteError, sim_parameters
+from puma_uncertainty.suite.step_api import ClientStep, Context, LatestMessage, StepResult, SuiteError, run_sim_overrides
 from puma_uncertainty.velocity_profile.success_map import parse_frame_id
 
 
@@ -94,7 +94,7 @@ class VelocityProfileStep(ClientStep):
 
     def node_parameters(self, options: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
         planner = _planner_file_parameters()
-        sim = {**sim_parameters(options), "compliant": True}
+        sim = {**run_sim_overrides(options), "compliant": True}
         # the world the planner believes in: the table's height scatter at the sensed point
         for key in WORLD:
             if VP + key in planner:
