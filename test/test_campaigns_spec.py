@@ -66,12 +66,7 @@ def test_points_are_crossed_with_the_grid_in_order():
     ({"points": [{"sigma_w0": -1.0}], "settings": {}}, ["sigma_w0", "-1.0"]),
 ])
 def test_bad_points_are_refused_with_the_reason(change, words):
-    with pytest.raises(SpecError) as error:
-        parse_spec({**GOOD, **change})
-    message = str(error.value)
-    assert "\n" not in message
-    for word in words:
-        assert word in message, (word, message)
+    _refused_in_one_line(change, words)
 
 
 @pytest.mark.parametrize("change, words", [
@@ -91,6 +86,11 @@ def test_bad_points_are_refused_with_the_reason(change, words):
     ({"trails": 5}, ["'trails'"]),
 ])
 def test_bad_specs_are_refused_with_the_reason(change, words):
+    _refused_in_one_line(change, words)
+
+
+def _refused_in_one_line(change, words):
+    """GOOD with ``change`` is refused in one line naming each of ``words``."""
     with pytest.raises(SpecError) as error:
         parse_spec({**GOOD, **change})
     message = str(error.value)
