@@ -252,7 +252,8 @@ def test_the_recorder_process_says_once_why_a_bag_gets_no_tf_and_records_on(tmp_
     wait_until(lambda: pub.get_subscription_count() > 0, WAIT, "the recorder's subscription")
     for _ in range(100):
         pub.publish(JointState(name=list(puma.joint_names), position=list(puma.home)))
-    wait_until(lambda: bool(status) and status[-1].get("/joint_states") == "100", WAIT, "the recorder's count")
+    counts = {"/joint_states": "100", **({"/robot_description": "1"} if case == "other_arm" else {})}
+    wait_until(lambda: bool(status) and counts.items() <= status[-1].items(), WAIT, "the recorder's counts")
     assert proc.stop(signal.SIGINT) == 0, proc.log_text()[-3000:]
     log = proc.log_text()
     lines = [x for x in log.splitlines() if "no /tf" in x]

@@ -6,7 +6,9 @@
 * SIGTERM while the planner plans: rclpy shuts the context down and the callback's next publish
   raises RCLError ("publisher's context is invalid"); the planner exited 1 on it.
 
-A timer callback plays both; without a signal its RuntimeError is a failure (exit 1).
+A timer callback plays both; without a signal its RuntimeError is a failure (exit 1).  And Ctrl-C
+does not cut a callback short: the recorder counted a URDF and, interrupted while it parsed it,
+never made its transforms; the callback at work finishes, then the node stops.
 """
 import subprocess
 import sys
@@ -55,3 +57,32 @@ def test_a_callback_failing_on_a_signal_is_a_stop_and_without_one_a_failure(sign
     assert done.returncode == code, done.stderr[-2000:]
     if signal is None:
         assert "Unable to convert call argument" in done.stderr
+
+
+FINISHING = """
+import os, signal, sys
+from puma_uncertainty.ros.node_main import run_node
+
+def factory():
+    from rclpy.node import Node
+    node = Node("node_main_finishing")
+    ticks = []
+
+    def tick():
+        ticks.append(1)
+        if len(ticks) == 1:
+            os.kill(os.getpid(), signal.SIGINT)
+            for _ in range(10**7):   # a callback at work when the signal lands
+                pass
+            print("finished", flush=True)
+    node.create_timer(0.01, tick)
+    return node
+
+sys.exit(run_node(factory, []))
+"""
+
+
+def test_ctrl_c_lets_the_callback_at_work_finish_then_stops():
+    done = subprocess.run([sys.executable, "-c", FINISHING], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.split() == ["finished"], (done.stdout, done.stderr[-2000:])

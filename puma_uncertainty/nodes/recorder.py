@@ -8,9 +8,9 @@ Parameters (read-only; set at start):
   * ``discovery_period`` [s] — how often new topics are looked for;
   * ``tf``, ``tf_rate``, ``tf_joint_states``, ``tf_robot_description`` — the transforms (below).
 
-Ctrl-C (SIGINT) or SIGTERM finishes the bag: rclpy's default signal handlers (SIGINT and
-SIGTERM on Jazzy) shut the context down, ``run_node`` then calls :meth:`Recorder.close`,
-which writes the index and metadata.yaml.  A Python SIGTERM handler is added only when
+Ctrl-C (SIGINT) or SIGTERM finishes the bag: ``run_node`` stops spinning after the callback at
+work (Ctrl-C) or when rclpy's SIGTERM handler has shut the context down, then calls
+:meth:`Recorder.close`, which writes the index and metadata.yaml.  A Python SIGTERM handler is added only when
 rclpy was initialised without its SIGTERM handler.  The per-topic counts go to the log and, as one JSON line
 ``recorded: {...}``, to stdout.
 

@@ -21,8 +21,9 @@ def run_node(factory: Callable[[], "rclpy.node.Node"], args: Sequence[str] | Non
     interrupted = []
 
     def on_sigint(signum, frame):
+        # no KeyboardInterrupt: it would leave the callback at work half done (a URDF read and
+        # not parsed); rclpy's handler, chained before this one, wakes the executor to see the flag
         interrupted.append(signum)
-        raise KeyboardInterrupt
 
     # installed before rclpy.init so that rclpy's handler chains to it
     signal.signal(signal.SIGINT, on_sigint)
@@ -36,7 +37,8 @@ def run_node(factory: Callable[[], "rclpy.node.Node"], args: Sequence[str] | Non
             return 1
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        executor.spin()
+        while not interrupted and rclpy.ok():
+            executor.spin_once(timeout_sec=0.5)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except RuntimeError:
