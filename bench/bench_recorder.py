@@ -106,7 +106,7 @@ def _in_process_us(states: int = 2000) -> dict[str, float]:
 def run(tiny: bool = False) -> dict[str, float]:
     from puma_uncertainty.clients.processes import NodeProcess
 
-    rounds, warmup, duration = (1, 1.0, 2.0) if tiny else (3, 3.0, 20.0)
+    rounds, warmup, duration = (1, 0.5, 1.0) if tiny else (3, 3.0, 20.0)
     logs = Path(tempfile.mkdtemp(prefix="bench_recorder_"))
     sim = NodeProcess("puma_sim", "puma_uncertainty.nodes.puma_sim", logs / "puma_sim.log",
                       {"joint_state_rate": RATE, "real_time_factor": 1.0, "publish_rate": 100.0})

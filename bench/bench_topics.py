@@ -78,7 +78,7 @@ def _measure(duration: float) -> dict[str, float]:
 
 
 def run(tiny: bool = False) -> dict[str, float]:
-    duration = 2.0 if tiny else 30.0
+    duration = 1.0 if tiny else 30.0
     out = _measure(duration)
     line("joint_states_received_fraction", out["joint_states_received_fraction"], "",
          f"distinct stamps over {duration:.0f} s at {RATE:.0f} Hz, another process")
