@@ -47,6 +47,7 @@
   <!-- Not in rosdep's base keys: installed from PyPI (see requirements.txt). -->
   <exec_depend>python3-pybullet-pip</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
+  <exec_depend>python3-markdown-it-py-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>rosidl_parser</test_depend>

@@ -45,7 +45,7 @@ setup(
     # What the package imports at run time, beside ROS 2 (rclpy and the message packages come from
     # the ROS install or its PyPI wheels, package.xml); pinned in requirements.txt, tests' in -dev.
     install_requires=["numpy", "scipy", "matplotlib", "pybullet", "pyyaml", "rosbags", "tqdm", "shapely",
-                      "example-robot-data", "dask[distributed]"],
+                      "example-robot-data", "dask[distributed]", "markdown-it-py"],
     zip_safe=False,
     maintainer="puma_uncertainty developers",
     maintainer_email="puma_uncertainty@example.org",
