@@ -84,8 +84,8 @@ def test_markdown_holds_every_section() -> None:
     # sigma_m's injected value lies outside its interval: flagged
     sigma_m_row = next(line for line in md.splitlines() if line.startswith("| `sigma_m`"))
     assert "**no**" in sigma_m_row
-    # "|" in an error message does not break the table
-    assert "planner \\| down" in md
+    # "|" in an error message: verbatim in its code span (a code span has no backslash escapes)
+    assert "Error: `RuntimeError: planner | down`" in md
 
 
 def test_measured_success_gets_an_interval() -> None:

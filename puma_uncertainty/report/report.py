@@ -108,6 +108,15 @@ def fmt(value: Any, digits: int = 4) -> str:
     return str(value).replace("|", "\\|").replace("\n", " ")
 
 
+def _code(value: Any) -> str:
+    """``value`` as a code span outside a table: verbatim, as a code span has no backslash escapes
+    (in a table cell, :func:`fmt`'s ``\\|`` is the table's own escape)."""
+    text = str(value).replace("\n", " ")
+    fence = "`" * (max(map(len, re.findall("`+", text)), default=0) + 1)
+    pad = " " if text.startswith("`") or text.endswith("`") else ""
+    return f"{fence}{pad}{text}{pad}{fence}"
+
+
 def _interval(ci: Any) -> str:
     if isinstance(ci, (list, tuple)) and len(ci) == 2:
         return f"[{fmt(ci[0])}, {fmt(ci[1])}]"
@@ -222,7 +231,7 @@ def _details(results: dict[str, Any]) -> list[list[Any]]:
         elif key not in known and isinstance(value, list) and len(value) <= 8 \
                 and all(isinstance(v, (int, float)) for v in value):
             flat.setdefault(key, value)
-    return [[f"`{k}`", fmt(v)] for k, v in flat.items()]
+    return [[f"`{fmt(k)}`", fmt(v)] for k, v in flat.items()]  # fmt: a "|" of a key is the table's "\|"
 
 
 def _beside_the_paper(name: str, results: dict[str, Any]) -> list[list[Any]]:
@@ -270,7 +279,7 @@ def _experiment_section(name: str, entry: dict[str, Any]) -> list[str]:
     status = entry.get("status", "?")
     lines.append(f"Status: **{status}**, wall time {fmt(entry.get('wall_time_s'), 3)} s.")
     if entry.get("error"):
-        lines.append(f"Error: `{fmt(entry['error'])}`")
+        lines.append(f"Error: {_code(entry['error'])}")
     lines.append("")
     results = entry.get("results") or {}
     sigmas = _sigma_rows(results)
@@ -311,7 +320,7 @@ def _experiment_section(name: str, entry: dict[str, Any]) -> list[str]:
     details = _details(results)
     if details:
         lines += ["### Details", ""] + _table(["quantity", "value"], details)
-    timing = [[f"`{k}`", fmt(v)] for k, v in (results.get("timing") or {}).items()
+    timing = [[f"`{fmt(k)}`", fmt(v)] for k, v in (results.get("timing") or {}).items()
               if v is None or isinstance(v, (int, float, str, bool))]
     if timing:
         lines += ["### Timing (wall clock: not results, differs between runs of one seed)", ""]
@@ -340,7 +349,7 @@ def render_markdown(data: dict[str, Any]) -> str:
                  f"{'complete' if complete else '**incomplete**'}; total wall time "
                  f"{fmt(data.get('wall_time_s'), 3)} s.")
     if data.get("error"):
-        lines.append(f"Stopped by: `{fmt(data['error'])}`")
+        lines.append(f"Stopped by: {_code(data['error'])}")
     lines.append("")
     experiments = data.get("experiments") or {}
     if experiments:
