@@ -121,6 +121,28 @@ def test_html_is_rendered_from_the_same_content() -> None:
     assert "planner | down" in page
 
 
+def test_html_shows_results_as_text_with_their_tables_images_and_links() -> None:
+    """What the report relies on in markdown-it-py (CommonMark, GFM tables, raw HTML off)."""
+    entry = {"status": "failed", "wall_time_s": 1.0, "error": "ValueError: <script>alert(1)</script> | `x`",
+             "results": {"details": {"a | b": "<img src=x onerror=alert(1)> | c"}},
+             "figures": {"plan": "figures/peg_in_hole_plan.png"}}
+    md = render_markdown({**RESULTS, "experiments": {"peg-in-hole": entry}})
+    assert "| `a \\| b` | <img src=x onerror=alert(1)> \\| c |" in md
+    page = markdown_to_html(md)
+    parser = _Collect()
+    parser.feed(page)
+    assert parser.stack == []
+    # a "\|" inside a code span of a table cell is the cell's text "|", not a column
+    assert "<td><code>a | b</code></td>\n<td>&lt;img src=x onerror=alert(1)&gt; | c</td>" in page
+    # a results string is text: no tag of it reaches the page
+    assert "<script" not in page and parser.images == ["figures/peg_in_hole_plan.png"]
+    assert "s.\nError: <code>ValueError: &lt;script&gt;alert(1)&lt;/script&gt; | `x`</code></p>" in page
+    assert '<img src="figures/peg_in_hole_plan.png" alt="plan">' in page
+    assert '<a href="logs/puma_sim.log">logs/puma_sim.log</a>' in page
+    assert page.startswith('<!DOCTYPE html>\n<html lang="en">\n<head>\n<meta charset="utf-8">\n'
+                           "<title>puma_uncertainty report</title>\n<style>body{")
+
+
 def test_write_report_and_errors(tmp_path: Path) -> None:
     (tmp_path / "results.json").write_text(json.dumps(RESULTS))
     md, html = write_report(tmp_path)

@@ -1,8 +1,7 @@
 """report.md and report.html of a results directory, both from ``results.json``.
 
-The Markdown is the content; the HTML is rendered from the same Markdown by the small
-renderer below (headings, paragraphs, lists, tables, images, inline code/bold/links: exactly
-what :func:`render_markdown` emits), so no extra dependency is needed.
+The Markdown is the content; the HTML is rendered from the same Markdown by markdown-it-py
+(CommonMark with GFM tables, raw HTML off) in the page template of :func:`markdown_to_html`.
 
 What each experiment's ``results`` may hold (all optional, written by the suite's steps):
   * ``sigma_c`` / ``sigma_m``: ``{"injected", "estimate", "ci": [lo, hi]}`` [m] / [m^(1/2)];
@@ -28,6 +27,8 @@ import os
 import re
 from pathlib import Path
 from typing import Any
+
+from markdown_it import MarkdownIt
 
 RESULTS_FILE = "results.json"
 INCH = 0.0254
@@ -396,90 +397,21 @@ def render_markdown(data: dict[str, Any]) -> str:
     return "\n".join(lines).rstrip() + "\n"
 
 
-# -- minimal Markdown -> HTML --------------------------------------------------------------------
-_INLINE = re.compile(r"`([^`]+)`|\*\*([^*]+)\*\*|\*([^*]+)\*|!\[([^\]]*)\]\(([^)]+)\)|\[([^\]]+)\]\(([^)]+)\)")
-
-
-def _inline(text: str) -> str:
-    out, pos = [], 0
-    for match in _INLINE.finditer(text):
-        out.append(html.escape(text[pos:match.start()].replace("\\|", "|")))
-        code, bold, italic, alt, src, label, href = match.groups()
-        if code is not None:
-            out.append(f"<code>{html.escape(code.replace(chr(92) + '|', '|'))}</code>")
-        elif bold is not None:
-            out.append(f"<strong>{html.escape(bold)}</strong>")
-        elif italic is not None:
-            out.append(f"<em>{html.escape(italic)}</em>")
-        elif src is not None:
-            out.append(f'<img src="{html.escape(src, quote=True)}" alt="{html.escape(alt)}">')
-        else:
-            out.append(f'<a href="{html.escape(href, quote=True)}">{html.escape(label)}</a>')
-        pos = match.end()
-    out.append(html.escape(text[pos:].replace("\\|", "|")))
-    return "".join(out)
-
-
-def _cells(line: str) -> list[str]:
-    body = line.strip().strip("|")
-    return [cell.strip() for cell in re.split(r"(?<!\\)\|", body)]
+# -- Markdown -> HTML ----------------------------------------------------------------------------
+# CommonMark with GFM tables. Two of the "commonmark" preset's options turned off: raw HTML (a
+# results string such as an error message is shown as text, never injected into the page) and
+# XHTML's "<img ... />" (the page is HTML5, like its "<meta ...>").
+_MARKDOWN = MarkdownIt("commonmark", {"html": False, "xhtmlOut": False}).enable("table")
+_STYLE = ("body{font-family:sans-serif;max-width:60em;margin:2em auto;padding:0 1em;line-height:1.4}"
+          "table{border-collapse:collapse;margin:0.5em 0}td,th{border:1px solid #bbb;padding:0.2em 0.5em;"
+          "text-align:left}th{background:#eee}img{max-width:100%}code{background:#f4f4f4}")
 
 
 def markdown_to_html(markdown: str, title: str = "puma_uncertainty report") -> str:
-    """HTML of the Markdown subset :func:`render_markdown` emits."""
-    body: list[str] = []
-    lines = markdown.splitlines()
-    i = 0
-    paragraph: list[str] = []
-
-    def flush() -> None:
-        if paragraph:
-            body.append("<p>" + " ".join(_inline(p) for p in paragraph) + "</p>")
-            paragraph.clear()
-
-    while i < len(lines):
-        line = lines[i]
-        stripped = line.strip()
-        heading = re.match(r"^(#{1,6})\s+(.*)$", stripped)
-        if not stripped:
-            flush()
-        elif heading:
-            flush()
-            level = len(heading.group(1))
-            body.append(f"<h{level}>{_inline(heading.group(2))}</h{level}>")
-        elif stripped.startswith("|") and i + 1 < len(lines) and re.match(r"^\|(\s*:?-+:?\s*\|)+\s*$",
-                                                                            lines[i + 1].strip()):
-            flush()
-            header = _cells(stripped)
-            body.append("<table>\n<thead><tr>" + "".join(f"<th>{_inline(c)}</th>" for c in header)
-                        + "</tr></thead>\n<tbody>")
-            i += 2
-            while i < len(lines) and lines[i].strip().startswith("|"):
-                body.append("<tr>" + "".join(f"<td>{_inline(c)}</td>" for c in _cells(lines[i])) + "</tr>")
-                i += 1
-            body.append("</tbody>\n</table>")
-            continue
-        elif stripped.startswith("- "):
-            flush()
-            body.append("<ul>")
-            while i < len(lines) and lines[i].strip().startswith("- "):
-                body.append(f"<li>{_inline(lines[i].strip()[2:])}</li>")
-                i += 1
-            body.append("</ul>")
-            continue
-        elif re.match(r"^!\[[^\]]*\]\([^)]+\)$", stripped):
-            flush()
-            body.append(f"<figure>{_inline(stripped)}</figure>")
-        else:
-            paragraph.append(stripped)
-        i += 1
-    flush()
-    style = ("body{font-family:sans-serif;max-width:60em;margin:2em auto;padding:0 1em;line-height:1.4}"
-             "table{border-collapse:collapse;margin:0.5em 0}td,th{border:1px solid #bbb;padding:0.2em 0.5em;"
-             "text-align:left}th{background:#eee}img{max-width:100%}code{background:#f4f4f4}")
+    """The page of :func:`render_markdown`'s Markdown (markdown-it-py: CommonMark and GFM tables)."""
     return ("<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n"
-            f"<title>{html.escape(title)}</title>\n<style>{style}</style>\n</head>\n<body>\n"
-            + "\n".join(body) + "\n</body>\n</html>\n")
+            f"<title>{html.escape(title)}</title>\n<style>{_STYLE}</style>\n</head>\n<body>\n"
+            + _MARKDOWN.render(markdown) + "</body>\n</html>\n")
 
 
 # -- files ---------------------------------------------------------------------------------------
