@@ -23,6 +23,19 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
+import yaml
+
+from puma_uncertainty import __version__
+from puma_uncertainty.campaigns.command import add_parser as add_campaign_parser
+from puma_uncertainty.campaigns.command import run_command
+from puma_uncertainty.campaigns.spec import SpecError
+from puma_uncertainty.estimation import offline
+from puma_uncertainty.estimation.estimator import EstimationError
+from puma_uncertainty.estimation.settings import SETTINGS, estimator_config
+from puma_uncertainty.report.report import ReportError, write_report
+from puma_uncertainty.suite.options import DEFAULT_OPTIONS, FULL_OPTIONS, SMALL_OPTIONS, STEP_NAMES
+from puma_uncertainty.suite.results import default_out_dir, jsonable, summary_table
+
 PROG = "puma-uncertainty"
 EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 1, 2, 130
 
@@ -61,8 +74,6 @@ _sims = _number(int, "an integer", lambda v: v >= 1, "must be at least 1", prefi
 
 def _node_param(text: str) -> tuple[str, str, Any]:
     """``NODE:NAME=VALUE`` (VALUE parsed as YAML: numbers, booleans, lists)."""
-    import yaml
-
     node, sep, rest = text.partition(":")
     name, eq, value = rest.partition("=")
     if not sep or not eq or not node or not name:
@@ -75,9 +86,7 @@ def _node_param(text: str) -> tuple[str, str, Any]:
 
 
 def _add_suite_options(parser: argparse.ArgumentParser) -> None:
-    from puma_uncertainty.suite.runner import DEFAULT_OPTIONS as D
-    from puma_uncertainty.suite.runner import FULL_OPTIONS as FULL
-
+    D, FULL = DEFAULT_OPTIONS, FULL_OPTIONS
     parser.add_argument("--out", type=Path, default=None,
                         help="results directory to create (default: results/<UTC timestamp>/)")
     parser.add_argument("--seed", type=int, default=D["seed"], help=f"master seed (default {D['seed']})")
@@ -132,9 +141,6 @@ def _add_suite_options(parser: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from puma_uncertainty import __version__
-    from puma_uncertainty.suite.runner import STEP_NAMES
-
     parser = _Parser(prog=PROG, description="Timcenko & Allen (1992) uncertainty models on a simulated "
                      "PUMA-560: experiments, offline estimation, recording, reports.")
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
@@ -169,15 +175,12 @@ def build_parser() -> argparse.ArgumentParser:
                          description="Write report.md and report.html from RESULTS_DIR/results.json.")
     rep.add_argument("results_dir", type=Path, metavar="RESULTS_DIR")
 
-    from puma_uncertainty.campaigns.command import add_parser as add_campaign_parser
     add_campaign_parser(sub, _positive_int, _positive_float)
     return parser
 
 
 # -- subcommands ---------------------------------------------------------------------------------
 def _suite_options(args: argparse.Namespace) -> dict[str, Any]:
-    from puma_uncertainty.suite.runner import DEFAULT_OPTIONS, FULL_OPTIONS, SMALL_OPTIONS
-
     options = dict(DEFAULT_OPTIONS)
     if args.small and args.full:
         raise UsageError("--small and --full contradict each other: give one")
@@ -203,7 +206,7 @@ def _suite_options(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def _run_suite(args: argparse.Namespace, names: Sequence[str], argv: Sequence[str]) -> int:
-    from puma_uncertainty.suite.results import default_out_dir, summary_table
+    # rclpy (and 1.6 s of start-up): the suite is ROS; --help and the other subcommands stay ROS-free
     from puma_uncertainty.suite.runner import Suite, SuiteConfig, SuiteError, resolve_steps
 
     out = args.out if args.out is not None else default_out_dir()
@@ -252,7 +255,6 @@ def _setting(row: Any) -> Callable[[str], Any]:
 
 
 def _add_estimate_options(est: argparse.ArgumentParser) -> None:
-    from puma_uncertainty.estimation.settings import SETTINGS
     est.add_argument("--bag", type=Path, required=True, help="bag directory, .mcap / .db3 file or ROS 1 .bag")
     est.add_argument("--command-topic", default=None, help="commands, TwistStamped or Twist (default: the one "
                      "topic of such a type)")
@@ -275,13 +277,6 @@ def _add_estimate_options(est: argparse.ArgumentParser) -> None:
 
 def _estimate(args: argparse.Namespace) -> int:
     try:
-        from puma_uncertainty.estimation import offline
-        from puma_uncertainty.estimation.estimator import EstimationError
-        from puma_uncertainty.estimation.settings import SETTINGS, estimator_config
-    except ModuleNotFoundError as error:
-        print(f"{PROG}: error: offline estimation is not available ({error})", file=sys.stderr)
-        return EXIT_FAILED
-    try:
         config = estimator_config({row.name: getattr(args, row.name) for row in SETTINGS})
         inputs = offline.InputOptions(frame=args.frame, tool_frame=args.tool_frame, urdf=args.urdf)
         result = offline.run_bag(args.bag, command_topic=args.command_topic, pose_topic=args.pose_topic,
@@ -292,6 +287,7 @@ def _estimate(args: argparse.Namespace) -> int:
     except (FileNotFoundError, ValueError) as error:  # wrong types, empty topics, bad numbers
         raise UsageError(str(error)) from None
     if args.figures is not None:
+        # matplotlib (1.2-1.3 s of start-up): only --figures draws
         from puma_uncertainty.figures.control import control_figures
 
         runs = result.estimator.runs()
@@ -299,8 +295,6 @@ def _estimate(args: argparse.Namespace) -> int:
     if args.report is not None:
         args.report.write_text(offline.report_text(args.bag, result))
     if args.json:
-        from puma_uncertainty.suite.results import jsonable
-
         print(json.dumps(jsonable(result.estimate.to_dict()), indent=2))
     else:
         print(result.estimate.summary())
@@ -318,7 +312,7 @@ def _record(args: argparse.Namespace) -> int:
         raise UsageError(f"bag path {str(out)!r}: parent directory does not exist")
     if not os.access(out.parent, os.W_OK):
         raise UsageError(f"bag path {str(out)!r}: parent directory is not writable")
-    from puma_uncertainty.nodes.recorder import main as recorder_main
+    from puma_uncertainty.nodes.recorder import main as recorder_main  # rclpy: the one ROS subcommand here
 
     ros_args = [PROG, "--ros-args", "-p", f"output:={out}", "-p", f"storage:={args.storage}",
                 "-p", f"discovery_period:={args.discovery_period}"]
@@ -328,8 +322,6 @@ def _record(args: argparse.Namespace) -> int:
 
 
 def _report(args: argparse.Namespace) -> int:
-    from puma_uncertainty.report.report import ReportError, write_report
-
     try:
         md, html = write_report(args.results_dir)
     except (FileNotFoundError, ReportError) as error:
@@ -339,9 +331,6 @@ def _report(args: argparse.Namespace) -> int:
 
 
 def _campaign(args: argparse.Namespace) -> int:
-    from puma_uncertainty.campaigns.command import run_command
-    from puma_uncertainty.campaigns.spec import SpecError
-
     try:
         return run_command(args)
     except SpecError as error:
@@ -356,8 +345,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(arguments)
     try:
         if args.command == "run":
-            from puma_uncertainty.suite.runner import STEP_NAMES
-
             return _run_suite(args, STEP_NAMES, arguments)
         if args.command == "experiment":
             return _run_suite(args, [args.name], arguments)

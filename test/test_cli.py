@@ -93,7 +93,7 @@ def test_bad_sizes_are_refused_before_anything_starts(capsys, tmp_path: Path, ar
 def test_full_and_the_defaults_it_replaces(capsys) -> None:
     from puma_uncertainty.cli import _suite_options, build_parser
     from puma_uncertainty.machine import usable_cores
-    from puma_uncertainty.suite.runner import FULL_OPTIONS
+    from puma_uncertainty.suite.options import FULL_OPTIONS
 
     plain = _suite_options(build_parser().parse_args(["run"]))
     assert plain["workers"] == plain["sims"] == usable_cores() == len(os.sched_getaffinity(0))
@@ -105,7 +105,8 @@ def test_full_and_the_defaults_it_replaces(capsys) -> None:
 
 
 def test_suite_refuses_a_bad_number_of_simulators_too(tmp_path: Path) -> None:
-    from puma_uncertainty.suite.runner import DEFAULT_OPTIONS, Suite, SuiteConfig, SuiteError, resolve_steps
+    from puma_uncertainty.suite.options import DEFAULT_OPTIONS
+    from puma_uncertainty.suite.runner import Suite, SuiteConfig, SuiteError, resolve_steps
 
     config = SuiteConfig(out=tmp_path / "r", steps=resolve_steps(["control"]), options={**DEFAULT_OPTIONS, "sims": 0},
                          progress=False)

@@ -16,7 +16,8 @@ from ros_helpers import RosSession, group_gone, kill_group, run_command, wait_un
 from puma_uncertainty.bag.reader import read_messages, topics
 from puma_uncertainty.clients.processes import NodeProcess
 from puma_uncertainty.suite.results import summary_table
-from puma_uncertainty.suite.runner import DEFAULT_OPTIONS, Suite, SuiteConfig
+from puma_uncertainty.suite.options import DEFAULT_OPTIONS
+from puma_uncertainty.suite.runner import Suite, SuiteConfig
 from puma_uncertainty.suite.step_api import StepResult, SuiteError
 
 pytestmark = pytest.mark.ros  # starts ROS 2 nodes
@@ -148,7 +149,8 @@ def test_node_process_escalates_to_sigkill(tmp_path: Path) -> None:
 SUITE_SCRIPT = """
 import signal, sys
 from pathlib import Path
-from puma_uncertainty.suite.runner import DEFAULT_OPTIONS, Suite, SuiteConfig
+from puma_uncertainty.suite.options import DEFAULT_OPTIONS
+from puma_uncertainty.suite.runner import Suite, SuiteConfig
 from puma_uncertainty.suite.step_api import StepResult
 
 class Sleeper:
@@ -253,7 +255,8 @@ def test_estimate_results_from_the_estimators_key_values() -> None:
 
 def test_step_registry_and_helpers() -> None:
     from puma_uncertainty.suite.results import choose_domain_id, jsonable
-    from puma_uncertainty.suite.runner import STEP_NAMES, resolve_steps
+    from puma_uncertainty.suite.options import STEP_NAMES
+    from puma_uncertainty.suite.runner import resolve_steps
     from puma_uncertainty.suite.steps.control import protocol_places
 
     assert [s.name for s in resolve_steps(STEP_NAMES)] == list(STEP_NAMES)

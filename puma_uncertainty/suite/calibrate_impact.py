@@ -16,11 +16,16 @@ import time
 from collections.abc import Callable, Iterator, Mapping
 from typing import Any
 
+import numpy as np
+
 from puma_uncertainty.clients.session import ros_session
+from puma_uncertainty.clients.velocity_profile import VelocityProfileClient
 from puma_uncertainty.protocols.velocity_profile import (GuardedApproach, TrialProtocol, TrialRecord, free_force,
                                                          measure_impacts, run_trial)
 from puma_uncertainty.campaigns.simulators import base_parameters
 from puma_uncertainty.sim.fixtures import TABLE_BELOW_HOME
+from puma_uncertainty.transport.in_process import InProcessSim
+from puma_uncertainty.velocity_profile.impact import calibrate, scatter_ratio
 
 __all__ = ["CALIBRATION", "CALIBRATION_SPEEDS", "CALIBRATION_SIM", "HELD_OUT_SPEEDS", "impact_trials",
            "in_process_trials"]
@@ -46,8 +51,6 @@ def impact_trials(sim: Mapping[str, Any], ros: bool = False) -> Iterator[Callabl
     and ``sim``), in process or (``ros``) through the node, the same outcomes for a seed; the guard
     armed per direction."""
     if ros:
-        from puma_uncertainty.clients.velocity_profile import VelocityProfileClient
-
         admittance = float({**base_parameters(), **sim}["admittance"])
         with ros_session(sim, None) as session:
             client = VelocityProfileClient(session.node, CALIBRATION, admittance)
@@ -68,8 +71,6 @@ def in_process_trials(sim: Mapping[str, Any],
     run_trial` of ``protocol`` on puma_sim in process (``transport.in_process.InProcessSim``) with
     the parameters ``sim`` (its admittance, the tool's weight as the free reading), the guard armed
     per direction: the outcomes the node gives for the same seed."""
-    from puma_uncertainty.transport.in_process import InProcessSim
-
     with InProcessSim(sim, streams=("wrist_wrench", "tool_pose")) as local:
         approach = GuardedApproach(float(local.values["admittance"]), free_force=free_force(local.spec.tool_mass))
         period = 1.0 / float(local.get_parameters(["publish_rate"])["publish_rate"])
@@ -88,10 +89,6 @@ def in_process_trials(sim: Mapping[str, Any],
 def calibrate_main(repetitions: int = 40, held_out_repetitions: int = 40, ros: bool = False) -> int:
     """Measure impacts at CALIBRATION_SPEEDS, print the fitted coefficients, then the scatter
     ratio on them and on impacts at HELD_OUT_SPEEDS (module docstring)."""
-    import numpy as np
-
-    from puma_uncertainty.velocity_profile.impact import calibrate, scatter_ratio
-
     start = time.monotonic()
     with impact_trials(CALIBRATION_SIM, ros) as trial:
         data = measure_impacts(trial, CALIBRATION_SPEEDS, repetitions, DISTANCE, seed=FIT_SEED)

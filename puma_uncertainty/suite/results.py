@@ -8,6 +8,7 @@ import shutil
 import time
 from collections.abc import Mapping
 from datetime import datetime, timezone
+from importlib import metadata
 from pathlib import Path
 from typing import Any
 
@@ -51,8 +52,6 @@ def finish_out_dir(work: Path, out: Path, complete: bool, reason: str = "") -> P
 
 
 def software_versions() -> dict[str, str]:
-    from importlib import metadata
-
     versions = {"python": platform.python_version(), "platform": platform.platform()}
     for label, dist in (("puma_uncertainty", "puma_uncertainty"), ("numpy", "numpy"), ("scipy", "scipy"),
                         ("matplotlib", "matplotlib"), ("pybullet", "pybullet"), ("rclpy", "ros-rclpy"),
@@ -63,7 +62,7 @@ def software_versions() -> dict[str, str]:
         except metadata.PackageNotFoundError:
             if label == "rclpy":
                 try:
-                    import rclpy  # noqa: F401
+                    import rclpy  # noqa: F401  # optional: a ROS install without its wheel's metadata
 
                     versions[label] = "installed (version unknown)"
                 except ImportError:

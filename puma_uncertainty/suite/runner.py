@@ -30,7 +30,8 @@ Results directory layout::
 (see :mod:`puma_uncertainty.report.report` for the keys of ``results`` the report shows).
 
 A step is any object with ``name``, ``nodes`` (the nodes it needs), ``node_parameters(options)``
-(parameter overrides it needs at node start) and ``run(context)``.  ROS is imported lazily.
+(parameter overrides it needs at node start) and ``run(context)``.  This module imports ROS and
+the steps: the CLI imports it only to run; its ``--help`` reads :mod:`puma_uncertainty.suite.options`.
 """
 from __future__ import annotations
 
@@ -50,13 +51,27 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
+import rclpy
+import yaml
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.context import Context as RosContext
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
 
-from puma_uncertainty.machine import usable_cores
+from puma_uncertainty.bag.reader import BagReadError, bag_info, message_class
+from puma_uncertainty.campaigns.runner import connect
+from puma_uncertainty.clients.puma_sim import PumaSimClient
 from puma_uncertainty.paths import node_params_file, read_params_file
 from puma_uncertainty.clients.processes import NodeProcess, namespaced, namespaced_params_file
+from puma_uncertainty.report.report import write_report
+from puma_uncertainty.ros.dds import apply_dds_profile
+from puma_uncertainty.ros.qos import COMMANDS, LATCHED
+from puma_uncertainty.ros.spinning import spin_in_thread
+from puma_uncertainty.ros.status import status_counts
 from puma_uncertainty.suite.results import (choose_domain_id, finish_out_dir, jsonable, prepare_out_dir,
                                             software_versions)
 from puma_uncertainty.progress import Progress
+from puma_uncertainty.suite.options import STEP_NAMES
 from puma_uncertainty.suite.step_api import Context, LatestMessage, OwnNode, Step, SuiteError
 from puma_uncertainty.suite.steps.control import ControlStep
 from puma_uncertainty.suite.steps.peg_in_hole import PegInHoleStep
@@ -77,44 +92,9 @@ ANNOUNCED_TOPICS = {
     "/joint_trajectory": "trajectory_msgs/msg/JointTrajectory",
 }
 
-# The paper's sizes for the control experiment (16 directions x 3 places x 15 runs = 720 lines); the
-# trials that run on puma_sim (as fast as it can: a fraction of a second each) number 30 per
-# velocity-profile planner and 30 peg-in-hole trials, enough for the binomial 3-sigma comparison
-# with the prediction; the same plans run 300 times more in process (pybullet on Dask workers, the
-# same trial protocols, stopped once their outcome is decided), so that each row would detect a
-# difference from its prediction of 3 standard errors, at most 0.087 (``--full``: 1,000, 0.047).  The
-# peg-in-hole 2-D trials (core level, vectorised) number 10^4 per plan (their predictions from 20 x
-# as many model samples): the executed-optimal plan's lead over eq. 8's is then some 25 standard errors.
-DEFAULT_OPTIONS: dict[str, Any] = {
-    "seed": 1992,
-    "directions": 16,
-    "places": 3,
-    "runs": 15,
-    "line_length_m": None,  # the protocol's: 0.132 m, a little over 5 in so the 5-in circle is crossed
-    "velocity_profile_trials": 30,  # per planner, on puma_sim
-    "peg_in_hole_trials": 10_000,  # 2-D trials per plan (core level, vectorised: seconds)
-    "peg_in_hole_samples": 200,
-    "peg_in_hole_sim_trials": 30,  # on puma_sim
-    # the plans run again in process (pybullet, the ROS path's protocols) on Dask workers
-    "velocity_profile_in_process_trials": 300,  # per planner
-    "peg_in_hole_in_process_trials": 300,  # per open-loop plan
-    "workers": usable_cores(),  # local Dask worker processes for them
-    "scheduler": None,  # or a Dask scheduler's tcp://HOST:PORT, whose workers run them instead
-    "real_time_factor": 0.0,  # as fast as possible
-    "sims": usable_cores(),  # simulators the control experiment's stars are spread over (sim_0 ... sim_{N-1})
-    "storage": "mcap",
-    "record": True,
-}
-SMALL_OPTIONS: dict[str, Any] = {
-    "directions": 8, "places": 1, "runs": 2, "velocity_profile_trials": 4,
-    "peg_in_hole_trials": 10, "peg_in_hole_samples": 50, "peg_in_hole_sim_trials": 2,
-    "velocity_profile_in_process_trials": 4, "peg_in_hole_in_process_trials": 2,
-}
 WORKER_NICENESS = 10
 """added to the local Dask workers' niceness: the ROS steps' processes go first, the trials in process
 fill the cores they leave (the numbers do not depend on it: every trial is seeded)"""
-FULL_OPTIONS: dict[str, Any] = {"velocity_profile_in_process_trials": 1000, "peg_in_hole_in_process_trials": 1000}
-"""``--full``: the thousand-trial validation of every plan in process"""
 
 
 # -- the suite -----------------------------------------------------------------------------------
@@ -185,8 +165,6 @@ class Suite:
         self._suite_log = (self.work / "logs" / "suite.log").open("a")
         start = time.monotonic()
         env = os.environ.copy()
-        from puma_uncertainty.ros.dds import apply_dds_profile
-
         dds_mode = apply_dds_profile(env)
         env["ROS_DOMAIN_ID"] = str(choose_domain_id(env))
         os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID",)})
@@ -273,13 +251,6 @@ class Suite:
 
     # -- ROS client side -----------------------------------------------------------------------
     def _start_ros(self) -> None:
-        import rclpy
-        from rclpy.context import Context as RosContext
-        from rclpy.executors import SingleThreadedExecutor
-        from rclpy.signals import SignalHandlerOptions
-
-        from puma_uncertainty.ros.spinning import spin_in_thread
-
         context = RosContext()
         # no rclpy signal handlers: Ctrl-C is a KeyboardInterrupt here, and the suite cleans up
         rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
@@ -294,8 +265,6 @@ class Suite:
     def _stop_ros(self) -> None:
         if self._ros is None:
             return
-        import rclpy
-
         context, node, executor, thread = self._ros
         self._ros = None
         try:
@@ -368,8 +337,6 @@ class Suite:
             "log": os.path.relpath(log, self.work), "exit_code": None,
         }
         if params_file is not None and ros_args:  # a namespaced copy: its section is /<ns>/<node>
-            import yaml
-
             section = next(iter((yaml.safe_load(params_file.read_text()) or {}).values()), {})
             self.data["nodes"][name]["parameters"] = {**(section.get("ros__parameters") or {}), **overrides}
         self.log(f"starting {name}: {' '.join(process.command)}")
@@ -385,16 +352,9 @@ class Suite:
 
     def _launch_recorder(self, env: dict[str, str]) -> None:
         _, node, _, _ = self._ros
-        from puma_uncertainty.ros.qos import COMMANDS
-        from puma_uncertainty.bag.reader import message_class
-
         storage = self.config.options.get("storage", "mcap")
         self._announcers = [node.create_publisher(message_class(t), topic, COMMANDS)
                             for topic, t in self.announced_topics().items()]
-        from diagnostic_msgs.msg import DiagnosticArray
-
-        from puma_uncertainty.ros.qos import LATCHED
-
         self._recorder_status = LatestMessage(node, DiagnosticArray, "/recorder/status", LATCHED)
         self.recorder = NodeProcess(
             "recorder", "puma_uncertainty.nodes.recorder", self.work / "logs" / "recorder.log",
@@ -424,8 +384,6 @@ class Suite:
         """The recorder's latest per-topic counts (its ~/status); {} when nothing records."""
         if self.recorder is None or self._recorder_status is None:
             return {}
-        from puma_uncertainty.ros.status import status_counts
-
         return status_counts(self._recorder_status.message)
 
     def _wait_recorded(self, minimums: Mapping[str, int]) -> None:
@@ -458,8 +416,6 @@ class Suite:
             self._stop_process(name)
 
     def _describe_bag(self) -> None:
-        from puma_uncertainty.bag.reader import BagReadError, bag_info
-
         bag = self.work / "bag"
         try:
             info = bag_info(bag)
@@ -479,8 +435,6 @@ class Suite:
 
             def campaigns() -> Any:
                 if not clients:
-                    from puma_uncertainty.campaigns.runner import connect
-
                     scheduler = self.config.options.get("scheduler")
                     self.log(f"Dask scheduler {scheduler}" if scheduler else
                              f"starting {self.config.options['workers']} Dask worker(s) on 127.0.0.1")
@@ -548,8 +502,6 @@ class Suite:
         real_time_factor 0 it would take a core and fill the bag with nothing)."""
         if "puma_sim" not in self.processes or "puma_sim" not in step.nodes:
             return
-        from puma_uncertainty.clients.puma_sim import PumaSimClient
-
         wanted = float(self.config.options.get("real_time_factor", 0.0))
         current = self.data["nodes"]["puma_sim"]["parameters"].get("real_time_factor")
         if current is not None and float(current) == wanted:
@@ -570,8 +522,6 @@ class Suite:
 
     def _pause_root(self, node: Any) -> None:
         """The root puma_sim paused after a step (its clients may leave it running)."""
-        from puma_uncertainty.clients.puma_sim import PumaSimClient
-
         if "puma_sim" not in self.processes or not self.processes["puma_sim"].alive():
             return
         sim = PumaSimClient(node, "/puma_sim", timeout=30.0)
@@ -596,8 +546,6 @@ class Suite:
             self.log(f"offline estimate from the bag failed: {failure}")
 
     def _write_results(self) -> None:
-        from puma_uncertainty.report.report import write_report
-
         path = self.work / "results.json"
         tmp = path.with_name(".results.json.tmp")
         tmp.write_text(json.dumps(jsonable(self.data), indent=2, sort_keys=False) + "\n")
@@ -612,10 +560,9 @@ def _raise_keyboard_interrupt(signum: int, frame: Any) -> None:  # noqa: ARG001
     raise KeyboardInterrupt
 
 
-STEP_FACTORIES: dict[str, Callable[[], Step]] = {
-    "control": ControlStep, "velocity-profile": VelocityProfileStep, "peg-in-hole": PegInHoleStep,
-}
-STEP_NAMES = tuple(STEP_FACTORIES)
+STEP_FACTORIES: dict[str, Callable[[], Step]] = dict(zip(STEP_NAMES, (ControlStep, VelocityProfileStep,
+                                                                       PegInHoleStep), strict=True))
+"""Each step's class, under its name (:data:`~puma_uncertainty.suite.options.STEP_NAMES`, in that order)."""
 
 
 def resolve_steps(names: Iterable[str]) -> list[Step]:

@@ -3,7 +3,7 @@
 A step is any object with ``name``, ``nodes`` (the shared nodes it needs), ``node_parameters(options)``
 (overrides it needs at their start), optionally ``own_nodes(options)`` (nodes started for it alone,
 e.g. the control experiment's simulators in namespaces ``sim_<i>``; stopped when it ends) and
-``run(context) -> StepResult``.  ROS is imported lazily.
+``run(context) -> StepResult``.  It imports no ROS itself: the helpers work on the node they are given.
 """
 from __future__ import annotations
 

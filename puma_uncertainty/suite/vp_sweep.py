@@ -19,7 +19,7 @@ from dataclasses import asdict, fields
 from pathlib import Path
 from typing import Any
 
-from puma_uncertainty.paths import node_params_file, read_params_file
+from puma_uncertainty.paths import node_params_file, read_params_file, share_dir
 from puma_uncertainty.velocity_profile.impact import ImpactModel
 from puma_uncertainty.velocity_profile.sweep import SweepRow, sweep
 
@@ -38,8 +38,6 @@ def configured_impact() -> ImpactModel:
 def load_table(path: Path | None = None) -> list[SweepRow] | None:
     """The cached rows, or None when the table is missing or was computed for another impact model."""
     if path is None:
-        from puma_uncertainty.paths import share_dir
-
         try:
             path = share_dir() / "config" / TABLE
         except FileNotFoundError:

@@ -35,10 +35,23 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from std_srvs.srv import Trigger
 
-from puma_uncertainty.estimation.runs import STAMP_TOLERANCE
+from puma_uncertainty.bag.reader import read_messages
+from puma_uncertainty.clients.control import ControlUncertaintyClient
+from puma_uncertainty.estimation.estimator import EstimationError, UncertaintyEstimator
+from puma_uncertainty.estimation.merge import Segment, fit_runs, segment_runs
+from puma_uncertainty.estimation.offline import command_numbers, pose_numbers
+from puma_uncertainty.estimation.runs import STAMP_TOLERANCE, RunSet
 from puma_uncertainty.estimation.settings import estimator_config
-from puma_uncertainty.protocols.control_lines import POSE_RATE, simulator_parameters, stationary_window
+from puma_uncertainty.figures.control import control_figures, plot_chi_square_variances
+from puma_uncertainty.protocols.control import DEFAULT_PLACES, ControlUncertaintyProtocol, effective_sigma_c
+from puma_uncertainty.protocols.control_lines import POSE_RATE, save_commanded, simulator_parameters, stationary_window
+from puma_uncertainty.ros.estimate_message import STATUS_NAME, estimate_key_values
+from puma_uncertainty.ros.qos import LATCHED
+from puma_uncertainty.ros.service_call import ServiceCallError, call_service
+from puma_uncertainty.ros.status import status_counts
 from puma_uncertainty.suite.step_api import (ClientStep, Context, LatestMessage, OwnNode, StepResult, SuiteError,
                                              run_sim_overrides)
 
@@ -92,8 +105,6 @@ def estimate_results(values: Mapping[str, str], injected: Mapping[str, float | N
 
 
 def protocol_places(count: int) -> tuple:
-    from puma_uncertainty.protocols.control import DEFAULT_PLACES
-
     if count >= len(DEFAULT_PLACES):
         if count > len(DEFAULT_PLACES):
             raise ValueError(f"places={count}: at most {len(DEFAULT_PLACES)} (inner, middle, outer)")
@@ -137,8 +148,6 @@ class ControlStep(ClientStep):
 
     @staticmethod
     def protocol(options: Mapping[str, Any]) -> Any:
-        from puma_uncertainty.protocols.control import ControlUncertaintyProtocol
-
         kwargs: dict[str, Any] = {"n_directions": int(options["directions"]), "n_runs": int(options["runs"]),
                                   "places": protocol_places(int(options["places"]))}
         if options.get("line_length_m"):
@@ -160,8 +169,6 @@ class ControlStep(ClientStep):
 
     @staticmethod
     def injected(run_sim_overrides: Mapping[str, Any]) -> dict[str, float | None]:
-        from puma_uncertainty.protocols.control import effective_sigma_c
-
         sigma_c, sigma_m = run_sim_overrides.get("sigma_c"), run_sim_overrides.get("sigma_m")
         quantization = float(run_sim_overrides.get("quantization") or 0.0)
         return {"sigma_c": None if sigma_c is None else effective_sigma_c(float(sigma_c), quantization),
@@ -171,8 +178,6 @@ class ControlStep(ClientStep):
     # ------------------------------------------------------------------ running
     def run(self, context: Context) -> StepResult:
         """The stars on the simulators (:meth:`_run_stars`), then one merged estimate, its results and figures."""
-        from puma_uncertainty.protocols.control_lines import save_commanded
-
         protocol = self.protocol(context.options)
         lines = protocol.lines()
         spaces = namespaces(int(context.options.get("sims", 1)))
@@ -184,8 +189,6 @@ class ControlStep(ClientStep):
         missing = self.missing_poses(samples, segments, stationary_window(protocol))
         config = estimator_config(context.node_parameters.get(f"{spaces[0]}/uncertainty_estimator", {}))
         estimate, runs, data = self.merged_estimate(samples, segments, config)
-        from puma_uncertainty.ros.estimate_message import estimate_key_values
-
         values = dict(estimate_key_values(estimate))
         self._publish(context, estimate)
         (context.data_dir(self.name) / "estimate.json").write_text(json.dumps(values, indent=1))
@@ -245,8 +248,6 @@ class ControlStep(ClientStep):
         A ``~/fit`` saves them; its request can overtake poses still queued in a busy estimator, so
         the step asks again until the last pose of the last star is in.
         """
-        from puma_uncertainty.ros.service_call import ServiceCallError, call_service
-
         path = context.data_dir(self.name) / f"{ns}_samples.npz"
         deadline = time.monotonic() + timeout
         while True:
@@ -281,8 +282,6 @@ class ControlStep(ClientStep):
 
     @staticmethod
     def _load_samples(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        from puma_uncertainty.estimation.estimator import UncertaintyEstimator
-
         if not path.is_file():
             raise SuiteError(f"the estimator saved no samples ({path.name} missing)")
         estimator = UncertaintyEstimator()
@@ -292,8 +291,6 @@ class ControlStep(ClientStep):
     @staticmethod
     def _wait_for_poses(statuses: Mapping[str, LatestMessage], timeout: float = 60.0) -> None:
         """Until every simulator's estimator reports poses on its ~/status."""
-        from puma_uncertainty.ros.status import status_counts
-
         deadline = time.monotonic() + timeout
         for ns, status in statuses.items():
             while status_counts(status.message).get("n_poses", 0) == 0:
@@ -306,8 +303,6 @@ class ControlStep(ClientStep):
                          timeout: float = 60.0) -> dict[str, int]:
         """Per simulator: its estimator's pose count minus the recorder's, once neither has
         changed for ``quiet`` s (the simulators paused); zeros when nothing records."""
-        from puma_uncertainty.ros.status import status_counts
-
         if not context.recorded():
             return {ns: 0 for ns in statuses}
         last, since, deadline = None, time.monotonic(), time.monotonic() + timeout
@@ -333,10 +328,6 @@ class ControlStep(ClientStep):
     def merged_estimate(samples: Mapping[str, tuple], segments: Sequence[Mapping[str, Any]], config: Any
                         ) -> tuple[Any, list, Any]:
         """(estimate, runs in line order, crossing data) of every star, each cut from its own simulator's samples."""
-        from puma_uncertainty.estimation.estimator import EstimationError, UncertaintyEstimator
-        from puma_uncertainty.estimation.merge import Segment, fit_runs, segment_runs
-        from puma_uncertainty.estimation.runs import RunSet
-
         keyed, rejected = [], []
         for seg in segments:
             ct, cv, pt, pp = samples[seg["namespace"]]
@@ -360,11 +351,6 @@ class ControlStep(ClientStep):
 
     def _publish(self, context: Context, estimate: Any) -> None:
         """The merged estimate on /uncertainty/estimate (latched), as the estimator node would."""
-        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-
-        from puma_uncertainty.ros.estimate_message import STATUS_NAME, estimate_key_values
-        from puma_uncertainty.ros.qos import LATCHED
-
         if getattr(self, "_estimate_pub", None) is None:
             self._estimate_pub = context.node.create_publisher(DiagnosticArray, "/uncertainty/estimate", LATCHED)
         level = DiagnosticStatus.WARN if estimate.model_accepted is False else DiagnosticStatus.OK
@@ -377,8 +363,6 @@ class ControlStep(ClientStep):
     # ------------------------------------------------------------------ figures and the bag
     def figures(self, context: Context, values: Mapping[str, str], results: Mapping[str, Any], runs: list,
                 data: Any, estimate: Any) -> dict[str, str]:
-        from puma_uncertainty.figures.control import control_figures, plot_chi_square_variances
-
         figures = {"variance vs distance (cf. paper Fig. 4)": context.relative(
             plot_chi_square_variances(results.get("chi_square", []), context.figures_dir / "control_variance.png"))}
         try:
@@ -393,9 +377,6 @@ class ControlStep(ClientStep):
 
     def offline_check(self, work: Path, entry: dict[str, Any], nodes: Mapping[str, Any], log: Any) -> None:
         """The same merged estimate from the bag's /sim_<i>/cmd_vel and /sim_<i>/tool_pose."""
-        from puma_uncertainty.bag.reader import read_messages
-        from puma_uncertainty.estimation.offline import command_numbers, pose_numbers
-
         segments = (entry["results"].get("timing") or {}).get("segments") or entry["results"].get("segments") or []
         spaces = sorted({s["namespace"] for s in segments})
         topics = [f"/{ns}/{t}" for ns in spaces for t in ("cmd_vel", "tool_pose")]
@@ -438,12 +419,6 @@ class _Links:
     a response to a client created just before its call can be lost while the server has not matched it."""
 
     def __init__(self, context: Context, spaces: Sequence[str]) -> None:
-        from diagnostic_msgs.msg import DiagnosticArray
-        from std_srvs.srv import Trigger
-
-        from puma_uncertainty.clients.control import ControlUncertaintyClient
-        from puma_uncertainty.ros.qos import LATCHED
-
         self.node = context.node
         self.clients = {ns: ControlUncertaintyClient(
             context.node, sim_name=f"{ns}/puma_sim", cmd_vel_topic=f"/{ns}/cmd_vel", spin=time.sleep)
@@ -463,8 +438,6 @@ def _drive_stars(context: Context, protocol: Any, lines: Sequence[Any], links: _
                  offsets: Mapping[str, int]) -> tuple[list[Any], list[dict[str, Any]]]:
     """The stars of ``lines`` on one thread per simulator, each taking the next star when free;
     (commanded lines, segments)."""
-    from puma_uncertainty.ros.status import status_counts
-
     work: queue.Queue = queue.Queue()
     for star in stars(lines):
         work.put(star)

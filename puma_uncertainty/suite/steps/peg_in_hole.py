@@ -10,8 +10,16 @@ from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any
 
 import numpy as np
+import rclpy
+from rclpy.signals import SignalHandlerOptions
 
 from puma_uncertainty.campaigns import peg_in_hole as peg_adapter
+from puma_uncertainty.clients import peg_in_hole as peg_client
+from puma_uncertainty.figures import peg_in_hole as peg_figures
+from puma_uncertainty.peg_in_hole import optimiser as op, paper_setting
+from puma_uncertainty.peg_in_hole.comparison import Row
+from puma_uncertainty.protocols import peg_in_hole as protocol
+from puma_uncertainty.ros.peg_in_hole_server import PARAMS, PREFIX
 from puma_uncertainty.suite.in_process import in_process_spec, result_rows, run_plans
 from puma_uncertainty.suite.step_api import ClientStep, Context, StepResult, run_sim_overrides
 
@@ -58,10 +66,6 @@ class PegInHoleStep(ClientStep):
     def _plans_in_process(self, context: Context) -> None:
         """Into :attr:`_plans` the eq. 8 and executed-optimal plans, into :attr:`_campaign` their
         campaign's result (or None) and why none (or None); an error into whichever was next."""
-        from puma_uncertainty.peg_in_hole import optimiser as op
-        from puma_uncertainty.peg_in_hole import paper_setting
-        from puma_uncertainty.protocols import peg_in_hole as protocol
-
         plans, campaign = self._plans, self._campaign
         try:
             scene, model = paper_setting.scene(self.geometry), paper_setting.PAPER_MODEL
@@ -82,9 +86,6 @@ class PegInHoleStep(ClientStep):
             (plans if not plans.done() else campaign).set_exception(error)
 
     def run(self, context: Context) -> StepResult:
-        from puma_uncertainty.peg_in_hole import paper_setting
-        from puma_uncertainty.protocols import peg_in_hole as protocol
-
         options = context.options
         trials, samples = int(options["peg_in_hole_trials"]), int(options["peg_in_hole_samples"])
         sim_trials = int(options.get("peg_in_hole_sim_trials", trials))
@@ -117,8 +118,6 @@ class PegInHoleStep(ClientStep):
                      for r, cell in zip(result_rows(campaign, names), campaign.cells)]
         sim_row = None
         if sim is not None:
-            from puma_uncertainty.peg_in_hole.comparison import Row
-
             # the plan puma_sim ran is the planner node's, predicted by the client for that plan
             sim_row = Row(f"{comparison.planner}, puma_sim", sim.directions, sim.predicted, sim.predicted_se,
                           sim.rate, sim.se, sim.trials)
@@ -151,9 +150,6 @@ class PegInHoleStep(ClientStep):
     def _figures(self, context: Context, comparison: Any, sim_row: Any, samples: int) -> dict[str, str]:
         figures = {}
         try:  # a figure must not lose the numbers
-            from puma_uncertainty.figures import peg_in_hole as peg_figures
-            from puma_uncertainty.peg_in_hole import paper_setting
-
             scene, model = paper_setting.scene(self.geometry), paper_setting.PAPER_MODEL
             path = context.figures_dir / "peg_in_hole_plan.png"
             peg_figures.figure(scene, model, comparison.eq8, path, paper_n=samples)
@@ -216,11 +212,6 @@ _LABELS = {"eq8": "eq. 8 plan (paper)", "executed": "executed-optimal plan", "cl
 
 
 def _sim_trials(scene: Any, model: Any, n_trials: int, seed: int) -> Any:
-    import rclpy
-    from rclpy.signals import SignalHandlerOptions
-
-    from puma_uncertainty.clients import peg_in_hole as peg_client
-
     # the client spins its own node on rclpy's default context: one without signal handlers
     owns = not rclpy.ok()
     if owns:
@@ -247,8 +238,6 @@ def peg_planning_settings(planner: Mapping[str, Any]) -> dict[str, Any]:
     plans with them, so that the plans it reports are the ones the node serves (with the paper's
     N = 200 points the eq. 8 decision is a coin toss on some seeds: a planned Psi 0.38, worse than
     heading straight, where 10^4 samples plan 0.74)."""
-    from puma_uncertainty.ros.peg_in_hole_server import PARAMS, PREFIX
-
     values = {row.name: row.default for row in PARAMS}
     values.update({name: value for name, value in planner.items() if name in values})
     return {"planner": str(values[PREFIX + "planner"]), "estimator": str(values[PREFIX + "estimator"]),

@@ -9,14 +9,26 @@ from dataclasses import asdict
 from typing import Any
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped
+from sensor_msgs.msg import Image
+from std_msgs.msg import Float64
 
 from puma_uncertainty.campaigns.experiment import Prepared
+from puma_uncertainty.clients.velocity_profile import VelocityProfileClient
 from puma_uncertainty.figures.velocity_profile import figure_planned_trials, figure_sweep
+from puma_uncertainty.nodes.planner import sigmas_from_estimate
 from puma_uncertainty.paths import node_params_file, read_params_file
+from puma_uncertainty.protocols.simulator import trial_seed
+from puma_uncertainty.protocols.velocity_profile import TrialProtocol, summarize
+from puma_uncertainty.ros.parameter_client import set_remote_parameters
+from puma_uncertainty.ros.qos import LATCHED, SENSOR_STREAM
+from puma_uncertainty.ros.velocity_profile_server import PARAMS, planning_problem
 from puma_uncertainty.sim.fixtures import TABLE_BELOW_HOME
 from puma_uncertainty.suite.in_process import in_process_spec, matched, result_rows, run_plans
 from puma_uncertainty.suite.vp_sweep import load_table
 from puma_uncertainty.suite.step_api import ClientStep, Context, LatestMessage, StepResult, SuiteError, run_sim_overrides
+from puma_uncertainty.velocity_profile.planner import best_constant_velocity
 from puma_uncertainty.velocity_profile.success_map import parse_frame_id
 
 
@@ -106,10 +118,6 @@ class VelocityProfileStep(ClientStep):
         """The tool's home pose, from ground truth: the first ``/ground_truth/tool_pose`` stamped at
         or after a ``/puma_sim/reset``.  Not the measured ``tool_pose``: its noise, read at a
         wall-clock-dependent moment, made the goal (and Psi{S}) differ between runs of one seed."""
-        from geometry_msgs.msg import PoseStamped
-
-        from puma_uncertainty.ros.qos import SENSOR_STREAM
-
         truth = LatestMessage(context.node, PoseStamped, "/ground_truth/tool_pose", SENSOR_STREAM)
         try:
             truth.wait_matched(timeout)  # before the reset: its first pose after it is not missed
@@ -134,11 +142,6 @@ class VelocityProfileStep(ClientStep):
         return out
 
     def run(self, context: Context) -> StepResult:
-        from puma_uncertainty.clients.velocity_profile import VelocityProfileClient
-        from puma_uncertainty.protocols.velocity_profile import TrialProtocol
-        from puma_uncertainty.ros.parameter_client import set_remote_parameters
-        from puma_uncertainty.ros.velocity_profile_server import PARAMS
-
         planner = dict(context.node_parameters.get("planner", {}))
         sim = dict(context.node_parameters.get("puma_sim", {}))
         try:
@@ -191,14 +194,6 @@ class VelocityProfileStep(ClientStep):
               ) -> tuple[dict[str, tuple[Any, Any, float, Any]], np.ndarray, float]:
         """Each compared planner's (profile, direction, predicted Psi{S}, success map or None) from
         home, the goal, and the predicted P(s_c <= 0)."""
-        from sensor_msgs.msg import Image
-        from std_msgs.msg import Float64
-
-        from puma_uncertainty.ros.parameter_client import set_remote_parameters
-        from puma_uncertainty.ros.qos import LATCHED
-        from puma_uncertainty.ros.velocity_profile_server import planning_problem
-        from puma_uncertainty.velocity_profile.planner import best_constant_velocity
-
         psi = LatestMessage(context.node, Float64, "/planner/success_probability", LATCHED)
         maps = LatestMessage(context.node, Image, "/planner/success_map", LATCHED)
         planned = {}
@@ -237,9 +232,6 @@ class VelocityProfileStep(ClientStep):
                     ) -> tuple[dict[str, Any], dict[str, float]]:
         """Each plan's trials on puma_sim through ROS, trial i seeded ``trial_seed(seed, i)`` as the
         in-process campaign's trial i: {method: (records, summary)} and the wall time per trial."""
-        from puma_uncertainty.protocols.simulator import trial_seed
-        from puma_uncertainty.protocols.velocity_profile import summarize
-
         series, timing = {}, {}
         for method, (profile, direction, predicted, _) in planned.items():
             records, began = [], time.monotonic()
@@ -288,11 +280,6 @@ class VelocityProfileStep(ClientStep):
     def robot_sigmas(context: Context, planner: Mapping[str, Any], timeout: float = 2.0) -> tuple[float, float]:
         """(sigma_c, sigma_m) the planner plans with: the latched ``/uncertainty/estimate``'s, else
         (no estimate: the control step did not run) the planner's parameters."""
-        from diagnostic_msgs.msg import DiagnosticArray
-
-        from puma_uncertainty.nodes.planner import sigmas_from_estimate
-        from puma_uncertainty.ros.qos import LATCHED
-
         estimate = LatestMessage(context.node, DiagnosticArray, "/uncertainty/estimate", LATCHED)
         try:
             sigmas = sigmas_from_estimate(estimate.wait_newer(0, timeout))
