@@ -16,15 +16,19 @@ import time
 from typing import Any
 
 import numpy as np
+import rclpy
 from nav_msgs.srv import GetPlan
 from rcl_interfaces.srv import SetParameters
+from rclpy.executors import SingleThreadedExecutor
 
 from puma_uncertainty.clients.puma_sim import PumaSimClient
 from puma_uncertainty.peg_in_hole.geometry import Scene
 from puma_uncertainty.peg_in_hole.trials import PegModel
 from puma_uncertainty.protocols.peg_in_hole import PegTrial, PegTrialResults, PlaneMap, sim_trials
+from puma_uncertainty.ros.dds import apply_dds_profile
 from puma_uncertainty.ros.parameter_client import refusals, set_parameters_request
 from puma_uncertainty.ros.service_call import call_service
+from puma_uncertainty.ros.spinning import spin_in_thread
 
 __all__ = ["PegInHoleSimClient", "run_sim_trials", "run_trials"]
 
@@ -114,15 +118,8 @@ def run_sim_trials(node: Any, scene: Scene, model: PegModel, n_trials: int = 30,
 def run_trials(scene: Scene, model: PegModel, n_trials: int = 30, plane: PlaneMap | None = None, seed: int = 0,
                **options: Any) -> PegTrialResults:
     """:func:`run_sim_trials` on a node of its own (rclpy's default context, initialised if needed)."""
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-
-    from puma_uncertainty.ros.spinning import spin_in_thread
-
     owns = not rclpy.ok()
     if owns:
-        from puma_uncertainty.ros.dds import apply_dds_profile
-
         apply_dds_profile()
         rclpy.init()
     node = rclpy.create_node(f"peg_in_hole_client_{int(time.time() * 1e3) % 100000}")

@@ -17,6 +17,8 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+import yaml
+
 from puma_uncertainty.paths import read_params_file
 
 def _param_text(value: Any) -> str:
@@ -116,8 +118,6 @@ def namespaced_params_file(source: Path | None, node: str, namespace: str, targe
     params = read_params_file(source, node)
     if not params:
         return None
-    import yaml
-
     target.parent.mkdir(parents=True, exist_ok=True)
     target.write_text(yaml.safe_dump({f"/{namespace.strip('/')}/{node}": {"ros__parameters": params}}))
     return target

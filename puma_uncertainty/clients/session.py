@@ -18,8 +18,15 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import rclpy
+from nav_msgs.srv import GetPlan
+from rclpy.executors import SingleThreadedExecutor
+from std_srvs.srv import Trigger
+
 from puma_uncertainty.clients.processes import NodeProcess
 from puma_uncertainty.paths import node_params_file
+from puma_uncertainty.ros.dds import apply_dds_profile
+from puma_uncertainty.ros.spinning import spin_in_thread
 
 __all__ = ["RosSession", "ros_session"]
 
@@ -35,16 +42,7 @@ class RosSession:
 def ros_session(sim: Mapping[str, Any], planner: Mapping[str, Any] | None = None, params_files: bool = True,
                 timeout: float = 60.0) -> Iterator[RosSession]:
     """puma_sim (+ planner unless ``planner`` is None) and a client node (module docstring)."""
-    from puma_uncertainty.ros.dds import apply_dds_profile
-
     apply_dds_profile()
-    import rclpy
-    from nav_msgs.srv import GetPlan
-    from rclpy.executors import SingleThreadedExecutor
-    from std_srvs.srv import Trigger
-
-    from puma_uncertainty.ros.spinning import spin_in_thread
-
     logdir = Path(tempfile.mkdtemp(prefix="vp_ros_"))
     procs: dict[str, NodeProcess] = {}
     context = rclpy.Context()

@@ -35,6 +35,7 @@ from puma_uncertainty.protocols.velocity_profile import (REACTION_DELAY, Guarded
 from puma_uncertainty.ros.conversions import pose_to_arrays, to_seconds, to_time
 from puma_uncertainty.ros.qos import LATCHED
 from puma_uncertainty.ros.service_call import call_service
+from puma_uncertainty.sim.parameters import ARM_PARAMS, resolve_robot
 from puma_uncertainty.velocity_profile.model import VelocityProfile
 
 __all__ = ["TrialSeries", "VelocityProfileClient", "run_trials"]
@@ -149,8 +150,6 @@ class VelocityProfileClient:
             self._holding = True
         if self._wrench_period is None:
             self._wrench_period = 1.0 / float(self.sim.get_parameters(["publish_rate"])["publish_rate"])
-            from puma_uncertainty.sim.parameters import ARM_PARAMS, resolve_robot
-
             spec = resolve_robot(self.sim.get_parameters(list(ARM_PARAMS)))
             self.approach = replace(self.approach, free_force=free_force(spec.tool_mass))
         settings = self.approach.guard_parameters(self.protocol, direction)

@@ -23,30 +23,25 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from puma_uncertainty.nodes import recorder, uncertainty_estimator
 from puma_uncertainty.params import Param
+from puma_uncertainty.ros import peg_in_hole_server, velocity_profile_server
+from puma_uncertainty.sim.parameters import parameter_table
 
 
 def _planner_rows() -> list[Param]:
-    from puma_uncertainty.ros import peg_in_hole_server, velocity_profile_server
-
     return [*velocity_profile_server.PARAMS, *peg_in_hole_server.PARAMS]  # the node's declaration order
 
 
 def _estimator_rows() -> list[Param]:
-    from puma_uncertainty.nodes import uncertainty_estimator
-
     return list(uncertainty_estimator.PARAMS)
 
 
 def _puma_sim_rows() -> list[Param]:
-    from puma_uncertainty.sim.parameters import parameter_table
-
     return parameter_table()
 
 
 def _recorder_rows() -> list[Param]:
-    from puma_uncertainty.nodes import recorder
-
     return list(recorder.PARAMS)
 
 

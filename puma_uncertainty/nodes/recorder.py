@@ -54,6 +54,7 @@ from typing import Any
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions, get_current_signal_handlers_options
 
 from puma_uncertainty.bag.reader import BagReadError, message_class
 from puma_uncertainty.bag.transforms import TF_STATIC_TOPIC, TF_TOPIC, BagTransforms
@@ -313,8 +314,6 @@ def _ensure_sigterm_stops() -> None:
     rclpy installs its handlers in C (Jazzy's default: SIGINT and SIGTERM); replacing them by
     a Python handler would lose the executor wake-up, so this only fills a gap.
     """
-    from rclpy.signals import SignalHandlerOptions, get_current_signal_handlers_options
-
     if get_current_signal_handlers_options() in (SignalHandlerOptions.ALL, SignalHandlerOptions.SIGTERM):
         return
 
