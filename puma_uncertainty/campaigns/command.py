@@ -16,6 +16,10 @@ import time
 from pathlib import Path
 from typing import Any
 
+from puma_uncertainty.campaigns.report import write_outputs
+from puma_uncertainty.campaigns.ros_check import ros_check
+from puma_uncertainty.campaigns.runner import CampaignError, connect, run_campaign
+from puma_uncertainty.campaigns.spec import SpecError, load_spec
 from puma_uncertainty.machine import usable_cores
 from puma_uncertainty.paths import share_dir
 
@@ -57,11 +61,6 @@ def spec_path(text: str) -> Path:
 
 def run_command(args: argparse.Namespace) -> int:
     """Run the campaign of ``args``; SpecError (bad spec, unreachable scheduler) propagates."""
-    from puma_uncertainty.campaigns.report import write_outputs
-    from puma_uncertainty.campaigns.ros_check import ros_check
-    from puma_uncertainty.campaigns.runner import CampaignError, connect, run_campaign
-    from puma_uncertainty.campaigns.spec import SpecError, load_spec
-
     if args.ros_check < 0:
         raise SpecError(f"--ros-check={args.ros_check!r}: must be >= 0")
     spec = load_spec(spec_path(args.spec), small=args.small)

@@ -29,8 +29,12 @@ import numpy as np
 from puma_uncertainty.campaigns.experiment import Experiment, Outcome, Prepared, SimTrials, choice, sim_seed
 from puma_uncertainty.campaigns.simulators import base_parameters, fresh_reset, run_in_process
 from puma_uncertainty.estimation.fit import FitResult, least_squares, maximum_likelihood
+from puma_uncertainty.estimation.merge import Segment, fit_runs, segment_runs
+from puma_uncertainty.estimation.settings import estimator_config as from_values
+from puma_uncertainty.paths import node_params_file, read_params_file
 from puma_uncertainty.protocols.control import (DEFAULT_PLACES, NOISE_MODELS, ControlUncertaintyProtocol,
                                                 effective_sigma_c, simulate)
+from puma_uncertainty.protocols.control_lines import LineRunner, commands, simulator_parameters, stationary_window
 from puma_uncertainty.protocols.simulator import trial_seed
 
 METHODS = ("ml", "wls", "ols")
@@ -106,8 +110,6 @@ def trials(cell: dict[str, Any], prepared: Prepared, seeds: Sequence[np.random.S
 def sim_parameters(cell: dict[str, Any]) -> dict[str, Any]:
     """puma_sim's parameters for the cell: the control step's rates and acceleration limit, tool_pose
     at ``rate``, the cell's noises."""
-    from puma_uncertainty.protocols.control_lines import simulator_parameters
-
     return {**simulator_parameters(protocol(cell)), "publish_rate": float(cell["rate"]),
             "sigma_c": float(cell["sigma_c"]), "quantization": float(cell["quantization"]),
             "sigma_m": float(cell["sigma_m"]), "noise_model": cell["noise_model"]}
@@ -116,10 +118,6 @@ def sim_parameters(cell: dict[str, Any]) -> dict[str, Any]:
 def cell_estimator_config(cell: dict[str, Any]) -> Any:
     """The suite's estimator config (the node's parameter file, the protocol's stationary window) at
     the cell's interval level."""
-    from puma_uncertainty.estimation.settings import estimator_config as from_values
-    from puma_uncertainty.paths import node_params_file, read_params_file
-    from puma_uncertainty.protocols.control_lines import stationary_window
-
     parameters = read_params_file(node_params_file("uncertainty_estimator"), "uncertainty_estimator")
     return from_values({**parameters, "stationary_window": stationary_window(protocol(cell)),
                         "interval_level": float(cell["level"])})
@@ -128,9 +126,6 @@ def cell_estimator_config(cell: dict[str, Any]) -> Any:
 def sim_estimate(sim: Any, cell: dict[str, Any], prepared: Prepared, seed: np.random.SeedSequence) -> Any:
     """The estimate (``estimation.estimator.Estimate``) of the cell's lines on ``sim`` (either
     transport), each place's lines from a reset of their own (module docstring)."""
-    from puma_uncertainty.estimation.merge import Segment, fit_runs, segment_runs
-    from puma_uncertainty.protocols.control_lines import LineRunner, commands
-
     p, config = protocol(cell), cell_estimator_config(cell)
     runner = LineRunner(sim)
     keyed, rejected = [], []

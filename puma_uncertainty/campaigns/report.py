@@ -113,6 +113,7 @@ def table(result: CampaignResult, ros_check: dict[str, Any] | None = None) -> st
 def write_outputs(result: CampaignResult, out_dir: Path, ros_check: dict[str, Any] | None = None
                   ) -> dict[str, Path]:
     """campaign.json, table.md and calibration.png in ``out_dir`` (created)."""
+    # matplotlib (1.2-1.5 s of start-up): the campaign CLI's --help and the suite load this module
     from puma_uncertainty.figures.campaign import calibration_figure
 
     out_dir = Path(out_dir)

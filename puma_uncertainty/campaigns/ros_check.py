@@ -18,6 +18,7 @@ import numpy as np
 from puma_uncertainty.campaigns.runner import CampaignResult
 from puma_uncertainty.campaigns.simulators import BASE
 from puma_uncertainty.campaigns.spec import trial_seeds
+from puma_uncertainty.protocols.simulator import STREAMS
 
 __all__ = ["ros_check", "sample_indices"]
 
@@ -42,8 +43,8 @@ def ros_check(result: CampaignResult, per_cell: int, timeout: float = 60.0) -> d
     rows: list[dict[str, Any]] = []
     start, busy = time.perf_counter(), 0.0
     if cells and per_cell > 0:
+        # rclpy: campaigns are ROS-free; only a cross-check (--ros-check N > 0) talks to a puma_sim node
         from puma_uncertainty.clients.puma_sim import PumaSimClient
-        from puma_uncertainty.protocols.simulator import STREAMS
         from puma_uncertainty.clients.session import ros_session
 
         with ros_session(BASE, planner=None, timeout=timeout) as session:

@@ -93,7 +93,7 @@ def connect(scheduler: str | None = None, workers: int = 1, connect_timeout: flo
     cluster of the machine.  An unreachable scheduler is a
     :class:`SpecError` (nothing has run); workers that cannot reach theirs stop after
     ``connect_timeout``."""
-    from distributed import Client, LocalCluster
+    from distributed import Client, LocalCluster  # dask (~1 s of start-up): only a campaign's run needs it
 
     if scheduler is not None:
         if not scheduler.startswith("tcp://"):
@@ -138,7 +138,7 @@ def run_campaign(spec: CampaignSpec, client: Any = None, *, workers: int = 1, sc
 def _run(spec: CampaignSpec, client: Any, progress: bool, stall_timeout: float,
          on_chunk: Callable[[int, int], None] | None, given: Sequence[Prepared] | None,
          priority: int = 0) -> CampaignResult:
-    from distributed import wait
+    from distributed import wait  # dask (~1 s of start-up): only a campaign's run needs it
 
     start = time.perf_counter()
     n_workers = len(client.scheduler_info().get("workers", {}))

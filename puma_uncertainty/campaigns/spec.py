@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import yaml
 
 from puma_uncertainty.campaigns.registry import EXPERIMENTS, Experiment
 
@@ -154,8 +155,6 @@ def _points(data: dict[str, Any]) -> tuple[dict[str, Any], ...]:
 
 def load_spec(path: Path | str, small: bool = False) -> CampaignSpec:
     """Read and check a YAML spec (:func:`parse_spec`); a missing or unreadable file is a SpecError too."""
-    import yaml
-
     path = Path(path)
     if not path.is_file():
         raise SpecError(f"spec {str(path)!r}: no such file")
