@@ -5,6 +5,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import yaml
+
 PACKAGE = "puma_uncertainty"
 
 
@@ -14,7 +16,7 @@ def share_dir() -> Path:
     The fallback covers a venv whose prefix is not (yet) on AMENT_PREFIX_PATH, and a
     source checkout (tests run from the repository before installing).
     """
-    try:
+    try:  # the ament index (optional: ROS-free installs and source checkouts have none)
         from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
 
         try:
@@ -61,8 +63,6 @@ def read_params_file(path: Path | None, node: str) -> dict[str, Any]:
     """The ``ros__parameters`` of ``node`` in a ROS 2 parameter file (``/**`` too)."""
     if path is None:
         return {}
-    import yaml
-
     data = yaml.safe_load(path.read_text()) or {}
     params: dict[str, Any] = {}
     for key in ("/**", node, f"/{node}"):

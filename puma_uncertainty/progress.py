@@ -6,6 +6,8 @@ import threading
 import time
 from typing import Any
 
+from tqdm import tqdm
+
 __all__ = ["Progress"]
 
 
@@ -42,8 +44,6 @@ class Progress:
             if not self.bar:
                 return
             if self._bar is None:
-                from tqdm import tqdm
-
                 self._bar = tqdm(total=n, initial=self.done, desc=self.name, unit=unit, file=self.stream,
                                  leave=True, dynamic_ncols=True, position=self.position)
             else:

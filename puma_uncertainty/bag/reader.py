@@ -84,7 +84,7 @@ def message_class(type_name: str) -> type:
         parts = [parts[0], "msg", parts[1]]
     if len(parts) != 3 or not all(parts):
         raise BagReadError(f"message type {type_name!r}: expected 'package/msg/Name'")
-    try:
+    try:  # rosidl_runtime_py where ROS is installed (optional: bag/ is ROS-free), else the import below
         from rosidl_runtime_py.utilities import get_message  # type: ignore[import-not-found]
 
         return get_message("/".join(parts))
@@ -151,7 +151,7 @@ def read_messages(path: str | os.PathLike[str], topics: Collection[str] | None =
     ``t_ns`` is the bag's (receive) timestamp [ns].  Same checks as :func:`read_raw`; every
     message class is imported up front, so an unknown type fails at the call too.
     """
-    from rclpy.serialization import deserialize_message
+    from rclpy.serialization import deserialize_message  # rclpy: only this reader's rclpy messages need it
 
     reader, connections = _prepare(path, topics)
     try:

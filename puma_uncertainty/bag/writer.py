@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import os
 import re
+import sys
 import threading
 from concurrent.futures import ThreadPoolExecutor
 from collections.abc import Iterable, Mapping, Sequence
@@ -97,8 +98,6 @@ def _ament_msg_file(type_name: str) -> Path | None:
     """share/<pkg>/msg/<Name>.msg on AMENT_PREFIX_PATH (or beside the interpreter), if any."""
     package, _, name = type_name.split("/")
     prefixes = [p for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
-    import sys
-
     prefixes.append(sys.prefix)
     for prefix in prefixes:
         candidate = Path(prefix) / "share" / package / "msg" / f"{name}.msg"

@@ -17,6 +17,9 @@ from collections.abc import Iterable, Sequence
 
 import numpy as np
 
+from puma_uncertainty.robot.arm_kinematics import ArmKinematics
+from puma_uncertainty.robot.arms import resolve_arm
+
 TWIST_STAMPED, TWIST = "geometry_msgs/msg/TwistStamped", "geometry_msgs/msg/Twist"
 POSE_COV, POSE = "geometry_msgs/msg/PoseWithCovarianceStamped", "geometry_msgs/msg/PoseStamped"
 ODOMETRY, TF, JOINT_STATE = "nav_msgs/msg/Odometry", "tf2_msgs/msg/TFMessage", "sensor_msgs/msg/JointState"
@@ -138,9 +141,6 @@ class JointForwardKinematics:
     """
 
     def __init__(self, urdf: str, tool_link: str = "tool0", base_link: str | None = None) -> None:
-        from puma_uncertainty.robot.arm_kinematics import ArmKinematics
-        from puma_uncertainty.robot.arms import resolve_arm
-
         self.spec = resolve_arm(str(urdf), base_link=base_link or None, tool_link=tool_link)
         self._kinematics = ArmKinematics(self.spec)
         self._order: dict[tuple[str, ...], list[int] | None] = {}

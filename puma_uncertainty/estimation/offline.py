@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from puma_uncertainty.bag.reader import OpenBag
 from puma_uncertainty.estimation.estimator import EstimationError, Estimate, EstimatorConfig, UncertaintyEstimator
 from puma_uncertainty.estimation.inputs import (COMMAND_TYPES, DERIVED_POSE_TYPES, JOINT_STATE, POSE_TYPES, TF,
                                                 TF_STATIC_TOPIC, PoseReader, choose_topic, command_numbers, frame_of,
@@ -102,8 +103,6 @@ def load_bag(estimator: UncertaintyEstimator, path: str | os.PathLike, command_t
              pose_topic: str | None = None, skip_invalid: bool = False,
              inputs: InputOptions | None = None) -> BagSamples:
     """Feed ``estimator`` with the bag's commands and poses; see the module docstring for errors."""
-    from puma_uncertainty.bag.reader import OpenBag
-
     with OpenBag(path) as bag:  # FileNotFoundError / BagReadError (ValueError) for a missing or bad bag
         return _load(estimator, bag, command_topic, pose_topic, skip_invalid, inputs or InputOptions())
 

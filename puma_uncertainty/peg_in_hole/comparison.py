@@ -12,6 +12,7 @@ prints the table for the paper's notch and this project's pocket.
 """
 from __future__ import annotations
 
+import argparse
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -21,6 +22,7 @@ import numpy as np
 from puma_uncertainty.peg_in_hole import closed_loop as cl
 from puma_uncertainty.peg_in_hole import executed as ex
 from puma_uncertainty.peg_in_hole import optimiser as op
+from puma_uncertainty.peg_in_hole import paper_setting as ps
 from puma_uncertainty.peg_in_hole.geometry import Scene
 from puma_uncertainty.peg_in_hole.trials import PegModel, open_loop_trials
 
@@ -85,10 +87,6 @@ def compare(scene: Scene, model: PegModel, start: np.ndarray | None = None, n_tr
 
 
 def main() -> None:  # pragma: no cover - a convenience for `python -m`
-    import argparse
-
-    from puma_uncertainty.peg_in_hole import paper_setting as ps
-
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--trials", type=int, default=10_000)
     p.add_argument("--closed", type=int, default=300)

@@ -35,6 +35,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import yaml
 
 
 def _as_points(value: Any, name: str) -> np.ndarray:
@@ -308,8 +309,6 @@ class Scene:
     @staticmethod
     def from_yaml(text_or_path: str | Path) -> "Scene":
         """From a YAML string, or the path of a YAML file."""
-        import yaml
-
         text = str(text_or_path)
         path = Path(text)
         if "\n" not in text and (text.endswith((".yaml", ".yml")) or path.is_file()):

@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from shapely.geometry import Polygon as ShapelyPolygon
 
 from puma_uncertainty.peg_in_hole.geometry import Polygon, Scene
 
@@ -26,8 +27,6 @@ ARC_SEGMENTS = 16
 
 
 def _shapely(vertices: np.ndarray):
-    from shapely.geometry import Polygon as ShapelyPolygon
-
     return ShapelyPolygon(vertices)
 
 

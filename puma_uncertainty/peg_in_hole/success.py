@@ -32,10 +32,11 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.special import i0e
 
 from puma_uncertainty.peg_in_hole import compliance as cp
 from puma_uncertainty.peg_in_hole.geometry import Scene
-from puma_uncertainty.peg_in_hole.trials import PegModel, binomial_se
+from puma_uncertainty.peg_in_hole.trials import PegModel, binomial_se, open_loop_trials
 
 
 def _directions(phi: np.ndarray) -> np.ndarray:
@@ -130,8 +131,6 @@ class PairMoments:
 
     def __init__(self, scene: Scene, model: PegModel, q: np.ndarray, sigma_t: float, m: int,
                  rng: np.random.Generator) -> None:
-        from scipy.special import i0e
-
         if int(m) < 2:
             raise ValueError(f"se_samples={m!r}: must be >= 2")
         self.area, self.q, self.step = scene.area, q, model.step
@@ -285,8 +284,6 @@ class RingEstimator:
     seed: int | np.random.Generator = 0
 
     def __post_init__(self) -> None:
-        from scipy.special import i0e
-
         self.q, self.sigma_t = _check_q(self.q, self.sigma_t)
         if int(self.n) < 2:
             raise ValueError(f"n_samples={self.n!r}: must be >= 2")
@@ -380,8 +377,6 @@ class GuardedEstimator:
             if isinstance(self.seed, np.random.Generator) else int(self.seed)
 
     def evaluate(self, phi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        from puma_uncertainty.peg_in_hole.trials import open_loop_trials
-
         phi = np.atleast_1d(np.asarray(phi, dtype=float))
         psi = np.empty(len(phi))
         for k, f in enumerate(phi):

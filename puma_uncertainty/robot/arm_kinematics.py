@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.spatial.transform import Rotation
 
 from puma_uncertainty.robot import kinematics as K
 from puma_uncertainty.robot import puma560 as P
@@ -75,6 +76,7 @@ class ArmKinematics(ChainKinematics):
     """
 
     def __init__(self, spec: ArmSpec):
+        # pybullet prints its build time on stdout when imported: only an arm's kinematics loads it
         import pybullet as pb
         from pybullet_utils.bullet_client import BulletClient
 
@@ -499,8 +501,6 @@ def complete_spec(spec: ArmSpec, compute_home: bool = True) -> ArmSpec:
             spec = dataclasses.replace(spec, home=tuple(float(v) for v in tool_down_home(kin)))
             kin.spec = spec
             kin._pairs = None  # the "touching at home" pairs belong to the new home
-        from scipy.spatial.transform import Rotation
-
         # Orthonormalised: pybullet's orientations carry ~1e-8 of single-precision residue.
         r = Rotation.from_matrix(kin.fk(spec.home_array)[:3, :3]).as_matrix()
         spec = dataclasses.replace(spec, tool_down=tuple(tuple(float(v) for v in row) for row in r))

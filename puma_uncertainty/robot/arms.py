@@ -158,7 +158,7 @@ def _package_dir(pkg: str) -> Path:
             return sub
     except FileNotFoundError:
         pass
-    try:
+    try:  # the ament index (optional: robot/ is ROS-free)
         from ament_index_python.packages import get_package_share_directory
 
         return Path(get_package_share_directory(pkg))

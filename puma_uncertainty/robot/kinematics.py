@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.spatial.transform import Rotation
 
 from puma_uncertainty.robot import puma560 as P
 from puma_uncertainty.robot.ik import ChainKinematics, IKResult, solve_ik
@@ -153,8 +154,6 @@ def dls_step(jac: ArrayLike, error: ArrayLike, w0: float = W0_DEFAULT,
 
 def orientation_error(r_target: ArrayLike, r_current: ArrayLike) -> Array:
     """Rotation vector (axis * angle) of ``R_target R_current^T``, base frame [rad]."""
-    from scipy.spatial.transform import Rotation   # start-up time: scipy.spatial costs every node ~1 s
-
     rt, rc = np.asarray(r_target, dtype=float), np.asarray(r_current, dtype=float)
     return Rotation.from_matrix(rt @ rc.T).as_rotvec()
 

@@ -27,7 +27,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import special
+from scipy import optimize, special
 
 __all__ = ["ImpactModel", "calibrate", "scatter_ratio"]
 
@@ -135,8 +135,6 @@ def calibrate(velocities: np.ndarray, peak_forces: np.ndarray, heteroscedastic: 
         return ImpactModel(float(gain), float(offset), noise)
     if np.unique(v).size < 3 or np.any(np.abs(v) <= 0.0):
         raise ValueError("a heteroscedastic calibration needs >= 3 distinct speeds, all > 0")
-    from scipy import optimize
-
     speed = np.abs(v)
     scale = noise / max(float(np.mean(speed)), 1e-300)
     sd = np.array([0.5 * noise, 0.5 * scale])    # (noise, noise_slope), a start of the right size
