@@ -18,7 +18,7 @@ import pytest
 
 pytest.importorskip("rclpy")
 pytest.importorskip("pybullet")
-from puma_uncertainty.clients.puma_sim import PumaSimClient  # noqa: E402
+from puma_uncertainty.transport.ros import PumaSimClient  # noqa: E402
 from puma_uncertainty.peg_in_hole import optimiser as op  # noqa: E402
 from puma_uncertainty.peg_in_hole import paper_setting as ps  # noqa: E402
 from puma_uncertainty.protocols.control import DEFAULT_PLACES, ControlUncertaintyProtocol  # noqa: E402

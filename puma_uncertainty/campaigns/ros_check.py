@@ -3,7 +3,7 @@
 For each pybullet cell, ``per_cell`` trials spread over its trial indices run through a puma_sim
 node (a :class:`~puma_uncertainty.clients.processes.NodeProcess`, started from the same parameters
 as the workers' in-process simulators: :func:`.simulators.base_parameters`) driven by
-:class:`~puma_uncertainty.clients.puma_sim.PumaSimClient` with the same protocol, cell
+:class:`~puma_uncertainty.transport.ros.PumaSimClient` with the same protocol, cell
 parameters, seeds and world draws (:class:`.experiment.SimTrials`); each trial's outcomes are
 compared with the campaign's, event by event.  The planner node is not needed: the plans are the
 campaign's own.
@@ -42,7 +42,7 @@ def ros_check(result: CampaignResult, per_cell: int, timeout: float = 60.0) -> d
     rows: list[dict[str, Any]] = []
     start, busy = time.perf_counter(), 0.0
     if cells and per_cell > 0:
-        from puma_uncertainty.clients.puma_sim import PumaSimClient
+        from puma_uncertainty.transport.ros import PumaSimClient
         from puma_uncertainty.protocols.simulator import STREAMS
         from puma_uncertainty.clients.session import ros_session
 

@@ -1,1 +1,1 @@
-"""ROS clients: the puma_sim transport and the experiment drivers over ROS topics and services."""
+"""ROS clients: the experiment drivers over ROS topics and services (puma_sim's transport: ``transport.ros``)."""

@@ -2,7 +2,7 @@
 
 The runner (:class:`~puma_uncertainty.protocols.control_lines.LineRunner`: the timeline, the
 batches a whole batch ahead of the simulation, the resets and seeds) drives a
-:class:`~puma_uncertainty.clients.puma_sim.PumaSimClient`: the lines' ``joint_trajectory``
+:class:`~puma_uncertainty.transport.ros.PumaSimClient`: the lines' ``joint_trajectory``
 (trajectory_msgs/JointTrajectory) and ``cmd_vel`` (geometry_msgs/TwistStamped, base frame) on
 the simulator's topics, its clock on ``/clock`` (rosgraph_msgs/Clock), ``<sim>/reset`` and
 ``<sim>/set_paused``, the queue's length from its ``~/status``.  Synchronised to SIMULATION time
@@ -20,7 +20,7 @@ from typing import Any
 from rclpy.node import Node
 from rclpy.publisher import Publisher
 
-from puma_uncertainty.clients.puma_sim import PumaSimClient
+from puma_uncertainty.transport.ros import PumaSimClient
 from puma_uncertainty.protocols.control_lines import LineRunner
 
 __all__ = ["ControlUncertaintyClient"]

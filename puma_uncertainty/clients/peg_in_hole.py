@@ -5,7 +5,7 @@ environment noise: :meth:`~puma_uncertainty.protocols.peg_in_hole.PlaneMap.sim_p
 the planner's (geometry, mu, v, dt, sigma_c = sigma_0, sigma_m), asks the planner for its plan
 (``~/plan_peg_in_hole``, nav_msgs/GetPlan), predicts its success, runs the trials
 (:class:`~puma_uncertainty.protocols.peg_in_hole.PegTrial` on
-:class:`~puma_uncertainty.clients.puma_sim.PumaSimClient`, puma_sim's ``seed`` set per trial from
+:class:`~puma_uncertainty.transport.ros.PumaSimClient`, puma_sim's ``seed`` set per trial from
 the client's seed and the trial's index) and restores puma_sim's parameters at the end.
 """
 from __future__ import annotations
@@ -19,7 +19,7 @@ import numpy as np
 from nav_msgs.srv import GetPlan
 from rcl_interfaces.srv import SetParameters
 
-from puma_uncertainty.clients.puma_sim import PumaSimClient
+from puma_uncertainty.transport.ros import PumaSimClient
 from puma_uncertainty.peg_in_hole.geometry import Scene
 from puma_uncertainty.peg_in_hole.trials import PegModel
 from puma_uncertainty.protocols.peg_in_hole import PegTrial, PegTrialResults, PlaneMap, sim_trials

@@ -6,7 +6,7 @@ from the tool's start pose (``tool_pose``) to the nominal contact point; its lat
 Per series (the first trial of a direction): pause the sim and arm puma_sim's guarded move
 (:meth:`~puma_uncertainty.protocols.velocity_profile.GuardedApproach.guard_parameters`).  Between
 trials the sim stays paused: nothing runs, nothing floods the recorder.  Each trial runs the
-protocol on :class:`~puma_uncertainty.clients.puma_sim.PumaSimClient`; the guard's reaction is in
+protocol on :class:`~puma_uncertainty.transport.ros.PumaSimClient`; the guard's reaction is in
 simulation time, the same at any ``real_time_factor`` whatever the client's latency.
 :meth:`VelocityProfileClient.finish` (and ``close``) disarm the guard and leave the sim paused or
 running as the first trial found it.
@@ -29,7 +29,7 @@ from nav_msgs.srv import GetPlan
 from rclpy.node import Node
 from std_msgs.msg import Float64
 
-from puma_uncertainty.clients.puma_sim import PumaSimClient
+from puma_uncertainty.transport.ros import PumaSimClient
 from puma_uncertainty.protocols.velocity_profile import (REACTION_DELAY, GuardedApproach, TrialProtocol, TrialRecord,
                                                          TrialSummary, free_force, run_trial, summarize)
 from puma_uncertainty.ros.conversions import pose_to_arrays, to_seconds, to_time

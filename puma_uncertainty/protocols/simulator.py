@@ -1,7 +1,7 @@
 """The simulator the protocols drive, whatever carries it (ROS-free).
 
 A protocol (control lines, a velocity-profile trial, a peg-in-hole trial) is written once against
-:class:`Simulator`; ``clients.puma_sim.PumaSimClient`` carries it over puma_sim's topics and
+:class:`Simulator`; ``transport.ros.PumaSimClient`` carries it over puma_sim's topics and
 services, ``transport.in_process.InProcessSim`` onto a ``PumaSimulation`` in this process, doing
 between ticks what the node does (``transport.stepping``), so that the same protocol, seed and
 world draw give the same outcome through either.

@@ -548,7 +548,7 @@ class Suite:
         real_time_factor 0 it would take a core and fill the bag with nothing)."""
         if "puma_sim" not in self.processes or "puma_sim" not in step.nodes:
             return
-        from puma_uncertainty.clients.puma_sim import PumaSimClient
+        from puma_uncertainty.transport.ros import PumaSimClient
 
         wanted = float(self.config.options.get("real_time_factor", 0.0))
         current = self.data["nodes"]["puma_sim"]["parameters"].get("real_time_factor")
@@ -570,7 +570,7 @@ class Suite:
 
     def _pause_root(self, node: Any) -> None:
         """The root puma_sim paused after a step (its clients may leave it running)."""
-        from puma_uncertainty.clients.puma_sim import PumaSimClient
+        from puma_uncertainty.transport.ros import PumaSimClient
 
         if "puma_sim" not in self.processes or not self.processes["puma_sim"].alive():
             return

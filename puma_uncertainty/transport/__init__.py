@@ -1,1 +1,2 @@
-"""Transports of the protocols: the ROS-free stepping both share, and the in-process simulator."""
+"""The protocols' two transports behind one factory (``factory.open_simulator``): puma_sim in this
+process (``in_process``) and over ROS (``ros``), and the stepping both share (``stepping``)."""
