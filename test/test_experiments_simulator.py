@@ -104,3 +104,22 @@ def test_in_process_reset_pause_and_streams(local) -> None:
     local.send_twist((0.0, 0.0, 0.01), 0.0)
     local.advance_to(local.sim.time + 0.5)
     assert local.collected("tool_pose")[-1].values[2] > local.collected("tool_pose")[0].values[2] + 0.003
+
+
+def test_the_factory_opens_in_process_without_a_node_and_refuses_the_other_transports_options() -> None:
+    from puma_uncertainty.campaigns.simulators import base_parameters, trial_simulator
+    from puma_uncertainty.transport.factory import open_simulator
+    from puma_uncertainty.transport.in_process import InProcessSim
+
+    with open_simulator({"seed": 5, "sigma_force": 0.1}, streams=("tool_pose",)) as sim:
+        assert isinstance(sim, InProcessSim) and list(sim._samples) == ["tool_pose"]
+        assert sim.get_parameters(["seed", "sigma_force"]) == {"seed": 5, "sigma_force": 0.1}
+    with pytest.raises(ValueError, match="over ROS"):
+        open_simulator(timeout=5.0)
+    with pytest.raises(ValueError, match="the node's parameters"):
+        open_simulator({"seed": 5}, node=object())
+    with trial_simulator({"seed": 9}) as sim:   # puma_sim's file under the overrides
+        base = base_parameters()
+        assert sim.get_parameters(["real_time_factor", "sigma_m"]) == {"real_time_factor": 0.0,
+                                                                        "sigma_m": base["sigma_m"]}
+        assert sim.get_parameters(["seed"]) == {"seed": 9}

@@ -1,5 +1,5 @@
 """One protocol, two transports: the same protocol, seed and world draw give the same trial outcome
-through puma_sim over ROS (clients.puma_sim) and in process (transport.in_process), trial by trial:
+through puma_sim over ROS (transport.ros) and in process (transport.in_process), trial by trial:
 the velocity-profile trial, the peg-in-hole trial and a star of control lines.
 
 The world is drawn at each reset (the table's height from sigma_w0), the control noise (sigma_m)
@@ -18,7 +18,7 @@ import pytest
 
 pytest.importorskip("rclpy")
 pytest.importorskip("pybullet")
-from puma_uncertainty.clients.puma_sim import PumaSimClient  # noqa: E402
+from puma_uncertainty.transport.ros import PumaSimClient  # noqa: E402
 from puma_uncertainty.peg_in_hole import optimiser as op  # noqa: E402
 from puma_uncertainty.peg_in_hole import paper_setting as ps  # noqa: E402
 from puma_uncertainty.protocols.control import DEFAULT_PLACES, ControlUncertaintyProtocol  # noqa: E402

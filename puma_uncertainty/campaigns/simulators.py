@@ -9,15 +9,16 @@ of this one on a worker), so :func:`fresh_reset` first moves the seed away when 
 from __future__ import annotations
 
 import functools
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
 
 from puma_uncertainty.campaigns.experiment import Outcome, Prepared, SimTrials
-from puma_uncertainty.protocols.simulator import Simulator
+from puma_uncertainty.paths import node_params_file, read_params_file
+from puma_uncertainty.protocols.simulator import STREAMS, Simulator
 
-__all__ = ["BASE", "base_parameters", "fresh_reset", "run_in_process"]
+__all__ = ["BASE", "base_parameters", "fresh_reset", "run_in_process", "trial_simulator"]
 
 BASE: dict[str, Any] = {"real_time_factor": 0.0}
 """Over puma_sim's parameter file, on both transports."""
@@ -32,9 +33,16 @@ def base_parameters() -> dict[str, Any]:
 
 @functools.lru_cache(maxsize=1)
 def _base() -> dict[str, Any]:
-    from puma_uncertainty.paths import node_params_file, read_params_file
-
     return {**read_params_file(node_params_file("puma_sim"), "puma_sim"), **BASE}
+
+
+def trial_simulator(overrides: Mapping[str, Any] | None = None, streams: Sequence[str] = STREAMS) -> Simulator:
+    """puma_sim in this process for trials, the one place one is set up: :func:`base_parameters`
+    with ``overrides`` over them, keeping ``streams``."""
+    # pybullet prints its build time on stdout when imported: not at the import of a campaign module
+    from puma_uncertainty.transport.factory import open_simulator
+
+    return open_simulator({**base_parameters(), **(overrides or {})}, streams=streams)
 
 
 def fresh_reset(sim: Simulator, seed: int) -> None:
@@ -46,13 +54,10 @@ def fresh_reset(sim: Simulator, seed: int) -> None:
 
 def run_in_process(experiment: str, sim_trials: SimTrials, cell: dict[str, Any], prepared: Prepared,
                    seeds: Sequence[np.random.SeedSequence]) -> list[Outcome]:
-    """The cell's trials on this process's :class:`~puma_uncertainty.transport.in_process.InProcessSim`
-    of ``experiment`` (built once per process: ~0.5 s; one per experiment, so that one's fixtures
-    never meet another's trials)."""
+    """The cell's trials on this process's :func:`trial_simulator` of ``experiment`` (built once per
+    process: ~0.5 s; one per experiment, so that one's fixtures never meet another's trials)."""
     if experiment not in _SIMS:
-        from puma_uncertainty.transport.in_process import InProcessSim
-
-        _SIMS[experiment] = InProcessSim(base_parameters())
+        _SIMS[experiment] = trial_simulator()
     sim = _SIMS[experiment]
     sim.set_parameters(sim_trials.parameters(cell))
     return [sim_trials.run(sim, cell, prepared, s) for s in seeds]

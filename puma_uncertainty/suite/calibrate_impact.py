@@ -22,9 +22,8 @@ from puma_uncertainty.clients.session import ros_session
 from puma_uncertainty.clients.velocity_profile import VelocityProfileClient
 from puma_uncertainty.protocols.velocity_profile import (GuardedApproach, TrialProtocol, TrialRecord, free_force,
                                                          measure_impacts, run_trial)
-from puma_uncertainty.campaigns.simulators import base_parameters
+from puma_uncertainty.campaigns.simulators import base_parameters, trial_simulator
 from puma_uncertainty.sim.fixtures import TABLE_BELOW_HOME
-from puma_uncertainty.transport.in_process import InProcessSim
 from puma_uncertainty.velocity_profile.impact import calibrate, scatter_ratio
 
 __all__ = ["CALIBRATION", "CALIBRATION_SPEEDS", "CALIBRATION_SIM", "HELD_OUT_SPEEDS", "impact_trials",
@@ -59,8 +58,7 @@ def impact_trials(sim: Mapping[str, Any], ros: bool = False) -> Iterator[Callabl
             finally:
                 client.close()
         return
-    with in_process_trials({**base_parameters(), **sim},
-                           CALIBRATION) as trial:
+    with in_process_trials(sim, CALIBRATION) as trial:
         yield trial
 
 
@@ -68,10 +66,10 @@ def impact_trials(sim: Mapping[str, Any], ros: bool = False) -> Iterator[Callabl
 def in_process_trials(sim: Mapping[str, Any],
                       protocol: TrialProtocol) -> Iterator[Callable[[Any, Any, Any], TrialRecord]]:
     """``trial(profile, direction, seed)``: :func:`~puma_uncertainty.protocols.velocity_profile.
-    run_trial` of ``protocol`` on puma_sim in process (``transport.in_process.InProcessSim``) with
-    the parameters ``sim`` (its admittance, the tool's weight as the free reading), the guard armed
+    run_trial` of ``protocol`` on puma_sim in process (``campaigns.simulators.trial_simulator``) with
+    the parameters ``sim`` over puma_sim's file (its admittance, the tool's weight as the free reading), the guard armed
     per direction: the outcomes the node gives for the same seed."""
-    with InProcessSim(sim, streams=("wrist_wrench", "tool_pose")) as local:
+    with trial_simulator(sim, streams=("wrist_wrench", "tool_pose")) as local:
         approach = GuardedApproach(float(local.values["admittance"]), free_force=free_force(local.spec.tool_mass))
         period = 1.0 / float(local.get_parameters(["publish_rate"])["publish_rate"])
         armed: list[dict] = []

@@ -60,7 +60,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from puma_uncertainty.bag.reader import BagReadError, bag_info, message_class
 from puma_uncertainty.campaigns.runner import connect
-from puma_uncertainty.clients.puma_sim import PumaSimClient
+from puma_uncertainty.transport.factory import open_simulator
 from puma_uncertainty.paths import node_params_file, read_params_file
 from puma_uncertainty.clients.processes import NodeProcess, namespaced, namespaced_params_file
 from puma_uncertainty.report.report import write_report
@@ -508,7 +508,7 @@ class Suite:
             return
         # paused while the pace changes: puma_sim re-anchors its clock on (un)pause, and a new
         # factor read against the old anchor can make its simulation thread sleep for minutes
-        sim = PumaSimClient(node, "/puma_sim", timeout=30.0)
+        sim = open_simulator(node=node, streams=(), timeout=30.0)
         try:
             sim.set_paused(True)
             sim.set_parameters({"real_time_factor": wanted})
@@ -524,7 +524,7 @@ class Suite:
         """The root puma_sim paused after a step (its clients may leave it running)."""
         if "puma_sim" not in self.processes or not self.processes["puma_sim"].alive():
             return
-        sim = PumaSimClient(node, "/puma_sim", timeout=30.0)
+        sim = open_simulator(node=node, streams=(), timeout=30.0)
         try:
             sim.set_paused(True)
         except RuntimeError as error:   # the next step says what went wrong with it
