@@ -46,6 +46,7 @@ from puma_uncertainty.estimation.crossings import INCH, CrossingResult, crossing
 from puma_uncertainty.robot import puma560
 from puma_uncertainty.robot.arm_kinematics import check_lines, kinematics_for
 from puma_uncertainty.robot.arm_spec import START_LABELS, ArmSpec
+from puma_uncertainty.robot.arms import resolve_arm
 from puma_uncertainty.uncertainty.control_noise import ControlModel, UniformConeModel
 from puma_uncertainty.uncertainty.sensor import SensorModel
 
@@ -74,8 +75,6 @@ def _spec(arm: ArmSpec | str | None) -> ArmSpec | None:
     if arm is None:
         return None
     if isinstance(arm, str):
-        from puma_uncertainty.robot.arms import resolve_arm
-
         arm = resolve_arm(arm)
     if arm.catalogued and arm.name == "puma560" and arm.home == puma560.HOME:
         return None
@@ -152,9 +151,7 @@ class ControlUncertaintyProtocol:
     def joint_names(self) -> tuple[str, ...]:
         """The arm's joints, the order of :attr:`Line.q_start`."""
         if self.arm is None:
-            from puma_uncertainty.robot.puma560 import JOINT_NAMES
-
-            return JOINT_NAMES
+            return puma560.JOINT_NAMES
         return self.arm.joint_names
 
     @property

@@ -42,6 +42,7 @@ import numpy as np
 
 from puma_uncertainty.protocols.control import ControlUncertaintyProtocol, Line
 from puma_uncertainty.protocols.simulator import Simulator
+from puma_uncertainty.sim.parameters import default
 
 __all__ = ["CLOCK_RATE", "CommandedLine", "JOINT_STATE_RATE", "LineRunner", "POSE_RATE", "RESET_MODES",
            "commands", "save_commanded", "simulator_parameters", "stationary_window"]
@@ -55,8 +56,6 @@ JOINT_STATE_RATE = 10.0  # [Hz] nobody reads joint_states here: fewer messages, 
 def simulator_parameters(protocol: ControlUncertaintyProtocol) -> dict[str, float]:
     """puma_sim's rates and acceleration limit for the lines of ``protocol`` (module docstring), over
     its defaults (``control_rate``, and ``max_tool_acceleration`` as the least)."""
-    from puma_uncertainty.sim.parameters import default
-
     reach = math.ceil(protocol.speed * float(default("control_rate")))
     return {"publish_rate": POSE_RATE, "clock_rate": CLOCK_RATE, "joint_state_rate": JOINT_STATE_RATE,
             "max_tool_acceleration": float(max(float(default("max_tool_acceleration")), reach))}

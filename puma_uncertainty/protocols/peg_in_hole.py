@@ -59,6 +59,7 @@ latencies, through ROS at any real_time_factor or in process.
 """
 from __future__ import annotations
 
+import argparse
 import bisect
 import json
 import math
@@ -78,6 +79,7 @@ from puma_uncertainty.peg_in_hole.trials import PegModel, open_loop_trials
 from puma_uncertainty.protocols.agreement import agrees, binomial_p_value
 from puma_uncertainty.protocols.simulator import Simulator, trial_seed
 from puma_uncertainty.robot import puma560
+from puma_uncertainty.robot.kinematics import inverse_kinematics
 from puma_uncertainty.sim.fixtures import DEFAULT_TABLE_HEIGHT
 from puma_uncertainty.uncertainty.checks import check_positive_fields
 
@@ -330,15 +332,12 @@ class PegTrial:
             directions: np.ndarray, seed: int | None = None) -> PegTrialRecord:
         """One trial from the drawn start ``q0`` (plan units) on ``sim`` (``seed``: the simulator's
         for this trial); the simulator is configured with :meth:`PlaneMap.sim_parameters`."""
-        from puma_uncertainty.robot.kinematics import inverse_kinematics
-        from puma_uncertainty.sim.simulation import HOME
-
         plane = self.plane
         if bool(scene.inside(q0[None])[0]):  # the 2-D model counts it a failure without moving
             return PegTrialRecord(index, q0.tolist(), [], q0.tolist(), [], False, False, 0.0, 0, True)
         xy = plane.to_sim(q0)
         p_start = np.array([xy[0], xy[1], plane.z])
-        q_start = inverse_kinematics(p_start, TOOL_DOWN, q0=np.array(HOME), restarts=0)
+        q_start = inverse_kinematics(p_start, TOOL_DOWN, q0=np.array(puma560.HOME), restarts=0)
         if not q_start.success:
             raise RuntimeError(f"start {p_start.round(4).tolist()} m not reachable with the tool pointing down")
         sim.set_parameters({"home": [float(q) for q in q_start.q]})
@@ -461,8 +460,6 @@ def sim_trials(sim: Simulator, scene: Scene, model: PegModel, directions: np.nda
 
 
 def main() -> None:  # pragma: no cover - a convenience for `python -m`
-    import argparse
-
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--trials", type=int, default=10_000)
     p.add_argument("--closed", type=int, default=300)

@@ -5,19 +5,19 @@ import signal
 import sys
 from collections.abc import Callable, Sequence
 
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
 from puma_uncertainty.ros.dds import apply_dds_profile
 
 
-def run_node(factory: Callable[[], "rclpy.node.Node"], args: Sequence[str] | None = None) -> int:
+def run_node(factory: Callable[[], rclpy.node.Node], args: Sequence[str] | None = None) -> int:
     """Create the node from ``factory`` and spin it until Ctrl-C, SIGTERM or an external shutdown.
 
     Returns the process exit code: 0 on a clean stop, 1 when the node failed to start
     (for instance an invalid parameter file), with the reason on stderr and no traceback.
     """
     apply_dds_profile()
-    import rclpy
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-
     interrupted = []
 
     def on_sigint(signum, frame):
