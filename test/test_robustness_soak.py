@@ -1,4 +1,4 @@
-"""The soak's smoke mode (issue 9): ``bench/soak.py --minutes 0.2`` runs, measures, stops cleanly.
+"""The soak's smoke mode (issue 9): ``bench/soak.py --minutes 0.1`` runs, measures, stops cleanly.
 
 The thresholds (RSS growth < 5 MB, < 1 % missed deadlines, no latency growth) are for the long
 run (``bench/soak.py --minutes 10``, docs/ROBUSTNESS.md): they depend on the machine's speed and
@@ -26,8 +26,8 @@ SOAK = Path(__file__).resolve().parents[1] / "bench" / "soak.py"
 
 def test_soak_smoke(tmp_path):
     out = tmp_path / "soak.json"
-    done = run_command([sys.executable, str(SOAK), "--minutes", "0.2", "--warmup", "3", "--logs", str(tmp_path / "logs"),
-                        "--json", str(out), "--fit-period", "4", "--plan-period", "4"], timeout=150)
+    done = run_command([sys.executable, str(SOAK), "--minutes", "0.1", "--warmup", "2", "--logs", str(tmp_path / "logs"),
+                        "--json", str(out), "--fit-period", "2", "--plan-period", "2"], timeout=150)
     text = done.output
     assert done.returncode is not None, f"the soak did not finish:\n{text[-3000:]}"
     assert done.returncode in (0, 1), f"a node died or the soak failed (exit {done.returncode}):\n{text[-3000:]}"
