@@ -1,10 +1,12 @@
-"""Peg-in-hole in pybullet through ROS: the plan's predicted success vs 30 trials in puma_sim.
+"""Peg-in-hole in pybullet through ROS: the plan's predicted success vs 15 trials in puma_sim.
 
 puma_sim runs as a subprocess (as fast as possible, real_time_factor 0), the planner in-process;
 the client (clients/peg_in_hole.py) maps the paper's notch onto the fixture, executes
 the planner's plan open loop with future-stamped commands and judges each trial from
 ground_truth/tool_pose.  Agreement: the exact binomial test of the successes against the
-predicted Psi at the 3-standard-error level (two-sided p > 0.0027).
+predicted Psi at the 3-standard-error level (two-sided p > 0.0027).  The statistics proper are
+300 trials in process (test_experiments_peg_in_hole_sim.py) and the same trial's outcome on both
+transports (test_experiments_transports.py): here, the ROS path end to end.
 """
 from __future__ import annotations
 
@@ -21,7 +23,7 @@ from ros_helpers import RosSession
 
 pytestmark = pytest.mark.ros  # starts ROS 2 nodes
 
-N_TRIALS = 30
+N_TRIALS = 15
 # sigma_w0: the suite's velocity-profile world (its fixtures scattered by 1 cm at each reset), which
 # the peg client must switch off: the 2-D model plans for fixtures where they are drawn
 SIM_ARGS = {"real_time_factor": 0.0, "publish_rate": 50.0, "joint_state_rate": 10.0, "clock_rate": 10.0,
