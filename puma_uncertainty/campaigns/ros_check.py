@@ -18,7 +18,6 @@ import numpy as np
 from puma_uncertainty.campaigns.runner import CampaignResult
 from puma_uncertainty.campaigns.simulators import BASE
 from puma_uncertainty.campaigns.spec import trial_seeds
-from puma_uncertainty.protocols.simulator import STREAMS
 
 __all__ = ["ros_check", "sample_indices"]
 
@@ -48,7 +47,7 @@ def ros_check(result: CampaignResult, per_cell: int, timeout: float = 60.0) -> d
         from puma_uncertainty.clients.session import ros_session
 
         with ros_session(BASE, planner=None, timeout=timeout) as session:
-            sim = open_simulator(node=session.node, streams=STREAMS, timeout=timeout)
+            sim = open_simulator(node=session.node, timeout=timeout)   # every stream: the factory's default
             try:
                 for c, cell in cells:
                     sim.set_parameters(sim_trials.parameters(cell.settings))
